@@ -1,0 +1,1 @@
+"""Task knowledge: observation/decision types, the task model (OWL+SWRL, ASP) and its reasoners."""

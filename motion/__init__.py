@@ -1,0 +1,1 @@
+"""Motion: Dynamic Movement Primitives, superquadric obstacles, demonstrations, Panda kinematics."""

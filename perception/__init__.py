@@ -1,0 +1,1 @@
+"""Perception: RGB-D point clouds, plane and cluster segmentation, colors, grasp points, tracking."""

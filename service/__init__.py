@@ -1,0 +1,1 @@
+"""The reasoning service: a FastAPI HTTP API over the knowledge backends."""

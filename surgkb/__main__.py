@@ -1,0 +1,5 @@
+import sys
+
+from surgkb.cli import main
+
+sys.exit(main())

@@ -1,0 +1,53 @@
+"""The one command-line entry point, ``surgkb``.
+
+Each area of the project owns a module in ``surgkb.commands`` with a
+``register(subparsers)`` function; those modules import their heavy
+dependencies inside the command handlers, so ``surgkb --help`` stays fast and
+a missing optional dependency only breaks the commands that need it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+# Order is the order of `surgkb --help`.
+COMMAND_MODULES = (
+    "surgkb.commands.knowledge",
+    "surgkb.commands.service",
+    "surgkb.commands.motion",
+    "surgkb.commands.perception",
+    "surgkb.commands.sim",
+    "surgkb.commands.bench",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="surgkb", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue  # that area has no commands yet
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    return int(args.handler(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

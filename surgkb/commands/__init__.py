@@ -1,0 +1,1 @@
+"""Sub-commands of ``surgkb``, one module per area (see ``surgkb.cli``)."""
