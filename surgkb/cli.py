@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "surgkb.commands.motion",
     "surgkb.commands.perception",
     "surgkb.commands.sim",
+    "surgkb.commands.episode",
     "surgkb.commands.bench",
 )
 
