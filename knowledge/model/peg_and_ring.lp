@@ -1,0 +1,163 @@
+% The peg-and-ring task model (DESIGN.md, rules R0-R5) as an answer set program.
+%
+% Input facts are added by knowledge/asp/backend.py as symbols (never as text):
+%   ring(I, C)          ring number I has color C            (I = 0, 1, ...)
+%   ring_xy(I, X, Y)    its position in integer millimetres (robot base frame)
+%   on_peg(I)           ring I sits on a peg
+%   peg(J, C)           peg number J has color C
+%   sequence_given      the observation fixes the ring order ...
+%   seq(K, C)           ... and its K-th color is C           (K = 0, 1, ...)
+%   gripper(G)          G in {open, closed}
+%   ee_at_start         the end-effector is at its start pose
+%   tracking(T)         T in {true, false}; absent when nothing is carried
+%   last(N, S)          the last action N has status S in {running, done, failed}
+%   last_ring(C)        ... and concerned the ring of color C
+%
+% Output (shown): conflict/1 (the observation is inconsistent: no decision),
+% decision(Action, Ring, Peg, Rule), because(Step, Fact) for the fired rule,
+% failed(Rule, Fact) for hold (the first failed precondition of each rule), order(K, C).
+% Parts: "base" always; then "why" when a rule fired, or "hold" when none did (the
+% backend grounds only the one that is needed). The program is stratified: it has
+% exactly one answer set, computed by the grounder.
+
+#defined ring/2.  #defined ring_xy/3.  #defined on_peg/1.  #defined peg/2.
+#defined sequence_given/0.  #defined seq/2.  #defined gripper/1.  #defined ee_at_start/0.
+#defined tracking/1.  #defined last/2.  #defined last_ring/1.
+
+color(C) :- ring(_, C).
+peg_color(C) :- peg(_, C).
+in_sequence(C) :- seq(_, C).
+
+% ---------------------------------------------------------------- consistency
+conflict(two_rings(C)) :- ring(I, C), ring(J, C), I < J.
+conflict(two_pegs(C)) :- peg(I, C), peg(J, C), I < J.
+conflict(no_peg(C)) :- color(C), not peg_color(C).
+conflict(unknown_in_sequence(C)) :- seq(_, C), not color(C).
+conflict(twice_in_sequence(C)) :- seq(I, C), seq(J, C), I < J.
+conflict(omitted_from_sequence(C)) :- sequence_given, color(C), not in_sequence(C).
+conflict(unknown_last_ring(C)) :- last_ring(C), not color(C).
+conflict(tracked_on_peg(C)) :- tracking(true), last_ring(C), ring(I, C), on_peg(I).
+conflict(open_and_closed) :- gripper(open), gripper(closed).
+inconsistent :- conflict(_).
+
+% ------------------------------------------------ R1 classification: the order
+% Without a sequence: nearest to the base in the xy-plane first, ties by color name.
+distance(C, X*X + Y*Y) :- ring(I, C), ring_xy(I, X, Y).
+nearer(C1, C2) :- distance(C1, D1), distance(C2, D2), (D1, C1) < (D2, C2).
+order(N, C) :- color(C), not sequence_given, N = #count { C1 : nearer(C1, C) }.
+order(K, C) :- seq(K, C).
+remaining(N, C) :- order(N, C), ring(I, C), not on_peg(I).
+later(N) :- remaining(N, _), remaining(M, _), M < N.
+next(C) :- remaining(N, C), not later(N).
+some_next :- next(_).
+unplaced(C) :- ring(I, C), not on_peg(I).
+
+% ------------------------------------------------------ shared preconditions
+something_ran :- last(_, _).
+ring_action_ran :- last(N, _), N != move_to_start.
+
+% R0 move to start
+r0_phase :- not something_ran.
+r0_phase :- last(move_to_start, running).
+r0 :- r0_phase, not ee_at_start, gripper(open).
+
+% R1 start (classification; chains into R2)
+r1 :- ee_at_start, gripper(open), not ring_action_ran.
+
+% R2 move and grasp the next ring
+r2_trigger(start) :- r1.
+grasp_after(carry_and_leave; drop).
+retry_status(running; failed).
+r2_trigger(after(N)) :- last(N, done), grasp_after(N).
+r2_trigger(retry(S)) :- last(move_and_grasp, S), retry_status(S), last_ring(C), next(C).
+r2(C) :- gripper(open), next(C), r2_trigger(_).
+
+% R3 carry and leave
+r3_trigger(grasped) :- last(move_and_grasp, done).
+r3_trigger(carrying(S)) :- last(carry_and_leave, S), retry_status(S), tracking(true).
+r3(C) :- gripper(closed), r3_trigger(_), last_ring(C).
+
+% R4 end
+r4 :- last(carry_and_leave, done), gripper(open), not unplaced(_).
+
+% R5 failure: the carried ring is lost
+r5(C) :- last(carry_and_leave, running), tracking(false), last_ring(C).
+
+% a running drop continues
+dropping(C) :- last(drop, running), last_ring(C).
+
+% ------------------------------------------------------------------ decision
+chosen(move_to_start, none, none, r0) :- r0.
+chosen(move_and_grasp, C, none, r2) :- r2(C).
+chosen(carry_and_leave, C, C, r3) :- r3(C).
+chosen(end, none, none, r4) :- r4.
+chosen(drop, C, none, r5) :- r5(C).
+chosen(drop, C, none, drop) :- dropping(C).
+fired :- chosen(_, _, _, _).
+decision(A, C, P, R) :- chosen(A, C, P, R), not inconsistent.
+decision(hold, none, none, hold) :- not fired, not inconsistent.
+
+% The explanation parts are grounded after "base", only the one that is needed.
+#program why.
+% ------------------------------------------------- why: preconditions that held
+because(1, nothing_ran) :- r0, not something_ran.
+because(1, running(move_to_start)) :- r0, last(move_to_start, running).
+because(2, ee_not_at_start) :- r0.
+because(3, gripper(open)) :- r0.
+
+because(1, classified(ordered_by_sequence)) :- r2(_), r2_trigger(start), sequence_given.
+because(1, classified(ordered_by_distance)) :- r2(_), r2_trigger(start), not sequence_given.
+because(2, ee_at_start) :- r2(_), r2_trigger(start).
+because(2, no_ring_action_yet) :- r2(_), r2_trigger(start).
+because(2, last_action(N, R, done)) :- r2(_), r2_trigger(after(N)), last_ring(R).
+because(2, last_action(move_and_grasp, C, S)) :- r2(C), r2_trigger(retry(S)).
+because(3, gripper(open)) :- r2(_).
+because(4, next_ring(C)) :- r2(C).
+
+because(1, last_action(move_and_grasp, C, done)) :- r3(C), r3_trigger(grasped).
+because(1, last_action(carry_and_leave, C, S)) :- r3(C), r3_trigger(carrying(S)).
+because(2, gripper(closed)) :- r3(_).
+because(3, tracked(C)) :- r3(C), r3_trigger(carrying(_)).
+
+because(1, last_action(carry_and_leave, R, done)) :- r4, last_ring(R).
+because(2, gripper(open)) :- r4.
+because(3, every_ring_on_peg) :- r4.
+
+because(1, last_action(carry_and_leave, C, running)) :- r5(C).
+because(2, lost(C)) :- r5(C).
+
+because(1, last_action(drop, C, running)) :- dropping(C).
+
+#program hold.
+% ------------------------- hold: the first failed precondition of every rule
+fail(r0, 1, already_ran) :- something_ran, not last(move_to_start, running).
+fail(r0, 2, ee_at_start) :- ee_at_start.
+fail(r0, 3, gripper(closed)) :- gripper(closed).
+
+fail(r2, 1, gripper(closed)) :- gripper(closed).
+fail(r2, 2, no_next_ring) :- not some_next.
+fail(r2, 3, no_grasp_trigger) :- not r2_trigger(_).
+
+fail(r3, 1, gripper(open)) :- gripper(open).
+fail(r3, 2, no_carry_trigger) :- not r3_trigger(_), not last(carry_and_leave, running),
+                                 not last(carry_and_leave, failed).
+fail(r3, 3, not_tracked) :- not r3_trigger(_), last(carry_and_leave, S), retry_status(S).
+
+fail(r4, 1, not_after_carry) :- not last(carry_and_leave, done).
+fail(r4, 2, gripper(closed)) :- gripper(closed).
+fail(r4, 3, not_on_peg(C)) :- unplaced(C), not unplaced_before(C).
+unplaced_before(C) :- unplaced(C), unplaced(D), D < C.
+
+fail(r5, 1, not_carrying) :- not last(carry_and_leave, running).
+fail(r5, 2, not_lost) :- last(carry_and_leave, running), not tracking(false).
+
+fail(drop, 1, not_dropping) :- not last(drop, running).
+
+fail_later(R, I) :- fail(R, I, _), fail(R, J, _), J < I.
+failed(R, F) :- fail(R, I, F), not fail_later(R, I).
+
+#show conflict/1.
+#show decision/4.
+#show because/2.
+#show failed/2.
+#show order/2.
