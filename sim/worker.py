@@ -281,8 +281,8 @@ class Worker:
     on_tick : callable or None
         Called with the current run after every control period (fault injection).
     on_change : callable or None
-        Called with ``(record, observation)`` whenever the decision changes
-        (camera snapshots for the report).
+        Called with ``(record, observation)`` whenever the action or its ring
+        changes, or the goal is re-targeted (camera snapshots for the report).
     """
 
     def __init__(
@@ -317,7 +317,11 @@ class Worker:
             new = self.client.decide(session_id, observation)
             latency_ms = (time.perf_counter() - started) * 1000.0
             event, run = self._apply(new, run, log)
-            changed = decision is None or not new.same_choice(decision)
+            changed = (
+                decision is None
+                or (new.action, new.ring) != (decision.action, decision.ring)
+                or event == "retarget"
+            )
             decision = new
             record = DecisionRecord(
                 time=round(self.plant.time, 6),

@@ -1,0 +1,439 @@
+"""One seeded peg-and-ring episode: scene, perception, service, executor, faults.
+
+:func:`run_episode` builds a :class:`~sim.scene.PegRingScene` for the seed, a
+:class:`~perception.pipeline.Perceiver`, the :class:`~sim.executor.Executor`,
+opens a session on the reasoning service and runs the :class:`~sim.worker.Worker`
+loop until ``end`` (or a hold / time budget). Faults are injected at a seeded
+moment:
+
+- ``drop``: during the carry phase of a seeded ``carry_and_leave`` the ring
+  falls out of the hand (``scene.inject_drop()``); the reasoner must answer
+  ``drop`` and then re-grasp that ring.
+- ``move``: during the approach of a seeded ``move_and_grasp`` the approached
+  ring is moved to another free place on the board (``scene.move_ring``, the
+  only time a ring is placed by hand: an external agent moving it); the
+  decision stays ``move_and_grasp`` and the DMP's goal changes online.
+
+Success is decided only from the scene's final ground truth: every ring
+resting around the peg of its color.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sim.worker import DecisionRecord, ServiceClient, Worker, WorkerConfig, WorkerLog
+
+logger = logging.getLogger(__name__)
+
+INJECTIONS = ("none", "drop", "move")
+
+EE_AT_START_TOLERANCE = 0.01
+"""Metres between the grasp frame and its start position that still count as 'at start'."""
+
+MOVE_MIN_DISTANCE = 0.06
+"""A moved ring lands at least this far (metres) from where it was."""
+
+SETTLE_AFTER_END = 1.0
+"""Simulated seconds the scene runs on after the last decision, before the ground truth is read."""
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """Everything that determines an episode (with the code version).
+
+    Attributes
+    ----------
+    backend : str
+        ``"asp"`` or ``"owl"``.
+    seed : int
+        Seeds the scene and the fault's moment.
+    inject : str
+        ``"none"``, ``"drop"`` or ``"move"``.
+    control_period : float
+        Simulated seconds between observations while an action runs.
+    max_time : float
+        Simulated time budget (seconds).
+    hold_timeout : float
+        Simulated seconds of consecutive ``hold`` after which the episode stops.
+    """
+
+    backend: str = "asp"
+    seed: int = 0
+    inject: str = "none"
+    control_period: float = 0.1
+    max_time: float = 90.0
+    hold_timeout: float = 3.0
+
+    def __post_init__(self) -> None:
+        if self.inject not in INJECTIONS:
+            raise ValueError(f"inject must be one of {list(INJECTIONS)}, got {self.inject!r}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
+
+    def worker_config(self) -> WorkerConfig:
+        return WorkerConfig(
+            control_period=self.control_period,
+            max_time=self.max_time,
+            hold_timeout=self.hold_timeout,
+        )
+
+
+class FaultInjector:
+    """Injects the episode's fault once, at a seeded moment of a seeded action.
+
+    Parameters
+    ----------
+    kind : str
+        One of :data:`INJECTIONS`.
+    scene : PegRingScene
+        The scene to disturb.
+    rng : numpy.random.Generator
+        The fault's own generator (independent of the scene's).
+    n_rings : int
+        Rings in the scene: the fault hits the ``k``-th carry or approach,
+        ``k`` uniform in ``[0, n_rings)``.
+    """
+
+    def __init__(self, kind: str, scene: Any, rng: np.random.Generator, n_rings: int) -> None:
+        if kind not in INJECTIONS:
+            raise ValueError(f"kind must be one of {list(INJECTIONS)}, got {kind!r}")
+        self.kind = kind
+        self.scene = scene
+        self.rng = rng
+        self.occurrence = int(rng.integers(0, n_rings))
+        self.fraction = float(rng.uniform(0.3, 0.6))
+        self.injected: dict | None = None
+        self._action = {"drop": "carry_and_leave", "move": "move_and_grasp"}.get(kind)
+        self._phase = {"drop": "carry", "move": "approach"}.get(kind)
+
+    def __call__(self, run: Any) -> None:
+        if self._action is None or self.injected is not None:
+            return
+        if run.name != self._action or run.index != self.occurrence or run.status != "running":
+            return
+        if run.phase != self._phase or run.progress < self.fraction:
+            return
+        if self.kind == "drop":
+            self.scene.inject_drop()
+            self.injected = {"kind": "drop", "ring": run.ring, "time": self.scene.time}
+        else:
+            before = self._ring(run.ring)["position"]
+            xy = self.free_place(run.ring)
+            if xy is None:
+                logger.warning("no free place to move ring %s; fault skipped", run.ring)
+                self.injected = {"kind": "move", "ring": run.ring, "skipped": True}
+                return
+            self.injected = {
+                "kind": "move",
+                "ring": run.ring,
+                "time": self.scene.time,
+                "from": [float(v) for v in before[:2]],
+                "to": [float(v) for v in xy],
+            }
+        logger.info("injected %s", self.injected)
+
+    def _ring(self, color: str) -> dict:
+        return next(r for r in self.scene.ground_truth()["rings"] if r["color"] == color)
+
+    def free_place(self, color: str, attempts: int = 200) -> tuple[float, float] | None:
+        """Move ``color`` to a seeded free spot at least ``MOVE_MIN_DISTANCE`` from where it was.
+
+        The scene refuses spots that are not free (near a peg, a ring or the hand);
+        those draws are skipped. Returns the new xy, or None when no draw was free.
+        """
+        from sim.scene import WORKSPACE_X, WORKSPACE_Y
+
+        here = np.asarray(self._ring(color)["position"][:2], dtype=float)
+        low = np.array([WORKSPACE_X[0], WORKSPACE_Y[0]])
+        high = np.array([WORKSPACE_X[1], WORKSPACE_Y[1]])
+        for _ in range(attempts):
+            xy = self.rng.uniform(low, high)
+            if np.linalg.norm(xy - here) < MOVE_MIN_DISTANCE:
+                continue
+            try:
+                self.scene.move_ring(color, xy)
+            except ValueError:
+                continue
+            return float(xy[0]), float(xy[1])
+        return None
+
+
+class SimPlant:
+    """The simulated robot as the worker sees it: camera + perception out, actions in.
+
+    Parameters
+    ----------
+    scene : PegRingScene
+    perceiver : Perceiver
+    executor : Executor
+    keep_frames : bool
+        Keep every camera frame (RGB, half resolution) for ``--video``.
+    """
+
+    def __init__(self, scene: Any, perceiver: Any, executor: Any, keep_frames: bool = False):
+        self.scene = scene
+        self.perceiver = perceiver
+        self.executor = executor
+        self.keep_frames = keep_frames
+        self.frames: list[np.ndarray] = []
+        self.last_frame: Any = None
+        self.last_diagnostics: list = []
+        self._observation: dict | None = None
+
+    @property
+    def time(self) -> float:
+        return self.scene.time
+
+    def robot_state(self) -> dict:
+        """The robot facts perception needs: at start, gripper command, grasp-frame position."""
+        from sim.scene import START_EE_POSITION
+
+        position, _ = self.scene.ee_pose()
+        at_start = float(np.linalg.norm(position - START_EE_POSITION)) < EE_AT_START_TOLERANCE
+        return {
+            "ee_at_start": bool(at_start),
+            "gripper": self.scene.gripper_state(),
+            "ee_position": np.asarray(position, dtype=float),
+        }
+
+    def observe(self, last_action: dict | None) -> dict:
+        frame = self.scene.render()
+        observation, diagnostics = perceive(self.perceiver, frame, self.robot_state())
+        observation["last_action"] = last_action
+        self.last_frame = frame
+        self.last_diagnostics = diagnostics
+        self._observation = observation
+        if self.keep_frames:
+            self.frames.append(frame.rgb[::2, ::2].copy())
+        return observation
+
+    def execute(self, decision: Any) -> Any:
+        return self.executor.execute(decision, self._observation)
+
+    def hold(self) -> Any:
+        return self.executor.hold()
+
+    def snapshot(self, record: DecisionRecord, observation: dict) -> dict:
+        """The camera frame and what perception made of it, at a decision change."""
+        return {
+            "time": record.time,
+            "decision": record.decision,
+            "rgb": self.last_frame.rgb.copy(),
+            "K": np.asarray(self.last_frame.K).tolist(),
+            "T_base_camera": np.asarray(self.last_frame.T_base_camera).tolist(),
+            "observation": observation,
+            "diagnostics": list(self.last_diagnostics),
+        }
+
+
+def perceive(perceiver: Any, frame: Any, robot: dict) -> tuple[dict, list]:
+    """Call the Perceiver and return ``(observation, diagnostics)``."""
+    result = perceiver.perceive(frame, robot)
+    if isinstance(result, tuple):
+        observation, diagnostics = result
+    else:
+        observation, diagnostics = result.observation, result.diagnostics
+    observation = dict(observation)
+    observation.pop("diagnostics", None)
+    return observation, list(diagnostics or [])
+
+
+@dataclass
+class EpisodeResult:
+    """What happened in one episode; :meth:`summary` is the JSON for ``result.json``."""
+
+    config: EpisodeConfig
+    session_id: str
+    log: WorkerLog
+    success: bool
+    rings: list[dict]
+    pegs: list[dict]
+    sim_time: float
+    wall_time: float
+    fault: dict | None
+    snapshots: list[dict] = field(default_factory=list)
+    trajectories: list[dict] = field(default_factory=list)
+    frames: list[np.ndarray] = field(default_factory=list)
+
+    @property
+    def recoveries(self) -> int:
+        """Drops followed by a new ``carry_and_leave`` of the same ring (a re-grasp)."""
+        count = 0
+        pending: set[str] = set()
+        for record in self.log.records:
+            decision = record.decision
+            if record.event != "start":
+                continue
+            if decision["action"] == "drop":
+                pending.add(decision["ring"])
+            elif decision["action"] == "carry_and_leave" and decision["ring"] in pending:
+                pending.discard(decision["ring"])
+                count += 1
+        return count
+
+    def summary(self) -> dict:
+        records = self.log.records
+        return {
+            "backend": self.config.backend,
+            "inject": self.config.inject,
+            "seed": self.config.seed,
+            "success": self.success,
+            "outcome": self.log.outcome,
+            "rings_on_peg": sum(r["on_its_peg"] for r in self.rings),
+            "rings": self.rings,
+            "pegs": self.pegs,
+            "fault": self.fault,
+            "fault_injected": bool(self.fault and not self.fault.get("skipped")),
+            "recoveries": self.recoveries,
+            "retargets": self.log.retargets,
+            "decisions": len(records),
+            "actions": [
+                {
+                    "time": r.time,
+                    "action": r.decision["action"],
+                    "ring": r.decision["ring"],
+                    "rule": r.decision["rule"],
+                }
+                for r in records
+                if r.event in ("start", "retarget") or r is records[-1]
+            ],
+            "timeline": [_record_json(r) for r in records],
+            "sim_time": round(self.sim_time, 6),
+            "wall_time": self.wall_time,
+            "real_time_factor": self.sim_time / self.wall_time if self.wall_time else None,
+            "latency_ms": [r.latency_ms for r in records],
+            "reasoner_ms": [r.decision["elapsed_ms"] for r in records],
+            "service_retries": self.log.retries,
+            "session": self.session_id,
+            "config": asdict(self.config),
+        }
+
+
+def _record_json(record: DecisionRecord) -> dict:
+    decision = dict(record.decision)
+    decision.pop("elapsed_ms", None)  # wall-clock: kept in reasoner_ms
+    return {
+        "time": record.time,
+        "event": record.event,
+        "last_action": record.last_action,
+        "decision": decision,
+    }
+
+
+def ring_outcomes(truth: dict) -> list[dict]:
+    """Per ring, from the scene's ground truth only: is it resting around the peg of its color?"""
+    pegs = {p["color"]: p for p in truth["pegs"]}
+    outcomes = []
+    for ring in truth["rings"]:
+        centre = np.asarray(ring["position"], dtype=float)
+        axis = np.asarray(pegs[ring["color"]]["position"], dtype=float)
+        outcomes.append(
+            {
+                "color": ring["color"],
+                "position": [round(float(v), 5) for v in centre],
+                "distance_to_peg_axis": round(float(np.linalg.norm(centre[:2] - axis[:2])), 5),
+                "around_peg": ring.get("around_peg"),
+                "on_its_peg": bool(ring["on_peg"]),
+            }
+        )
+    return outcomes
+
+
+def run_episode(
+    config: EpisodeConfig,
+    service_url: str,
+    client: ServiceClient | None = None,
+    keep_trajectories: bool = True,
+    keep_frames: bool = False,
+    on_tick: Any = None,
+) -> EpisodeResult:
+    """Run one episode against the service at ``service_url``.
+
+    Parameters
+    ----------
+    config : EpisodeConfig
+        Backend, seed, fault and timing.
+    service_url : str
+        Base URL of a running ``surgkb serve``.
+    client : ServiceClient or None
+        A client to use instead of a fresh one (tests pass a patient one).
+    keep_trajectories : bool
+        Keep the executed grasp-frame paths and camera snapshots (for the report).
+    keep_frames : bool
+        Keep every camera frame (for ``--video``).
+    on_tick : callable or None
+        Extra per-control-period hook ``f(run, scene)`` (tests restart the service with it).
+    """
+    from perception.pipeline import Perceiver
+
+    from sim import scene as scene_module
+    from sim.executor import Executor
+    from sim.scene import PegRingScene
+
+    started = time.perf_counter()
+    scene = PegRingScene(config.seed)
+    own_client = client is None
+    client = client or ServiceClient(service_url)
+    try:
+        executor = Executor(scene)
+        plant = SimPlant(scene, Perceiver(), executor, keep_frames=keep_frames)
+        n_rings = len(scene.ground_truth()["rings"])
+        injector = FaultInjector(
+            config.inject, scene, np.random.default_rng([config.seed, 7]), n_rings
+        )
+        snapshots: list[dict] = []
+
+        def tick(run: Any) -> None:
+            injector(run)
+            if on_tick is not None:
+                on_tick(run, scene)
+
+        def snapshot(record: DecisionRecord, observation: dict) -> None:
+            if keep_trajectories:
+                snapshots.append(plant.snapshot(record, observation))
+
+        session_id = client.create_session(config.backend)
+        worker = Worker(
+            plant,
+            client,
+            config.worker_config(),
+            physics_dt=scene_module.DT,
+            on_tick=tick,
+            on_change=snapshot,
+        )
+        log = worker.run(session_id)
+        scene.step(round(SETTLE_AFTER_END / scene_module.DT))  # let a released ring come to rest
+        truth = scene.ground_truth()
+        rings = ring_outcomes(truth)
+        pegs = [
+            {
+                "color": p["color"],
+                "position": [round(float(v), 5) for v in p["position"]],
+                "height": p["height"],
+            }
+            for p in truth["pegs"]
+        ]
+        return EpisodeResult(
+            config=config,
+            session_id=session_id,
+            log=log,
+            success=all(r["on_its_peg"] for r in rings),
+            rings=rings,
+            pegs=pegs,
+            sim_time=scene.time,
+            wall_time=time.perf_counter() - started,
+            fault=injector.injected,
+            snapshots=snapshots,
+            trajectories=executor.trajectories if keep_trajectories else [],
+            frames=plant.frames,
+        )
+    finally:
+        if own_client:
+            client.close()
+        scene.close()

@@ -1,0 +1,269 @@
+"""Many seeded episodes in parallel: success rates per backend and fault.
+
+Every episode is a pure function of ``(backend, inject, seed, config)``: the
+simulation runs in simulated time and the service's answers depend only on the
+observations, so the per-seed results do not depend on how many worker
+processes run them, nor in which order. A local process pool (``spawn``: one
+fresh pybullet client per process) is the default; with ``ray_address`` the
+same tasks go to ``ray.util.multiprocessing.Pool`` (Ray is an optional extra).
+
+All episodes share one reasoning service: the one at ``service_url``, or a
+private ``surgkb serve`` started for the evaluation.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import multiprocessing
+import statistics
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from sim.episode import INJECTIONS, EpisodeConfig, run_episode
+from sim.service_process import LocalService
+
+logger = logging.getLogger(__name__)
+
+BACKEND_NAMES = ("asp", "owl")
+
+# Fields of an episode result that depend on the wall clock, not on the seed.
+WALL_CLOCK_FIELDS = frozenset({"wall_time", "latency_ms", "reasoner_ms", "real_time_factor"})
+
+
+@dataclass(frozen=True)
+class EvalTask:
+    """One episode of an evaluation (picklable, sent to a pool process)."""
+
+    config: EpisodeConfig
+    service_url: str
+
+
+def _run_task(task: EvalTask) -> dict:
+    return run_episode(task.config, service_url=task.service_url, keep_trajectories=False).summary()
+
+
+def deterministic_part(result: dict) -> dict:
+    """An episode result without the fields that depend on the wall clock."""
+    return {k: v for k, v in result.items() if k not in WALL_CLOCK_FIELDS}
+
+
+def make_tasks(
+    backends: Sequence[str],
+    injects: Sequence[str],
+    episodes: int,
+    seed: int,
+    base: EpisodeConfig,
+    service_url: str,
+) -> list[EvalTask]:
+    """The evaluation's episodes: seeds ``seed .. seed + episodes - 1`` per backend and fault."""
+    for backend in backends:
+        if backend not in BACKEND_NAMES:
+            raise ValueError(f"backends must be in {list(BACKEND_NAMES)}, got {backend!r}")
+    for inject in injects:
+        if inject not in INJECTIONS:
+            raise ValueError(f"injects must be in {list(INJECTIONS)}, got {inject!r}")
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    return [
+        EvalTask(
+            config=EpisodeConfig(
+                backend=backend,
+                seed=seed + i,
+                inject=inject,
+                control_period=base.control_period,
+                max_time=base.max_time,
+                hold_timeout=base.hold_timeout,
+            ),
+            service_url=service_url,
+        )
+        for backend in backends
+        for inject in injects
+        for i in range(episodes)
+    ]
+
+
+def _ray_pool(address: str, workers: int):
+    try:
+        from ray.util.multiprocessing import Pool
+    except ImportError as exc:
+        raise RuntimeError(
+            "--ray needs Ray: pip install 'ray[default]' (an optional extra of surgkb)"
+        ) from exc
+    return Pool(processes=workers, ray_address=None if address == "local" else address)
+
+
+def _map(tasks: list[EvalTask], workers: int, ray_address: str | None) -> Iterator[dict]:
+    if workers == 1 and ray_address is None:
+        yield from map(_run_task, tasks)
+        return
+    if ray_address is not None:
+        pool = _ray_pool(ray_address, workers)
+    else:
+        pool = multiprocessing.get_context("spawn").Pool(processes=workers)
+    try:
+        yield from pool.imap_unordered(_run_task, tasks)
+    finally:
+        pool.terminate()
+        pool.join()
+
+
+def run_tasks(
+    tasks: list[EvalTask],
+    workers: int = 2,
+    ray_address: str | None = None,
+    progress: bool = True,
+) -> list[dict]:
+    """Run the episodes; results sorted by ``(backend, inject, seed)``."""
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    results = _map(tasks, workers, ray_address)
+    if progress:
+        from tqdm import tqdm
+
+        results = tqdm(results, total=len(tasks), unit="episode", desc="eval")
+    collected = list(results)
+    return sorted(collected, key=lambda r: (r["backend"], r["inject"], r["seed"]))
+
+
+def _percentile(values: Sequence[float], q: float) -> float | None:
+    if not values:
+        return None
+    ordered = sorted(values)
+    index = min(len(ordered) - 1, max(0, round(q / 100.0 * (len(ordered) - 1))))
+    return ordered[index]
+
+
+def summarize(results: Iterable[dict]) -> list[dict]:
+    """One row per ``(backend, inject)``: success rate, recoveries, times, latencies."""
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for result in results:
+        groups.setdefault((result["backend"], result["inject"]), []).append(result)
+    rows = []
+    for (backend, inject), items in sorted(groups.items()):
+        latencies = [v for r in items for v in r["latency_ms"]]
+        reasoner = [v for r in items for v in r["reasoner_ms"]]
+        rings_placed = sum(r["rings_on_peg"] for r in items)
+        rows.append(
+            {
+                "backend": backend,
+                "inject": inject,
+                "episodes": len(items),
+                "success": sum(r["success"] for r in items),
+                "success_rate": sum(r["success"] for r in items) / len(items),
+                "faults_injected": sum(r["fault_injected"] for r in items),
+                "recoveries": sum(r["recoveries"] for r in items),
+                "retargets": sum(r["retargets"] for r in items),
+                "sim_s_per_ring": (
+                    sum(r["sim_time"] for r in items) / rings_placed if rings_placed else None
+                ),
+                "wall_s_per_episode": statistics.fmean(r["wall_time"] for r in items),
+                "decision_p50_ms": _percentile(latencies, 50),
+                "decision_p99_ms": _percentile(latencies, 99),
+                "reasoner_p50_ms": _percentile(reasoner, 50),
+            }
+        )
+    return rows
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """The summary rows as a markdown table."""
+    headers = {
+        "backend": "backend",
+        "inject": "fault",
+        "episodes": "episodes",
+        "success": "success",
+        "success_rate": "rate",
+        "recoveries": "recoveries",
+        "retargets": "re-targets",
+        "sim_s_per_ring": "sim s / ring",
+        "wall_s_per_episode": "wall s / episode",
+        "decision_p50_ms": "decision p50 ms",
+        "decision_p99_ms": "decision p99 ms",
+        "reasoner_p50_ms": "reasoner p50 ms",
+    }
+    lines = ["| " + " | ".join(headers.values()) + " |", "|" + "---|" * len(headers)]
+    for row in rows:
+        cells = []
+        for key in headers:
+            value = row[key]
+            if key == "success_rate":
+                cells.append(f"{100 * value:.1f} %")
+            elif isinstance(value, float):
+                cells.append(f"{value:.3g}")
+            else:
+                cells.append("—" if value is None else str(value))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_summary(rows: list[dict], results: list[dict], path: Path) -> None:
+    """Success rate per backend and fault, and the distribution of decision latency."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_rate, ax_latency) = plt.subplots(1, 2, figsize=(10, 4))
+    labels = [f"{r['backend']}\n{r['inject']}" for r in rows]
+    ax_rate.bar(labels, [100 * r["success_rate"] for r in rows], color="tab:green")
+    for i, row in enumerate(rows):
+        ax_rate.text(i, 2, f"{row['success']}/{row['episodes']}", ha="center", color="white")
+    ax_rate.axhline(99, color="k", lw=0.8, ls="--", label="target 99 %")
+    ax_rate.set_ylim(0, 105)
+    ax_rate.set_ylabel("episodes with every ring on its peg [%]")
+    ax_rate.legend(loc="lower right")
+    backends = sorted({r["backend"] for r in results})
+    data = [[v for r in results if r["backend"] == b for v in r["latency_ms"]] for b in backends]
+    ax_latency.boxplot(data, tick_labels=backends, showfliers=False)
+    ax_latency.set_ylabel("decision round trip over HTTP [ms]")
+    ax_latency.set_yscale("log")
+    fig.suptitle("surgkb eval: peg-and-ring episodes in simulation")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def evaluate(
+    backends: Sequence[str],
+    injects: Sequence[str],
+    episodes: int,
+    seed: int,
+    out: Path,
+    workers: int = 2,
+    ray_address: str | None = None,
+    service_url: str | None = None,
+    base: EpisodeConfig | None = None,
+    progress: bool = True,
+) -> dict:
+    """Run an evaluation and write ``summary.json``, ``summary.md``, ``summary.png``
+    and ``episodes.jsonl`` into ``out``; return the summary."""
+    base = base or EpisodeConfig()
+    out.mkdir(parents=True, exist_ok=True)
+    service = None if service_url else LocalService(log_path=out / "service.log").start()
+    try:
+        url = service_url or service.url
+        tasks = make_tasks(backends, injects, episodes, seed, base, url)
+        results = run_tasks(tasks, workers=workers, ray_address=ray_address, progress=progress)
+    finally:
+        if service is not None:
+            service.close()
+    rows = summarize(results)
+    summary = {
+        "backends": list(backends),
+        "injects": list(injects),
+        "episodes": episodes,
+        "seed": seed,
+        "workers": workers,
+        "ray": ray_address,
+        "config": asdict(base),
+        "rows": rows,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "summary.md").write_text(markdown_table(rows))
+    with (out / "episodes.jsonl").open("w") as f:
+        for result in results:
+            f.write(json.dumps(result) + "\n")
+    plot_summary(rows, results, out / "summary.png")
+    return summary

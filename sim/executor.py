@@ -1,0 +1,543 @@
+"""Turning a Decision into motion of the simulated Panda.
+
+Each action is a generator of joint targets, one per physics step, wrapped in
+an :class:`ActionRun` that the worker advances a control period at a time:
+
+- ``move_to_start``: a minimum-jerk joint motion to ``START_Q``.
+- ``move_and_grasp``: the ``move_and_grasp`` DMP from the current grasp-frame
+  position to a pre-grasp point above the decision's target, the pegs as
+  superquadric obstacles inflated by the decision's ``obstacle_radius``, the
+  wrist turned so the fingers close across the ring's tube; IK to joints at
+  every step; then a straight descent and the fingers close. The goal can
+  change online while approaching (:meth:`ActionRun.retarget`).
+- ``carry_and_leave``: a straight lift, the ``carry_and_leave`` DMP around the
+  pegs to above the peg (the gripper offset so that the *ring's centre*, not
+  the grasp point, ends above the peg), a straight descent over the peg, the
+  fingers open, a retreat upwards.
+- ``drop``: open the fingers. ``end`` and ``hold``: hold still.
+
+Every executed grasp-frame path is kept in :attr:`Executor.trajectories` with
+its goals and obstacles, for the report's 3D plots.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+from collections.abc import Callable, Generator, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from knowledge.types import Decision
+from sim import scene as scene_module
+
+logger = logging.getLogger(__name__)
+
+PREGRASP_HEIGHT = 0.04
+"""The approach DMP ends this far above the grasp pose (metres); a straight descent follows."""
+
+GRASP_OVER_TUBE = scene_module.RIM_GRASP_HEIGHT - scene_module.RING_TUBE_RADIUS
+"""Height of the grasp frame above the tube's centre for a ring lying flat (finger tips clear the board)."""
+
+CARRY_CLEARANCE = 0.06
+"""The ring's centre is carried this far above the release point (metres)."""
+
+THREAD_DEPTH = 0.035
+"""The ring's centre is lowered this far below the peg's top before the fingers open."""
+
+RETREAT_HEIGHT = 0.06
+"""Straight retreat upwards after releasing a ring, metres."""
+
+LIFT_HEIGHT = 0.05
+"""Straight lift after a grasp before the carry DMP starts, metres."""
+
+MIN_GRASP_WIDTH = scene_module.RING_TUBE_RADIUS
+"""A closed hand narrower than this (metres, half the tube's diameter) holds nothing."""
+
+APPROACH_SPEED = 0.25
+"""Mean Cartesian speed (m/s) that sets a DMP's duration from the distance to cover."""
+
+MIN_DMP_DURATION = 1.0
+LINE_SPEED = 0.08
+"""Speed (m/s) of straight descents, lifts and retreats."""
+
+JOINT_SPEED = 0.8
+"""Mean joint speed (rad/s) of ``move_to_start``."""
+
+SETTLE_TOLERANCE = 0.002
+"""Grasp-frame position error (metres) accepted before the fingers close or open."""
+
+START_TOLERANCE = 0.005
+
+START_YAW = -math.pi / 2
+"""Wrist yaw of ``START_Q``: the fingers close along the base's y axis."""
+
+
+def down_rotation(yaw: float) -> np.ndarray:
+    """Rotation (3, 3) of the grasp frame pointing down with its finger axis (y) at ``yaw``."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[-s, c, 0.0], [c, s, 0.0], [0.0, 0.0, -1.0]])
+
+
+def yaw_of(rotation: np.ndarray) -> float:
+    """The finger-axis yaw of a grasp-frame rotation (3, 3)."""
+    return math.atan2(rotation[1, 1], rotation[0, 1])
+
+
+def quaternion_to_matrix(q: Sequence[float]) -> np.ndarray:
+    """Rotation (3, 3) of a unit quaternion ``(x, y, z, w)``."""
+    x, y, z, w = (float(v) for v in q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def nearest_equivalent_yaw(yaw: float, reference: float) -> float:
+    """``yaw`` or ``yaw + pi`` (a symmetric two-finger grasp), wrapped to lie nearest ``reference``."""
+    candidates = [
+        reference + (c - reference + math.pi) % (2 * math.pi) - math.pi
+        for c in (yaw, yaw + math.pi)
+    ]
+    return min(candidates, key=lambda c: abs(c - reference))
+
+
+def minimum_jerk(fraction: float) -> float:
+    """The minimum-jerk profile ``10 t^3 - 15 t^4 + 6 t^5`` on [0, 1]."""
+    t = min(max(fraction, 0.0), 1.0)
+    return t * t * t * (10.0 + t * (-15.0 + 6.0 * t))
+
+
+def load_gestures() -> dict:
+    """The two gestures' DMPs, fitted on the shipped demonstrations (cached by motion)."""
+    from motion.demonstrations import GESTURES, fitted_dmp
+
+    return {gesture: fitted_dmp(gesture) for gesture in GESTURES}
+
+
+@dataclass
+class Trajectory:
+    """One executed gesture, for the report (the paper's Fig. 5, lower row).
+
+    Attributes
+    ----------
+    gesture : str
+    ring : str
+    executed : list of (3,) points
+        The measured grasp-frame positions, one per physics step.
+    goals : list of (3,) points
+        The DMP goal, each time it was set (a moved ring adds one).
+    obstacles : list of dict
+        ``{"center", "axes"}`` of the superquadrics.
+    """
+
+    gesture: str
+    ring: str | None
+    start_time: float
+    executed: list = field(default_factory=list)
+    goals: list = field(default_factory=list)
+    obstacles: list = field(default_factory=list)
+    pegs: list = field(default_factory=list)
+
+    def to_json(self) -> dict:
+        return {
+            "gesture": self.gesture,
+            "ring": self.ring,
+            "start_time": self.start_time,
+            "executed": np.round(np.asarray(self.executed), 5).tolist(),
+            "goals": np.round(np.asarray(self.goals), 5).tolist(),
+            "obstacles": self.obstacles,
+            "pegs": self.pegs,
+        }
+
+
+ActionGenerator = Generator[None, None, str]
+
+
+class ActionRun:
+    """One executing action; the worker advances it a control period at a time.
+
+    Attributes
+    ----------
+    name, ring : str, str or None
+        The action and its ring.
+    index : int
+        How many actions of this name ran before it in the episode.
+    status : str
+        ``"running"``, ``"done"`` or ``"failed"``.
+    phase : str
+        The current phase (e.g. ``"approach"``, ``"descend"``, ``"carry"``).
+    progress : float
+        Fraction of the current phase done, in [0, 1].
+    target : tuple or None
+        The decision target the action pursues.
+    """
+
+    def __init__(
+        self,
+        scene: object,
+        decision: Decision,
+        index: int,
+        body: Callable[[ActionRun], ActionGenerator],
+    ) -> None:
+        self.scene = scene
+        self.name = decision.action
+        self.ring = decision.ring
+        self.peg = decision.peg
+        self.obstacle_radius = decision.obstacle_radius
+        self.index = index
+        self.target = decision.target
+        self.status = "running"
+        self.phase = "start"
+        self.progress = 0.0
+        self.goal_changes: list[tuple[float, float, float]] = []
+        self.accepts_target = False
+        self._body = body(self)
+
+    def advance(self, n_steps: int) -> str:
+        """Run ``n_steps`` physics steps; after the action finished the arm holds still."""
+        for _ in range(n_steps):
+            if self.status == "running":
+                try:
+                    next(self._body)
+                except StopIteration as stop:
+                    self.status = stop.value or "done"
+                    logger.debug(
+                        "%s(%s) %s at %.2f s", self.name, self.ring, self.status, self.scene.time
+                    )
+            self.scene.step()
+        return self.status
+
+    def retarget(self, target: tuple[float, float, float]) -> bool:
+        """Change the goal online; refused outside the approach phase."""
+        if not self.accepts_target or self.status != "running":
+            return False
+        self.target = tuple(float(v) for v in target)
+        self.goal_changes.append(self.target)
+        return True
+
+
+class Executor:
+    """Executes decisions on a :class:`~sim.scene.PegRingScene`.
+
+    Parameters
+    ----------
+    scene : PegRingScene
+    kinematics : PandaKinematics or None
+        Built from the same URDF as the scene (default: a new one).
+    gestures : dict or None
+        ``{"move_and_grasp": DMP, "carry_and_leave": DMP}`` (default: fitted on
+        the shipped demonstrations).
+
+    Attributes
+    ----------
+    trajectories : list of dict
+        Every executed gesture (:meth:`Trajectory.to_json`).
+    """
+
+    def __init__(self, scene: object, kinematics: object = None, gestures: dict | None = None):
+        if kinematics is None:
+            from motion.kinematics import PandaKinematics
+
+            kinematics = PandaKinematics()
+        self.scene = scene
+        self.kinematics = kinematics
+        self.gestures = gestures or load_gestures()
+        self.trajectories: list[dict] = []
+        self.observation: dict | None = None
+        self._counts: Counter[str] = Counter()
+        self._grasp_offset = np.zeros(2)  # ring centre minus grasp point (xy) of the held ring
+        self._q = np.asarray(scene.arm_positions(), dtype=float)
+
+    # -- entry points --------------------------------------------------------------------
+
+    def execute(self, decision: Decision, observation: dict | None = None) -> ActionRun:
+        """Start executing ``decision``; ``observation`` is the one it was taken on."""
+        if observation is not None:
+            self.observation = observation
+        bodies = {
+            "move_to_start": self._move_to_start,
+            "move_and_grasp": self._move_and_grasp,
+            "carry_and_leave": self._carry_and_leave,
+            "drop": self._drop,
+            "end": self._hold,
+            "hold": self._hold,
+        }
+        if decision.action not in bodies:
+            raise ValueError(
+                f"decision.action must be one of {list(bodies)}, got {decision.action!r}"
+            )
+        index = self._counts[decision.action]
+        self._counts[decision.action] += 1
+        self._q = np.asarray(self.scene.arm_positions(), dtype=float)
+        return ActionRun(self.scene, decision, index, bodies[decision.action])
+
+    def hold(self) -> ActionRun:
+        return self.execute(Decision(action="hold"))
+
+    # -- geometry from the observation ---------------------------------------------------
+
+    def _perceived_ring(self, color: str | None) -> dict | None:
+        for ring in (self.observation or {}).get("rings", []):
+            if ring["color"] == color:
+                return ring
+        return None
+
+    def _pegs(self) -> list[dict]:
+        return list((self.observation or {}).get("pegs", []))
+
+    def _obstacles(self, inflation: float, exclude: str | None = None) -> list:
+        from motion.obstacles import peg_obstacle
+
+        return [
+            peg_obstacle(
+                peg["position"],
+                radius=scene_module.PEG_RADIUS,
+                height=peg.get("height") or scene_module.PEG_HEIGHT,
+                inflation=inflation,
+            )
+            for peg in self._pegs()
+            if peg["color"] != exclude
+        ]
+
+    def _grasp_pose(self, run: ActionRun, yaw_reference: float) -> tuple[np.ndarray, float]:
+        """Grasp-frame position (3,) and wrist yaw for the ring at the run's target.
+
+        The fingers must close across the tube, i.e. along the radial direction
+        from the ring's centre to the grasp point.
+        """
+        target = np.asarray(run.target, dtype=float)
+        ring = self._perceived_ring(run.ring)
+        centre = np.asarray(ring["position"], dtype=float) if ring else target
+        radial = target[:2] - centre[:2]
+        if np.linalg.norm(radial) < 1e-3:  # no usable centre: keep the current wrist
+            yaw = yaw_reference
+        else:
+            yaw = nearest_equivalent_yaw(math.atan2(radial[1], radial[0]), yaw_reference)
+            radial = radial / np.linalg.norm(radial)
+            self._grasp_offset = -radial * scene_module.RING_RADIUS
+            target = np.array([*(centre[:2] + radial * scene_module.RING_RADIUS), target[2]])
+        z = max(target[2] + GRASP_OVER_TUBE, scene_module.RIM_GRASP_HEIGHT)
+        return np.array([target[0], target[1], z]), yaw
+
+    # -- motion primitives (generators: one yield per physics step) ----------------------
+
+    def _ee(self) -> tuple[np.ndarray, float]:
+        position, quaternion = self.scene.ee_pose()
+        return np.asarray(position, dtype=float), yaw_of(quaternion_to_matrix(quaternion))
+
+    def _command_cartesian(self, position: np.ndarray, yaw: float) -> None:
+        result = self.kinematics.ik(position, down_rotation(yaw), q0=self._q)
+        if not result.success:
+            logger.debug("IK inexact at %s (error %.4f)", np.round(position, 4), result.error)
+        q = np.asarray(result.q, dtype=float)
+        qd = (q - self._q) / scene_module.DT
+        self._q = q
+        self.scene.set_arm_targets(q, qd)
+
+    def _line(
+        self,
+        run: ActionRun,
+        phase: str,
+        goal: np.ndarray,
+        yaw: float,
+        trajectory: Trajectory | None,
+    ) -> ActionGenerator:
+        """A straight minimum-jerk segment of the grasp frame to ``goal`` (3,)."""
+        run.phase, run.progress = phase, 0.0
+        start, start_yaw = self._ee()
+        distance = float(np.linalg.norm(goal - start))
+        n = max(2, math.ceil(distance / LINE_SPEED / scene_module.DT))
+        for k in range(1, n + 1):
+            s = minimum_jerk(k / n)
+            self._command_cartesian(start + s * (goal - start), start_yaw + s * (yaw - start_yaw))
+            run.progress = k / n
+            yield
+            self._record(trajectory)
+        yield from self._settle(goal, trajectory)
+
+    def _settle(
+        self, goal: np.ndarray, trajectory: Trajectory | None, max_steps: int = 120
+    ) -> ActionGenerator:
+        for _ in range(max_steps):
+            if np.linalg.norm(self._ee()[0] - goal) < SETTLE_TOLERANCE:
+                break
+            yield
+            self._record(trajectory)
+
+    def _wait(self, seconds: float, trajectory: Trajectory | None = None) -> ActionGenerator:
+        for _ in range(round(seconds / scene_module.DT)):
+            yield
+            self._record(trajectory)
+
+    def _dmp(
+        self,
+        run: ActionRun,
+        gesture: str,
+        phase: str,
+        goal_of: Callable[[], np.ndarray],
+        yaw_of_goal: Callable[[], float],
+        obstacles: list,
+        trajectory: Trajectory,
+    ) -> ActionGenerator:
+        """Follow a gesture's DMP, re-reading the goal every step (online re-planning)."""
+        run.phase, run.progress = phase, 0.0
+        start, start_yaw = self._ee()
+        goal = goal_of()
+        duration = max(MIN_DMP_DURATION, float(np.linalg.norm(goal - start)) / APPROACH_SPEED)
+        dmp_run = self.gestures[gesture].runner(
+            start, goal, duration, dt=scene_module.DT, obstacles=obstacles
+        )
+        trajectory.goals.append(goal.tolist())
+        trajectory.obstacles = [
+            {"center": o.center.tolist(), "axes": o.axes.tolist()} for o in obstacles
+        ]
+        while not dmp_run.done:
+            new_goal = goal_of()
+            if np.linalg.norm(new_goal - goal) > 1e-6:
+                goal = new_goal
+                trajectory.goals.append(goal.tolist())
+                logger.info("%s: DMP goal changed online to %s", gesture, np.round(goal, 4))
+            x = dmp_run.step(goal=goal)
+            fraction = min(1.0, dmp_run.state.t / dmp_run.tau)
+            yaw = start_yaw + minimum_jerk(fraction) * (yaw_of_goal() - start_yaw)
+            self._command_cartesian(x, yaw)
+            run.progress = fraction
+            yield
+            self._record(trajectory)
+
+    def _record(self, trajectory: Trajectory | None) -> None:
+        if trajectory is not None:
+            trajectory.executed.append(self._ee()[0].tolist())
+
+    def _begin(self, gesture: str, ring: str | None) -> Trajectory:
+        pegs = [
+            {"color": p["color"], "position": list(p["position"]), "height": p.get("height")}
+            for p in self._pegs()
+        ]
+        return Trajectory(gesture=gesture, ring=ring, start_time=self.scene.time, pegs=pegs)
+
+    def _finish(self, trajectory: Trajectory) -> None:
+        self.trajectories.append(trajectory.to_json())
+
+    # -- actions -------------------------------------------------------------------------
+
+    def _move_to_start(self, run: ActionRun) -> ActionGenerator:
+        run.phase = "joint_motion"
+        if self.scene.gripper_state() != "open":
+            self.scene.open_gripper()
+        start = np.asarray(self.scene.arm_positions(), dtype=float)
+        goal = np.asarray(scene_module.START_Q, dtype=float)
+        n = max(2, math.ceil(np.max(np.abs(goal - start)) / JOINT_SPEED / scene_module.DT))
+        for k in range(1, n + 1):
+            q = start + minimum_jerk(k / n) * (goal - start)
+            self.scene.set_arm_targets(q, (q - self._q) / scene_module.DT)
+            self._q = q
+            run.progress = k / n
+            yield
+        for _ in range(240):
+            if np.linalg.norm(self._ee()[0] - scene_module.START_EE_POSITION) < START_TOLERANCE:
+                break
+            yield
+        return "done"
+
+    def _move_and_grasp(self, run: ActionRun) -> ActionGenerator:
+        if run.target is None:
+            raise ValueError("a move_and_grasp decision needs a target")
+        trajectory = self._begin("move_and_grasp", run.ring)
+        if self.scene.gripper_state() != "open":
+            self.scene.open_gripper()
+        _, current_yaw = self._ee()
+        obstacles = self._obstacles(run_inflation(run, 0.03))
+        pose_yaw = [self._grasp_pose(run, current_yaw)]
+
+        def pregrasp() -> np.ndarray:
+            # Re-read after every retarget: the ring may have moved.
+            if run.goal_changes:
+                run.goal_changes.clear()
+                pose_yaw[0] = self._grasp_pose(run, current_yaw)
+            return pose_yaw[0][0] + np.array([0.0, 0.0, PREGRASP_HEIGHT])
+
+        run.accepts_target = True
+        yield from self._dmp(
+            run,
+            "move_and_grasp",
+            "approach",
+            pregrasp,
+            lambda: pose_yaw[0][1],
+            obstacles,
+            trajectory,
+        )
+        run.accepts_target = False
+        grasp, yaw = pose_yaw[0]
+        yield from self._line(run, "descend", grasp, yaw, trajectory)
+        run.phase = "close"
+        self.scene.close_gripper()
+        yield from self._wait(0.6, trajectory)
+        self._finish(trajectory)
+        if self.scene.gripper_width() < MIN_GRASP_WIDTH:
+            logger.info("move_and_grasp(%s): the hand closed on nothing", run.ring)
+            self.scene.open_gripper()
+            yield from self._line(
+                run, "back_off", grasp + np.array([0, 0, PREGRASP_HEIGHT]), yaw, None
+            )
+            return "failed"
+        return "done"
+
+    def _carry_and_leave(self, run: ActionRun) -> ActionGenerator:
+        if run.target is None:
+            raise ValueError("a carry_and_leave decision needs a target")
+        trajectory = self._begin("carry_and_leave", run.ring)
+        release = np.asarray(run.target, dtype=float)  # where the ring's centre is released
+        start, yaw = self._ee()
+        peg = next((p for p in self._pegs() if p["color"] == run.peg), None)
+        peg_top = (
+            release[2] - 0.02
+            if peg is None
+            else float(peg["position"][2]) + float(peg.get("height") or scene_module.PEG_HEIGHT)
+        )
+        # The grasp frame sits at the grasp point; the ring's centre is offset from it.
+        offset = np.array([*self._grasp_offset, 0.0])
+        above = release + np.array([0.0, 0.0, CARRY_CLEARANCE]) - offset
+        above[2] += GRASP_OVER_TUBE
+        lift = start + np.array([0.0, 0.0, LIFT_HEIGHT])
+        yield from self._line(run, "lift", lift, yaw, trajectory)
+        obstacles = self._obstacles(run_inflation(run, 0.08), exclude=run.peg)
+        yield from self._dmp(
+            run, "carry_and_leave", "carry", lambda: above, lambda: yaw, obstacles, trajectory
+        )
+        lower = above.copy()
+        lower[2] = peg_top - THREAD_DEPTH + GRASP_OVER_TUBE
+        yield from self._line(run, "lower", lower, yaw, trajectory)
+        run.phase = "release"
+        self.scene.open_gripper()
+        yield from self._wait(0.4, trajectory)
+        yield from self._line(
+            run, "retreat", lower + np.array([0.0, 0.0, RETREAT_HEIGHT]), yaw, trajectory
+        )
+        yield from self._wait(0.3, trajectory)
+        self._finish(trajectory)
+        return "done"
+
+    def _drop(self, run: ActionRun) -> ActionGenerator:
+        run.phase = "open"
+        self.scene.open_gripper()
+        yield from self._wait(0.4)
+        return "done"
+
+    def _hold(self, run: ActionRun) -> ActionGenerator:
+        run.phase = "hold"
+        self._q = np.asarray(self.scene.arm_positions(), dtype=float)
+        self.scene.set_arm_targets(self._q)
+        yield
+        return "done"
+
+
+def run_inflation(run: ActionRun, default: float) -> float:
+    """The decision's obstacle radius, or ``default`` when it gave none."""
+    return default if run.obstacle_radius is None else float(run.obstacle_radius)

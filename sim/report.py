@@ -1,0 +1,265 @@
+"""``result.json`` and a self-contained ``report.html`` for one episode.
+
+The report holds the numbers (success from final ground truth, per-ring
+outcome, recoveries, simulated and wall time, decision latency), the decision
+timeline, 3D plots of the executed ``move_and_grasp`` and ``carry_and_leave``
+grasp-frame paths with their goal points, the pegs and their inflated
+obstacles (the paper's Fig. 5, lower row), and a camera snapshot with what
+perception found at each change of decision. ``--video`` adds an animated GIF
+of the camera.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+MAX_SNAPSHOTS = 24
+"""Snapshots shown in the report (the first ones; the rest are counted)."""
+
+ACTION_ROWS = ("move_to_start", "move_and_grasp", "carry_and_leave", "drop", "hold", "end")
+_COLOR = {"red": "tab:red", "green": "tab:green", "blue": "tab:blue"}
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _png(fig: Any) -> str:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=100, bbox_inches="tight")
+    _pyplot().close(fig)
+    return base64.b64encode(buffer.getvalue()).decode()
+
+
+def timeline_figure(summary: dict) -> str:
+    """The decisions over simulated time, one row per action, colored by ring (PNG base64)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(10, 2.8))
+    timeline = summary["timeline"]
+    end = summary["sim_time"]
+    for i, item in enumerate(timeline):
+        decision = item["decision"]
+        t1 = timeline[i + 1]["time"] if i + 1 < len(timeline) else end
+        row = ACTION_ROWS.index(decision["action"])
+        color = _COLOR.get(decision["ring"] or "", "0.4")
+        ax.barh(row, t1 - item["time"], left=item["time"], height=0.6, color=color)
+    fault = summary.get("fault") or {}
+    if "time" in fault:
+        ax.axvline(fault["time"], color="k", ls="--", lw=1)
+        ax.text(fault["time"], len(ACTION_ROWS) - 0.4, f" {fault['kind']} injected", fontsize=8)
+    ax.set_yticks(range(len(ACTION_ROWS)), ACTION_ROWS)
+    ax.set_xlabel("simulated time [s]")
+    ax.set_xlim(0, max(end, 1e-3))
+    ax.invert_yaxis()
+    ax.grid(axis="x", alpha=0.3)
+    return _png(fig)
+
+
+def _draw_peg(ax: Any, peg: dict, obstacle: dict | None) -> None:
+    x, y, z = peg["position"]
+    height = peg.get("height") or 0.10
+    ax.plot([x, x], [y, y], [z, z + height], color=_COLOR.get(peg["color"], "k"), lw=4)
+    if obstacle is not None:
+        (cx, cy, cz), (a, b, c) = obstacle["center"], obstacle["axes"]
+        theta = np.linspace(0, 2 * np.pi, 40)
+        for level in np.linspace(0.0, c * 0.95, 4):
+            # The peg superquadric's section (n = 1 laterally) is an ellipse shrinking with z^8.
+            scale = max(0.0, 1.0 - (level / c) ** 8) ** 0.5
+            ax.plot(
+                cx + a * scale * np.cos(theta),
+                cy + b * scale * np.sin(theta),
+                np.full_like(theta, cz + level),
+                color="0.6",
+                lw=0.5,
+            )
+
+
+def trajectories_figure(trajectories: list[dict], gesture: str) -> str | None:
+    """Executed paths of one gesture with goals, pegs and obstacles in 3D (PNG base64)."""
+    paths = [t for t in trajectories if t["gesture"] == gesture and t["executed"]]
+    if not paths:
+        return None
+    plt = _pyplot()
+    fig = plt.figure(figsize=(6, 5))
+    ax = fig.add_subplot(projection="3d")
+    first = paths[0]
+    obstacles_by_xy = {tuple(np.round(o["center"][:2], 4)): o for o in first["obstacles"]}
+    for peg in first["pegs"]:
+        _draw_peg(ax, peg, obstacles_by_xy.get(tuple(np.round(peg["position"][:2], 4))))
+    for path in paths:
+        points = np.asarray(path["executed"])
+        color = _COLOR.get(path["ring"] or "", "k")
+        ax.plot(
+            *points.T, color=color, lw=1.5, label=f"{path['ring']} at {path['start_time']:.1f} s"
+        )
+        goals = np.asarray(path["goals"])
+        ax.scatter(*goals.T, color=color, marker="x", s=40)
+        if len(goals) > 1:
+            ax.scatter(*goals[0], color=color, marker="o", facecolors="none", s=50)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(f"{gesture}: executed grasp-frame paths, goals (x), pegs")
+    ax.legend(fontsize=7, loc="upper left")
+    ax.view_init(elev=25, azim=-120)
+    return _png(fig)
+
+
+def snapshot_figure(snapshot: dict) -> str:
+    """A camera frame with the perceived rings, grasp points and pegs drawn on it (PNG base64)."""
+    from perception.pointcloud import project_points
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(4.8, 3.6))
+    ax.imshow(snapshot["rgb"])
+    K, T = np.asarray(snapshot["K"]), np.asarray(snapshot["T_base_camera"])
+    observation = snapshot["observation"]
+    for ring in observation.get("rings", []):
+        color = _COLOR.get(ring["color"], "w")
+        uv, _ = project_points(np.array([ring["position"], ring["grasp_point"]]), K, T)
+        ax.plot(*uv[0], "o", mfc="none", mec="w", ms=12, mew=1.5)
+        ax.plot(*uv[1], "+", color="yellow", ms=10, mew=2)
+        ax.text(uv[0][0] + 8, uv[0][1] - 8, ring["color"], color=color, fontsize=7, weight="bold")
+    for peg in observation.get("pegs", []):
+        top = np.asarray(peg["position"]) + np.array([0.0, 0.0, peg.get("height") or 0.10])
+        uv, _ = project_points(np.array([peg["position"], top]), K, T)
+        ax.plot(uv[:, 0], uv[:, 1], "-", color="w", lw=1)
+    decision = snapshot["decision"]
+    ax.set_title(
+        f"t = {snapshot['time']:.1f} s: {decision['action']}({decision['ring'] or ''})",
+        fontsize=9,
+    )
+    ax.axis("off")
+    return _png(fig)
+
+
+def write_video(frames: list[np.ndarray], path: Path, fps: int = 10) -> Path:
+    """An animated GIF of camera frames (every control period) with Pillow."""
+    from PIL import Image
+
+    if not frames:
+        raise ValueError("frames must not be empty")
+    images = [Image.fromarray(frame) for frame in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=1000 // fps, loop=0)
+    return path
+
+
+def _numbers_table(summary: dict) -> str:
+    latencies = summary["latency_ms"]
+    reasoner = summary["reasoner_ms"]
+    rows = [
+        ("success (final ground truth)", summary["success"]),
+        ("outcome of the loop", summary["outcome"]),
+        ("rings on their peg", f"{summary['rings_on_peg']} / {len(summary['rings'])}"),
+        ("fault", json.dumps(summary["fault"])),
+        ("recoveries (re-grasp after a drop)", summary["recoveries"]),
+        ("DMP goal changes online", summary["retargets"]),
+        ("decisions", summary["decisions"]),
+        ("simulated time [s]", f"{summary['sim_time']:.2f}"),
+        ("wall time [s]", f"{summary['wall_time']:.2f}"),
+        ("simulated / wall", f"{summary['real_time_factor']:.2f}"),
+        (
+            "decision round trip p50 / max [ms]",
+            f"{np.median(latencies):.1f} / {max(latencies):.1f}",
+        ),
+        ("reasoner p50 [ms]", f"{np.median(reasoner):.2f}"),
+        ("service retries", summary["service_retries"]),
+    ]
+    body = "".join(
+        f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>" for k, v in rows
+    )
+    rings = "".join(
+        f"<tr><td>{r['color']}</td><td>{r['on_its_peg']}</td><td>{r['around_peg']}</td>"
+        f"<td>{r['distance_to_peg_axis'] * 1000:.1f}</td><td>{r['position']}</td></tr>"
+        for r in summary["rings"]
+    )
+    return (
+        f"<table>{body}</table><h3>Rings (final ground truth)</h3><table><tr><th>ring</th>"
+        f"<th>on its peg</th><th>around peg</th><th>to peg axis [mm]</th><th>position [m]</th></tr>"
+        f"{rings}</table>"
+    )
+
+
+def _changes_table(summary: dict) -> str:
+    rows = []
+    for item in summary["timeline"]:
+        if item["event"] not in ("start", "retarget"):
+            continue
+        d = item["decision"]
+        target = "" if d["target"] is None else ", ".join(f"{v:.3f}" for v in d["target"])
+        because = "; ".join(d["because"])
+        rows.append(
+            f"<tr><td>{item['time']:.2f}</td><td>{item['event']}</td><td>{d['action']}</td>"
+            f"<td>{d['ring'] or ''}</td><td>{d['rule'] or ''}</td><td>{target}</td>"
+            f"<td>{html.escape(because)}</td></tr>"
+        )
+    return (
+        "<table><tr><th>t [s]</th><th>event</th><th>action</th><th>ring</th><th>rule</th>"
+        "<th>target [m]</th><th>because</th></tr>" + "".join(rows) + "</table>"
+    )
+
+
+def write_report(result: Any, out: Path, video: bool = False) -> dict:
+    """Write ``result.json``, ``report.html`` (and ``camera.gif``) for an EpisodeResult.
+
+    Returns
+    -------
+    dict
+        ``{"result": path, "report": path, "video": path or None}``.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    summary = result.summary()
+    record = {**summary, "trajectories": result.trajectories}
+    result_path = out / "result.json"
+    result_path.write_text(json.dumps(record, indent=1))
+    images = []
+    for gesture in ("move_and_grasp", "carry_and_leave"):
+        png = trajectories_figure(result.trajectories, gesture)
+        if png:
+            images.append(f'<img src="data:image/png;base64,{png}" alt="{gesture}">')
+    snapshots = [snapshot_figure(s) for s in result.snapshots[:MAX_SNAPSHOTS]]
+    more = len(result.snapshots) - len(snapshots)
+    video_path = None
+    if video and result.frames:
+        video_path = write_video(result.frames, out / "camera.gif")
+    config = summary["config"]
+    title = (
+        f"surgkb episode: backend {config['backend']}, seed {config['seed']}, "
+        f"fault {config['inject']} — {'SUCCESS' if summary['success'] else 'FAILURE'}"
+    )
+    page = f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
+<style>body{{font-family:sans-serif;margin:2em;max-width:1200px}}
+table{{border-collapse:collapse;margin:0.5em 0}}td,th{{border:1px solid #ccc;padding:2px 6px;
+font-size:0.85em;text-align:left}}img{{max-width:100%}}.snap img{{width:32%}}</style></head>
+<body><h1>{html.escape(title)}</h1>
+<h2>Numbers</h2>{_numbers_table(summary)}
+<h2>Decision timeline</h2>
+<img src="data:image/png;base64,{timeline_figure(summary)}" alt="timeline">
+{_changes_table(summary)}
+<h2>Executed trajectories (grasp frame)</h2>{"".join(images)}
+<h2>Camera at each change of decision</h2>
+<p>White circles: perceived ring centres; yellow crosses: grasp points; white lines: pegs.</p>
+<div class="snap">{"".join(f'<img src="data:image/png;base64,{s}">' for s in snapshots)}</div>
+{f"<p>{more} more changes not shown.</p>" if more > 0 else ""}
+{'<h2>Camera video</h2><img src="camera.gif">' if video_path else ""}
+</body></html>
+"""
+    report_path = out / "report.html"
+    report_path.write_text(page)
+    return {"result": result_path, "report": report_path, "video": video_path}

@@ -1,0 +1,183 @@
+"""``surgkb run``, ``surgkb eval`` and ``surgkb demo``: episodes in the simulated scene.
+
+``run`` executes one seeded episode (perception -> HTTP service -> DMP motion)
+and writes ``result.json`` and ``report.html``; ``eval`` runs many in parallel
+and writes a summary table and plot; ``demo`` runs one episode per backend
+with a ring dropped mid-carry. Without ``--service URL`` each command starts
+its own ``surgkb serve`` on a free loopback port and stops it at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+INJECTIONS = ("none", "drop", "move")
+BACKENDS = ("asp", "owl")
+
+
+def _csv(choices: tuple[str, ...]):
+    def parse(text: str) -> list[str]:
+        items = [item.strip() for item in text.split(",") if item.strip()]
+        bad = [item for item in items if item not in choices]
+        if not items or bad:
+            raise argparse.ArgumentTypeError(f"choose from {list(choices)}, got {text!r}")
+        return items
+
+    return parse
+
+
+def _add_timing(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--control-period",
+        type=float,
+        default=0.1,
+        help="simulated seconds between observations while an action runs (default 0.1)",
+    )
+    parser.add_argument(
+        "--max-time", type=float, default=90.0, help="simulated time budget per episode [s]"
+    )
+    parser.add_argument(
+        "--service", metavar="URL", help="use this running surgkb serve instead of a private one"
+    )
+
+
+def _config(args: argparse.Namespace, backend: str, seed: int, inject: str):
+    from sim.episode import EpisodeConfig
+
+    return EpisodeConfig(
+        backend=backend,
+        seed=seed,
+        inject=inject,
+        control_period=args.control_period,
+        max_time=args.max_time,
+    )
+
+
+def _one_line(summary: dict, paths: dict) -> str:
+    config = summary["config"]
+    return (
+        f"{config['backend']} seed {config['seed']} fault {config['inject']}: "
+        f"{'SUCCESS' if summary['success'] else 'FAILURE'} "
+        f"({summary['rings_on_peg']}/{len(summary['rings'])} rings on their peg, "
+        f"{summary['recoveries']} recoveries, {summary['retargets']} goal changes, "
+        f"{summary['decisions']} decisions, {summary['sim_time']:.1f} s simulated in "
+        f"{summary['wall_time']:.1f} s)\n  report: {paths['report']}\n  result: {paths['result']}"
+    )
+
+
+def _episodes(args: argparse.Namespace, runs: list[tuple[str, int, str, Path]]) -> list[dict]:
+    """Run episodes (backend, seed, inject, out) on one service; write reports; print lines."""
+    from sim.episode import run_episode
+    from sim.report import write_report
+    from sim.service_process import LocalService
+
+    summaries = []
+    service = None
+    try:
+        if args.service:
+            url = args.service
+        else:
+            out_root = runs[0][3].parent
+            out_root.mkdir(parents=True, exist_ok=True)
+            print("starting a private surgkb serve ...", file=sys.stderr)
+            service = LocalService(log_path=out_root / "service.log").start()
+            url = service.url
+        for backend, seed, inject, out in runs:
+            result = run_episode(
+                _config(args, backend, seed, inject), url, keep_frames=getattr(args, "video", False)
+            )
+            paths = write_report(result, out, video=getattr(args, "video", False))
+            summary = result.summary()
+            print(_one_line(summary, paths))
+            summaries.append(summary)
+    finally:
+        if service is not None:
+            service.close()
+    return summaries
+
+
+def _run(args: argparse.Namespace) -> int:
+    summaries = _episodes(args, [(args.backend, args.seed, args.inject, Path(args.out))])
+    return 0 if summaries[0]["success"] else 1
+
+
+def _demo(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    runs = [(backend, args.seed, "drop", out / backend) for backend in BACKENDS]
+    summaries = _episodes(args, runs)
+    print("\n| backend | success | rings on peg | recoveries | decisions | sim s | wall s |")
+    print("|---|---|---|---|---|---|---|")
+    for s in summaries:
+        print(
+            f"| {s['backend']} | {s['success']} | {s['rings_on_peg']}/{len(s['rings'])} | "
+            f"{s['recoveries']} | {s['decisions']} | {s['sim_time']:.1f} | {s['wall_time']:.1f} |"
+        )
+    return 0 if all(s["success"] for s in summaries) else 1
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from sim.episode import EpisodeConfig
+    from sim.evaluate import evaluate, markdown_table
+
+    out = Path(args.out)
+    try:
+        summary = evaluate(
+            backends=args.backend,
+            injects=args.inject,
+            episodes=args.episodes,
+            seed=args.seed,
+            out=out,
+            workers=args.workers,
+            ray_address=args.ray,
+            service_url=args.service,
+            base=EpisodeConfig(control_period=args.control_period, max_time=args.max_time),
+        )
+    except RuntimeError as exc:
+        print(f"surgkb eval: {exc}", file=sys.stderr)
+        return 2
+    print(markdown_table(summary["rows"]))
+    print(f"wrote {out / 'summary.json'}, {out / 'summary.md'}, {out / 'summary.png'}")
+    failed = [r for r in summary["rows"] if r["success"] < r["episodes"]]
+    if failed:
+        print(json.dumps({"groups_with_failures": [(r["backend"], r["inject"]) for r in failed]}))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    run = subparsers.add_parser(
+        "run", help="one seeded episode in simulation; exit 0 only if every ring ends on its peg"
+    )
+    run.add_argument("--backend", choices=BACKENDS, default="asp")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--inject", choices=INJECTIONS, default="none", help="fault to inject")
+    run.add_argument("--out", default="out/run", help="folder for result.json and report.html")
+    run.add_argument("--video", action="store_true", help="also write camera.gif")
+    _add_timing(run)
+    run.set_defaults(handler=_run)
+
+    ev = subparsers.add_parser("eval", help="many seeded episodes in parallel; summary table")
+    ev.add_argument("--backend", type=_csv(BACKENDS), default=list(BACKENDS), help="e.g. asp,owl")
+    ev.add_argument("--episodes", type=int, default=10, help="episodes per backend and fault")
+    ev.add_argument("--seed", type=int, default=0, help="first seed")
+    ev.add_argument(
+        "--inject", type=_csv(INJECTIONS), default=list(INJECTIONS), help="e.g. none,drop"
+    )
+    ev.add_argument("--workers", type=int, default=2, help="parallel episode processes")
+    ev.add_argument(
+        "--ray", metavar="ADDRESS", help="run on a Ray cluster ('auto', 'local' or host:port)"
+    )
+    ev.add_argument("--out", default="out/eval")
+    _add_timing(ev)
+    ev.set_defaults(handler=_eval)
+
+    demo = subparsers.add_parser(
+        "demo", help="one episode per backend with a ring dropped mid-carry (the README's demo)"
+    )
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--out", default="out/demo")
+    demo.add_argument("--video", action="store_true")
+    _add_timing(demo)
+    demo.set_defaults(handler=_demo)
