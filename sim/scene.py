@@ -1,0 +1,695 @@
+"""The simulated peg-and-ring scene: a Franka Panda, a board, three pegs, three rings, a camera.
+
+Every pybullet call goes through the scene's own ``BulletClient`` (DIRECT mode) and every
+random draw through its own ``numpy.random.Generator``, so several scenes live side by side
+in one process and one seed gives one scene and one physics trajectory, step by step.
+
+Frames: pybullet's world frame is the robot base frame; the Panda's base is at the origin and
+the board's top surface is the plane z = 0. Positions are metres, quaternions ``(x, y, z, w)``.
+
+Geometry (why these numbers):
+
+- Pegs: cylinders of radius ``PEG_RADIUS`` = 1 cm and height ``PEG_HEIGHT`` = 10 cm, fixed to
+  the board (the training board's pegs).
+- Rings: tori with centreline radius ``RING_RADIUS`` = 3 cm and tube radius
+  ``RING_TUBE_RADIUS`` = 8 mm, so the outer radius is 3.8 cm and the hole radius 2.2 cm. Over
+  a 1 cm peg that leaves 12 mm of clearance in every direction, several times the few
+  millimetres of error a released ring has in position, and room for a ring that tilts while
+  it falls. The tube (16 mm thick) fits between the Panda's fingers (80 mm stroke) with one
+  finger in the hole (22 mm radius) and one outside.
+- Ring collision is a compound of ``RING_PIECES`` capsules along the centreline (convex
+  pieces; no run-time convex decomposition); the visual is a smooth torus mesh made in code.
+
+The grasp is a friction grasp: position-controlled fingers squeeze the tube with up to
+``FINGER_FORCE`` each, with high lateral and spinning friction on the finger pads and the ring,
+so a ring held by its rim neither slips nor swings about the pinch axis while carried. There is
+no grasp constraint.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import math
+import os
+import sys
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+import pybullet
+import pybullet_data
+from pybullet_utils.bullet_client import BulletClient
+
+logger = logging.getLogger(__name__)
+
+DT = 1.0 / 240.0
+"""Physics time step, seconds."""
+
+COLORS = ("red", "green", "blue")
+_RGBA = {
+    "red": (0.85, 0.08, 0.08, 1.0),
+    "green": (0.08, 0.65, 0.12, 1.0),
+    "blue": (0.08, 0.22, 0.90, 1.0),
+}
+_BOARD_RGBA = (0.78, 0.78, 0.76, 1.0)
+
+PEG_RADIUS = 0.010
+PEG_HEIGHT = 0.100
+RING_RADIUS = 0.030
+"""Radius of the ring's centreline (the circle through the tube's centre), metres."""
+RING_TUBE_RADIUS = 0.008
+RING_OUTER_RADIUS = RING_RADIUS + RING_TUBE_RADIUS
+RING_HOLE_RADIUS = RING_RADIUS - RING_TUBE_RADIUS
+RING_MASS = 0.02
+"""Kilograms: a light silicone ring."""
+RING_PIECES = 16
+ON_PEG_TOLERANCE = 0.003
+"""Slack on the hole clearance when judging ``on_peg`` (a ring leaning on its peg), metres."""
+
+RIM_GRASP_HEIGHT = 0.009
+"""Height of ``panda_grasptarget`` above the board for a grasp of a ring lying flat.
+
+The finger tips reach 11 mm below ``panda_grasptarget``; at this height they clear the board
+by about 2 mm and the finger pads squeeze the tube across its centre (at z = 8 mm).
+"""
+
+WORKSPACE_X = (0.35, 0.65)
+WORKSPACE_Y = (-0.25, 0.25)
+"""Where ring centres and pegs are placed, metres in the base frame."""
+
+# The board is larger than the workspace so that, seen from the camera, it is the one
+# dominant plane; it starts 20 cm in front of the base so it never touches the Panda.
+_BOARD_CENTER = (0.55, 0.0)
+_BOARD_HALF_EXTENTS = (0.35, 0.45, 0.015)
+
+# Minimum clear distances between footprints when placing objects.
+_FINGER_CLEARANCE = 0.04  # room for the outer finger (and the hand) beside a ring's rim
+_PEG_SPACING = 0.12  # centre to centre; carrying uses an 8 cm obstacle radius around pegs
+_MAX_PLACEMENT_DRAWS = 1000
+
+ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
+FINGER_JOINTS = (9, 10)
+_FINGER_LINKS = (9, 10)
+_GRASPTARGET_LINK = 11
+_ARM_FORCES = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # the Panda's joint torque limits, N m
+# Gains of pybullet's position motor (a velocity constraint: kp on the position error, kd on
+# the velocity error). With a target velocity given along with each target position, these
+# track a DMP's joint path within a few milliradians without overshoot.
+_ARM_POSITION_GAIN = 0.3
+_ARM_VELOCITY_GAIN = 1.0
+FINGER_OPEN = 0.04
+"""Finger joint position when open (each finger), metres: an 8 cm opening."""
+_FINGER_SPEED = 0.1  # m/s per finger: the hand closes its 8 cm in under half a second
+FINGER_FORCE = 40.0
+"""Newtons per finger: the Panda hand's continuous grasp force is 70 N in total."""
+_FINGER_FRICTION = {"lateralFriction": 1.5, "spinningFriction": 1.0, "rollingFriction": 1.0}
+_RING_FRICTION = {"lateralFriction": 1.0, "spinningFriction": 0.002, "rollingFriction": 0.002}
+
+# START_Q puts panda_grasptarget at (0.40, 0.00, 0.30) with the gripper pointing straight down
+# (its z axis along -z of the base, orientation quaternion (1, 0, 0, 0)) and the fingers closing
+# along the base's y axis. Computed once by least squares on pybullet's forward kinematics over
+# joints 2, 4 and 6 with joints 1, 3, 5 at zero and joint 7 at pi/4 (residual below 0.02 mm);
+# tests/sim/test_scene.py checks it.
+START_Q = np.array([0.0, -0.4207, 0.0, -2.5762, 0.0, 2.1555, 0.7854])
+START_EE_POSITION = np.array([0.40, 0.0, 0.30])
+EE_DOWN_QUATERNION = np.array([1.0, 0.0, 0.0, 0.0])
+"""Orientation (x, y, z, w) of ``panda_grasptarget`` pointing down, fingers closing along y."""
+
+# Camera: Intel RealSense D415 (the paper's camera) in its 640x480 depth mode, the 4:3 mode
+# below the 1280x720 default that TinyRenderer renders at a usable rate. The D415's depth FOV
+# is 65 deg x 40 deg (H x V, 16:9, +-2 deg) according to Intel's D400 series product family
+# datasheet (document 337029, "Depth Field of View" table); the 4:3 modes keep the full
+# 40 deg vertical FOV and crop the sides (about 50 deg horizontally). pybullet takes the
+# vertical FOV and square pixels, which gives fx = fy = 240 / tan(20 deg) = 659.4 px and
+# 51.6 deg horizontally. Range: the D415's minimum depth is about 0.16 m; 3 m is plenty here.
+CAMERA_WIDTH = 640
+CAMERA_HEIGHT = 480
+CAMERA_VFOV_DEG = 40.0
+CAMERA_NEAR = 0.10
+CAMERA_FAR = 3.0
+# In front of the board, facing the robot, about 0.9 m from the workspace centre: the whole
+# workspace, the pegs' tops and the gripper above the board are in view.
+CAMERA_EYE = (1.12, 0.0, 0.72)
+CAMERA_TARGET = (0.45, 0.0, 0.14)
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraFrame:
+    """One RGB-D frame of the scene camera.
+
+    Attributes
+    ----------
+    rgb : ndarray, shape (height, width, 3), uint8
+    depth : ndarray, shape (height, width), float
+        Metric depth along the optical axis (the OpenCV camera's z), NaN where nothing is seen.
+    K : ndarray, shape (3, 3)
+        Pinhole intrinsics; pixel (u, v) = (column, row) with integer pixel centres.
+    T_base_camera : ndarray, shape (4, 4)
+        Camera pose in the base frame, OpenCV convention (z forward, x right, y down).
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    K: np.ndarray
+    T_base_camera: np.ndarray
+    width: int
+    height: int
+
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    peg_xy: dict[str, np.ndarray]
+    ring_xy: dict[str, np.ndarray]
+    ring_yaw: dict[str, float]
+
+
+@contextlib.contextmanager
+def _stdout_silenced() -> Iterator[None]:
+    """Keep the native ``argv[0]=`` line pybullet prints on connect out of our stdout."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def torus_mesh(
+    radius: float, tube_radius: float, segments: int = 48, tube_segments: int = 16
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A closed torus around the z axis.
+
+    Returns
+    -------
+    vertices : ndarray, shape (segments * tube_segments, 3)
+    normals : ndarray, shape (segments * tube_segments, 3)
+    triangles : ndarray, shape (2 * segments * tube_segments, 3), int
+        Vertex indices, counter-clockwise seen from outside.
+    """
+    u = np.arange(segments) * (2.0 * np.pi / segments)
+    v = np.arange(tube_segments) * (2.0 * np.pi / tube_segments)
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    normals = np.stack([np.cos(vv) * np.cos(uu), np.cos(vv) * np.sin(uu), np.sin(vv)], axis=-1)
+    centre = np.stack([radius * np.cos(uu), radius * np.sin(uu), np.zeros_like(uu)], axis=-1)
+    vertices = centre + tube_radius * normals
+    i, j = np.meshgrid(np.arange(segments), np.arange(tube_segments), indexing="ij")
+    a = i * tube_segments + j
+    b = ((i + 1) % segments) * tube_segments + j
+    c = ((i + 1) % segments) * tube_segments + (j + 1) % tube_segments
+    d = i * tube_segments + (j + 1) % tube_segments
+    triangles = np.concatenate([np.stack([a, b, c], -1), np.stack([a, c, d], -1)]).reshape(-1, 3)
+    return vertices.reshape(-1, 3), normals.reshape(-1, 3), triangles
+
+
+def _ring_pieces(radius: float, pieces: int) -> tuple[list, list, list]:
+    """Capsules whose axes are the chords of the centreline: positions and orientations."""
+    lengths, positions, orientations = [], [], []
+    chord = 2.0 * radius * math.sin(math.pi / pieces)
+    for k in range(pieces):
+        angle = 2.0 * math.pi * (k + 0.5) / pieces
+        # the chord's midpoint lies slightly inside the circle; its capsule's axis (pybullet's
+        # capsules lie along their z axis) is the tangent there: rotate z onto x, then about z
+        mid = radius * math.cos(math.pi / pieces)
+        positions.append((mid * math.cos(angle), mid * math.sin(angle), 0.0))
+        orientations.append(
+            pybullet.getQuaternionFromEuler((0.0, math.pi / 2.0, angle + math.pi / 2.0))
+        )
+        lengths.append(chord)
+    return lengths, positions, orientations
+
+
+def _distance_order(xy: dict[str, np.ndarray]) -> list[str]:
+    """Colors sorted by distance from the base in the xy-plane, ties by name (DESIGN's Rule-1)."""
+    return sorted(xy, key=lambda color: (round(float(np.hypot(*xy[color])), 9), color))
+
+
+def sample_layout(rng: np.random.Generator) -> _Layout:
+    """Draw peg and ring positions and ring yaws until a valid layout comes up.
+
+    Valid: every footprint inside the workspace, pegs at least ``_PEG_SPACING`` apart, rings
+    and pegs apart by their radii plus room for a finger, and the rings' order (nearest to the
+    base first) differing from the pegs' order, so the task is not a row of straight moves.
+    """
+    low = np.array([WORKSPACE_X[0], WORKSPACE_Y[0]])
+    high = np.array([WORKSPACE_X[1], WORKSPACE_Y[1]])
+    ring_gap = 2.0 * RING_OUTER_RADIUS + _FINGER_CLEARANCE
+    ring_peg_gap = RING_OUTER_RADIUS + PEG_RADIUS + _FINGER_CLEARANCE
+    for _ in range(_MAX_PLACEMENT_DRAWS):
+        points = rng.uniform(low, high, size=(2 * len(COLORS), 2))
+        yaws = rng.uniform(0.0, 2.0 * np.pi, size=len(COLORS))
+        pegs, rings = points[: len(COLORS)], points[len(COLORS) :]
+        if min(_pairwise(pegs)) < _PEG_SPACING or min(_pairwise(rings)) < ring_gap:
+            continue
+        if np.linalg.norm(rings[:, None] - pegs[None], axis=-1).min() < ring_peg_gap:
+            continue
+        peg_xy = dict(zip(COLORS, pegs, strict=True))
+        ring_xy = dict(zip(COLORS, rings, strict=True))
+        if _distance_order(peg_xy) == _distance_order(ring_xy):
+            continue
+        return _Layout(peg_xy, ring_xy, dict(zip(COLORS, map(float, yaws), strict=True)))
+    raise RuntimeError(f"no valid layout in {_MAX_PLACEMENT_DRAWS} draws")
+
+
+def _pairwise(points: np.ndarray) -> list[float]:
+    n = len(points)
+    return [float(np.linalg.norm(points[i] - points[j])) for i in range(n) for j in range(i + 1, n)]
+
+
+class PegRingScene:
+    """The peg-and-ring scene in its own pybullet world.
+
+    Parameters
+    ----------
+    seed : int
+        Seeds the layout and every later random draw (e.g. ``move_ring`` without a target).
+
+    The scene is physics only: it executes joint targets and gripper commands, renders the
+    camera, reports ground truth and injects faults; it takes no decisions.
+    """
+
+    def __init__(self, seed: int = 0) -> None:
+        with _stdout_silenced():
+            self._client = BulletClient(connection_mode=pybullet.DIRECT)
+        self._client.setAdditionalSearchPath(pybullet_data.getDataPath())
+        self.reset(seed)
+
+    # -- lifecycle -------------------------------------------------------------------------
+
+    def reset(self, seed: int) -> None:
+        """Rebuild the world with a fresh layout drawn from ``seed``; the arm at ``START_Q``."""
+        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+            raise ValueError(f"seed must be an int, got {seed!r}")
+        self.seed = int(seed)
+        self._rng = np.random.default_rng(self.seed)
+        c = self._client
+        c.resetSimulation()
+        c.setPhysicsEngineParameter(
+            fixedTimeStep=DT, numSolverIterations=100, deterministicOverlappingPairs=1
+        )
+        c.setGravity(0.0, 0.0, -9.81)
+        self._steps = 0
+        self._gripper_command = "open"
+        self._slipping: dict[int, dict] = {}
+        self._layout = sample_layout(self._rng)
+        self._board = self._make_board()
+        self.robot = c.loadURDF(
+            "franka_panda/panda.urdf", basePosition=(0.0, 0.0, 0.0), useFixedBase=True
+        )
+        for link in _FINGER_LINKS:
+            c.changeDynamics(self.robot, link, frictionAnchor=True, **_FINGER_FRICTION)
+        # The URDF's <mimic> is ignored by pybullet: a gear constraint keeps the fingers
+        # symmetric, so the pinch cannot drift sideways in the hand under inertial loads.
+        gear = c.createConstraint(
+            self.robot,
+            FINGER_JOINTS[0],
+            self.robot,
+            FINGER_JOINTS[1],
+            jointType=pybullet.JOINT_GEAR,
+            jointAxis=(1.0, 0.0, 0.0),
+            parentFramePosition=(0.0, 0.0, 0.0),
+            childFramePosition=(0.0, 0.0, 0.0),
+        )
+        c.changeConstraint(gear, gearRatio=-1.0, erp=0.1, maxForce=2.0 * FINGER_FORCE)
+        self.pegs = {color: self._make_peg(color) for color in COLORS}
+        self.rings = {color: self._make_ring(color) for color in COLORS}
+        self.reset_arm(START_Q)
+        self.open_gripper()
+        self._reset_fingers(FINGER_OPEN)
+        logger.debug(
+            "scene seed %d: pegs %s rings %s", seed, self._layout.peg_xy, self._layout.ring_xy
+        )
+
+    def close(self) -> None:
+        """Disconnect the scene's physics server."""
+        if self._client is not None:
+            self._client.disconnect()
+            self._client = None
+
+    def __enter__(self) -> PegRingScene:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- building ------------------------------------------------------------------------
+
+    def _make_board(self) -> int:
+        c = self._client
+        half = _BOARD_HALF_EXTENTS
+        collision = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+        visual = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=_BOARD_RGBA)
+        board = c.createMultiBody(0.0, collision, visual, (*_BOARD_CENTER, -half[2]))
+        c.changeDynamics(board, -1, lateralFriction=0.8, spinningFriction=0.001)
+        return board
+
+    def _make_peg(self, color: str) -> int:
+        c = self._client
+        collision = c.createCollisionShape(
+            pybullet.GEOM_CYLINDER, radius=PEG_RADIUS, height=PEG_HEIGHT
+        )
+        visual = c.createVisualShape(
+            pybullet.GEOM_CYLINDER, radius=PEG_RADIUS, length=PEG_HEIGHT, rgbaColor=_RGBA[color]
+        )
+        x, y = self._layout.peg_xy[color]
+        peg = c.createMultiBody(0.0, collision, visual, (x, y, PEG_HEIGHT / 2.0))
+        c.changeDynamics(peg, -1, lateralFriction=0.1)
+        return peg
+
+    def _make_ring(self, color: str) -> int:
+        c = self._client
+        lengths, positions, orientations = _ring_pieces(RING_RADIUS, RING_PIECES)
+        collision = c.createCollisionShapeArray(
+            shapeTypes=[pybullet.GEOM_CAPSULE] * RING_PIECES,
+            radii=[RING_TUBE_RADIUS] * RING_PIECES,
+            lengths=lengths,
+            collisionFramePositions=positions,
+            collisionFrameOrientations=orientations,
+        )
+        vertices, normals, triangles = torus_mesh(RING_RADIUS, RING_TUBE_RADIUS)
+        visual = c.createVisualShape(
+            pybullet.GEOM_MESH,
+            vertices=vertices.tolist(),
+            normals=normals.tolist(),
+            indices=triangles.ravel().tolist(),
+            rgbaColor=_RGBA[color],
+            specularColor=(0.1, 0.1, 0.1),
+        )
+        x, y = self._layout.ring_xy[color]
+        orientation = pybullet.getQuaternionFromEuler((0.0, 0.0, self._layout.ring_yaw[color]))
+        ring = c.createMultiBody(
+            RING_MASS, collision, visual, (x, y, RING_TUBE_RADIUS), orientation
+        )
+        c.changeDynamics(ring, -1, **_RING_FRICTION)
+        return ring
+
+    # -- stepping ------------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        """Simulated seconds since the last reset."""
+        return self._steps * DT
+
+    def step(self, n: int = 1) -> None:
+        """Advance the physics by ``n`` steps of ``DT``."""
+        if n < 0:
+            raise ValueError(f"n must be >= 0, got {n}")
+        for _ in range(n):
+            self._client.stepSimulation()
+            self._steps += 1
+            if self._slipping:
+                self._end_slips()
+
+    # -- arm -----------------------------------------------------------------------------
+
+    def reset_arm(self, q: Sequence[float]) -> None:
+        """Put the arm at ``q`` (7,) at rest, without simulating, and hold it there."""
+        q = _joint_vector(q, "q")
+        for joint, value in zip(ARM_JOINTS, q, strict=True):
+            self._client.resetJointState(self.robot, joint, float(value), 0.0)
+        self.set_arm_targets(q)
+
+    def set_arm_targets(self, q: Sequence[float], qd: Sequence[float] | None = None) -> None:
+        """Command joint positions ``q`` (7,) and, optionally, the path's velocities ``qd`` (7,)."""
+        q = _joint_vector(q, "q")
+        qd = np.zeros(7) if qd is None else _joint_vector(qd, "qd")
+        self._client.setJointMotorControlArray(
+            self.robot,
+            ARM_JOINTS,
+            pybullet.POSITION_CONTROL,
+            targetPositions=q.tolist(),
+            targetVelocities=qd.tolist(),
+            forces=_ARM_FORCES,
+            positionGains=[_ARM_POSITION_GAIN] * 7,
+            velocityGains=[_ARM_VELOCITY_GAIN] * 7,
+        )
+
+    def arm_positions(self) -> np.ndarray:
+        """Measured joint positions, shape (7,)."""
+        states = self._client.getJointStates(self.robot, ARM_JOINTS)
+        return np.array([s[0] for s in states])
+
+    def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Pose of ``panda_grasptarget``: position (3,) and quaternion xyzw (4,)."""
+        state = self._client.getLinkState(
+            self.robot, _GRASPTARGET_LINK, computeForwardKinematics=True
+        )
+        return np.array(state[4]), np.array(state[5])
+
+    # -- gripper -------------------------------------------------------------------------
+
+    def open_gripper(self) -> None:
+        self._gripper_command = "open"
+        self._command_fingers(FINGER_OPEN)
+
+    def close_gripper(self) -> None:
+        self._gripper_command = "closed"
+        self._command_fingers(0.0)
+
+    def gripper_state(self) -> str:
+        """The last gripper command: ``"open"`` or ``"closed"``."""
+        return self._gripper_command
+
+    def gripper_width(self) -> float:
+        """Measured distance between the fingers, metres."""
+        states = self._client.getJointStates(self.robot, FINGER_JOINTS)
+        return float(sum(s[0] for s in states))
+
+    def _command_fingers(self, position: float) -> None:
+        for joint in FINGER_JOINTS:
+            self._client.setJointMotorControl2(
+                self.robot,
+                joint,
+                pybullet.POSITION_CONTROL,
+                targetPosition=position,
+                force=FINGER_FORCE,
+                positionGain=0.2,
+                maxVelocity=_FINGER_SPEED,
+            )
+
+    def _reset_fingers(self, position: float) -> None:
+        for joint in FINGER_JOINTS:
+            self._client.resetJointState(self.robot, joint, position, 0.0)
+
+    def held_ring(self) -> str | None:
+        """Color of the ring touching both fingers, or None."""
+        for color, ring in self.rings.items():
+            if all(self._client.getContactPoints(self.robot, ring, link) for link in _FINGER_LINKS):
+                return color
+        return None
+
+    # -- faults --------------------------------------------------------------------------
+
+    def inject_drop(self) -> str | None:
+        """Make the carried ring slip out of the hand now; returns its color (None if empty).
+
+        The ring's friction is taken away until it no longer touches the fingers, so gravity
+        pulls it out of the pinch: a physical slip, no teleport. The gripper command is left
+        as it was (``"closed"``), as when a real grasp fails.
+        """
+        color = self.held_ring()
+        if color is None:
+            logger.info("inject_drop: no ring in the hand")
+            return None
+        ring = self.rings[color]
+        self._slipping[ring] = {**_RING_FRICTION}
+        self._client.changeDynamics(
+            ring, -1, lateralFriction=0.0, spinningFriction=0.0, rollingFriction=0.0
+        )
+        logger.info("inject_drop: %s ring slips out of the hand", color)
+        return color
+
+    def _end_slips(self) -> None:
+        for ring in list(self._slipping):
+            touching = any(
+                self._client.getContactPoints(self.robot, ring, link) for link in _FINGER_LINKS
+            )
+            if not touching:
+                self._client.changeDynamics(ring, -1, **self._slipping.pop(ring))
+
+    def move_ring(self, color: str, xy: Sequence[float] | None = None) -> np.ndarray:
+        """An external agent moves a ring lying on the board to ``xy`` (2,) or a free place.
+
+        The ring is placed there flat at rest (``resetBasePositionAndOrientation``: the move is
+        the injected fault, not something the robot does), keeping its yaw. Without ``xy`` a
+        free place in the workspace is drawn from the scene's RNG. Returns the new xy (2,).
+        """
+        if color not in self.rings:
+            raise ValueError(f"color must be one of {list(self.rings)}, got {color!r}")
+        truth = self._ring_truth(color)
+        if truth["in_gripper"] or truth["on_peg"] or truth["position"][2] > 2 * RING_TUBE_RADIUS:
+            raise ValueError(f"the {color} ring is not lying free on the board")
+        if xy is None:
+            xy = self._free_place(color)
+        else:
+            xy = np.asarray(xy, dtype=float)
+            if xy.shape != (2,):
+                raise ValueError(f"xy must have shape (2,), got {xy.shape}")
+            if not self._is_free(color, xy):
+                raise ValueError(f"xy {xy.tolist()} is not a free place on the board for a ring")
+        _, orientation = self._client.getBasePositionAndOrientation(self.rings[color])
+        yaw = pybullet.getEulerFromQuaternion(orientation)[2]
+        self._client.resetBasePositionAndOrientation(
+            self.rings[color],
+            (float(xy[0]), float(xy[1]), RING_TUBE_RADIUS),
+            pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)),
+        )
+        self._client.resetBaseVelocity(self.rings[color], (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        logger.info("move_ring: %s ring moved to %s", color, xy.tolist())
+        return xy
+
+    def _is_free(self, color: str, xy: np.ndarray) -> bool:
+        inside = (
+            WORKSPACE_X[0] <= xy[0] <= WORKSPACE_X[1] and WORKSPACE_Y[0] <= xy[1] <= WORKSPACE_Y[1]
+        )
+        if not inside:
+            return False
+        for peg in self.pegs.values():
+            peg_xy = np.array(self._client.getBasePositionAndOrientation(peg)[0][:2])
+            if np.linalg.norm(xy - peg_xy) < RING_OUTER_RADIUS + PEG_RADIUS + _FINGER_CLEARANCE:
+                return False
+        for other, ring in self.rings.items():
+            other_xy = np.array(self._client.getBasePositionAndOrientation(ring)[0][:2])
+            if (
+                other != color
+                and np.linalg.norm(xy - other_xy) < 2 * RING_OUTER_RADIUS + _FINGER_CLEARANCE
+            ):
+                return False
+        ee_xy = self.ee_pose()[0][:2]
+        return bool(np.linalg.norm(xy - ee_xy) >= RING_OUTER_RADIUS + _FINGER_CLEARANCE)
+
+    def _free_place(self, color: str) -> np.ndarray:
+        low = np.array([WORKSPACE_X[0], WORKSPACE_Y[0]])
+        high = np.array([WORKSPACE_X[1], WORKSPACE_Y[1]])
+        for _ in range(_MAX_PLACEMENT_DRAWS):
+            xy = self._rng.uniform(low, high)
+            if self._is_free(color, xy):
+                return xy
+        raise RuntimeError(f"no free place for the {color} ring in {_MAX_PLACEMENT_DRAWS} draws")
+
+    # -- ground truth --------------------------------------------------------------------
+
+    def ground_truth(self) -> dict:
+        """Poses of rings and pegs, for tests and evaluation only (never for perception).
+
+        Returns
+        -------
+        dict
+            ``{"rings": [{"color", "position" (3,), "orientation" xyzw (4,), "on_peg",
+            "around_peg", "in_gripper"}], "pegs": [{"color", "position" (3,), "height",
+            "radius"}]}`` as plain lists and floats. A ring's position is its centre; a peg's
+            is the centre of its foot on the board. ``on_peg``: the ring is around the peg of
+            its color (``around_peg`` names whichever peg it is around, or None);
+            ``in_gripper``: it touches both fingers.
+        """
+        pegs = []
+        for color, peg in self.pegs.items():
+            x, y, _ = self._client.getBasePositionAndOrientation(peg)[0]
+            pegs.append(
+                {
+                    "color": color,
+                    "position": [x, y, 0.0],
+                    "height": PEG_HEIGHT,
+                    "radius": PEG_RADIUS,
+                }
+            )
+        return {"rings": [self._ring_truth(color) for color in self.rings], "pegs": pegs}
+
+    def _ring_truth(self, color: str) -> dict:
+        position, orientation = self._client.getBasePositionAndOrientation(self.rings[color])
+        around = None
+        for peg_color, peg in self.pegs.items():
+            peg_xy = np.array(self._client.getBasePositionAndOrientation(peg)[0][:2])
+            if ring_around_peg(np.array(position), peg_xy):
+                around = peg_color
+        held = self.held_ring() == color
+        return {
+            "color": color,
+            "position": list(position),
+            "orientation": list(orientation),
+            "on_peg": around == color,
+            "around_peg": around,
+            "in_gripper": held,
+        }
+
+    # -- camera --------------------------------------------------------------------------
+
+    def render(self) -> CameraFrame:
+        """Render the camera with TinyRenderer: RGB, metric depth, K and T_base_camera."""
+        view = self._client.computeViewMatrix(CAMERA_EYE, CAMERA_TARGET, (0.0, 0.0, 1.0))
+        projection = self._client.computeProjectionMatrixFOV(
+            CAMERA_VFOV_DEG, CAMERA_WIDTH / CAMERA_HEIGHT, CAMERA_NEAR, CAMERA_FAR
+        )
+        _, _, rgba, zbuffer, _ = self._client.getCameraImage(
+            CAMERA_WIDTH,
+            CAMERA_HEIGHT,
+            view,
+            projection,
+            lightDirection=(0.3, 0.2, 1.0),
+            shadow=0,
+            renderer=pybullet.ER_TINY_RENDERER,
+            flags=pybullet.ER_NO_SEGMENTATION_MASK,
+        )
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(CAMERA_HEIGHT, CAMERA_WIDTH, 4)
+        zbuffer = np.asarray(zbuffer, dtype=float).reshape(CAMERA_HEIGHT, CAMERA_WIDTH)
+        return CameraFrame(
+            rgb=np.ascontiguousarray(rgba[:, :, :3]),
+            depth=depth_from_zbuffer(zbuffer, CAMERA_NEAR, CAMERA_FAR),
+            K=camera_intrinsics(CAMERA_WIDTH, CAMERA_HEIGHT, CAMERA_VFOV_DEG),
+            T_base_camera=look_at_pose(CAMERA_EYE, CAMERA_TARGET),
+            width=CAMERA_WIDTH,
+            height=CAMERA_HEIGHT,
+        )
+
+
+def ring_around_peg(ring_position: np.ndarray, peg_xy: np.ndarray) -> bool:
+    """Whether a ring centred at ``ring_position`` (3,) is threaded on the peg at ``peg_xy`` (2,).
+
+    The peg passes through the hole when the ring's centre is within the hole's clearance
+    (hole radius minus peg radius, plus ``ON_PEG_TOLERANCE``) of the peg's axis and below the
+    peg's top by at least the tube radius.
+    """
+    offset = float(np.linalg.norm(ring_position[:2] - peg_xy))
+    clearance = RING_HOLE_RADIUS - PEG_RADIUS + ON_PEG_TOLERANCE
+    return offset <= clearance and ring_position[2] <= PEG_HEIGHT - RING_TUBE_RADIUS
+
+
+def depth_from_zbuffer(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
+    """OpenGL depth buffer values in [0, 1] to metric depth; NaN at the far plane (nothing)."""
+    depth = far * near / (far - (far - near) * zbuffer)
+    depth[zbuffer >= 1.0 - 1e-6] = np.nan  # the cleared buffer holds 1 - 2**-23
+    return depth
+
+
+def camera_intrinsics(width: int, height: int, vfov_deg: float) -> np.ndarray:
+    """K (3, 3) of a pinhole camera with square pixels and the given vertical field of view."""
+    focal = (height / 2.0) / math.tan(math.radians(vfov_deg) / 2.0)
+    return np.array(
+        [[focal, 0.0, (width - 1) / 2.0], [0.0, focal, (height - 1) / 2.0], [0.0, 0.0, 1.0]]
+    )
+
+
+def look_at_pose(eye: Sequence[float], target: Sequence[float]) -> np.ndarray:
+    """Pose (4, 4) of an OpenCV camera at ``eye`` looking at ``target`` with the base z up."""
+    eye = np.asarray(eye, dtype=float)
+    forward = np.asarray(target, dtype=float) - eye
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, (0.0, 0.0, 1.0))
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    pose = np.eye(4)
+    pose[:3, :3] = np.column_stack([right, down, forward])
+    pose[:3, 3] = eye
+    return pose
+
+
+def _joint_vector(values: Sequence[float], name: str) -> np.ndarray:
+    array = np.asarray(values, dtype=float)
+    if array.shape != (7,):
+        raise ValueError(f"{name} must have shape (7,), got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be finite, got {array.tolist()}")
+    return array
