@@ -375,6 +375,16 @@ class Observation:
             },
         }
 
+    def validated(self) -> Observation:
+        """This observation if it passes ``from_json``'s checks (for values built in code).
+
+        Raises
+        ------
+        InvalidObservation
+            e.g. for a color that is not an identifier.
+        """
+        return Observation.from_json(self.to_json())
+
     def with_sequence(self, sequence: Sequence[str] | None) -> Observation:
         """A copy with ``sequence`` replaced (e.g. by the order a session fixed)."""
         return replace(self, sequence=None if sequence is None else tuple(sequence))

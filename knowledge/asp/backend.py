@@ -206,6 +206,7 @@ class AspBackend:
             raise ValueError(
                 f"observation must be an Observation, got {type(observation).__name__}"
             )
+        facts = observation_facts(observation.validated())
         with self._lock:
             ctl = self._control()
             with self._control_lock:
@@ -213,7 +214,7 @@ class AspBackend:
                 self._active = ctl
             try:
                 with ctl.backend() as backend:
-                    for fact in observation_facts(observation):
+                    for fact in facts:
                         backend.add_rule([backend.add_atom(fact)])
                 ctl.ground([("base", [])])
                 ctl.ground([(self._explanation_part(ctl), [])])
