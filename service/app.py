@@ -1,0 +1,125 @@
+"""The FastAPI application: ``create_app(settings=None)``.
+
+Routes are plain ``def`` functions, so FastAPI runs them on its thread pool and
+a slow Pellet decision never blocks the event loop; decisions themselves run
+on the ``Reasoners`` pool under the per-decision deadline.
+"""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from importlib import metadata
+
+from fastapi import Depends, FastAPI
+from fastapi.openapi.utils import get_openapi
+from starlette.concurrency import run_in_threadpool
+
+from service.deps import require_token
+from service.metrics import Metrics
+from service.middleware import RequestMiddleware
+from service.problems import install_problem_handlers, move_problem_schemas, problem_responses
+from service.reasoning import Reasoners
+from service.routers import backends, decisions, health, sessions
+from service.settings import Settings
+from service.store import Store
+
+DESCRIPTION = """\
+Task-level reasoning for the peg-and-ring task: post the observed facts, get the
+next action and the rule that chose it, from an OWL 2 + SWRL (Pellet) or an ASP
+(clingo) backend. Sessions keep an episode's ring order, retry budget and trace.
+
+Every error is an RFC 9457 `application/problem+json` body. When `SURGKB_TOKEN`
+is set, `/v1/*` needs `Authorization: Bearer <token>`.
+"""
+
+
+def _version() -> str:
+    try:
+        return metadata.version("surgkb")
+    except metadata.PackageNotFoundError:
+        return "0"
+
+
+def create_app(settings: Settings | None = None, *, reasoners: Reasoners | None = None) -> FastAPI:
+    """Build the service.
+
+    Parameters
+    ----------
+    settings : Settings, optional
+        Default: read from the environment (``SURGKB_*``).
+    reasoners : Reasoners, optional
+        Backends to use instead of building the configured ones (tests share one
+        warm JVM this way); the app then neither starts nor closes them.
+    """
+    settings = settings or Settings()
+    owns_reasoners = reasoners is None
+    if reasoners is None:
+        reasoners = Reasoners(
+            settings.backends,
+            settings.decision_timeout,
+            options=settings.backend_options,
+            workers=settings.decision_workers,
+        )
+    store = Store(settings.db_path)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if owns_reasoners:
+            await run_in_threadpool(reasoners.start)
+        try:
+            yield
+        finally:
+            if owns_reasoners:
+                await run_in_threadpool(reasoners.close)
+            store.close()
+
+    app = FastAPI(
+        title="surgkb",
+        version=_version(),
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.reasoners = reasoners
+    app.state.store = store
+    app.state.metrics = Metrics()
+    install_problem_handlers(app)
+    route_templates: dict = {}
+    app.add_middleware(
+        RequestMiddleware,
+        max_body_bytes=settings.max_body_bytes,
+        metrics=app.state.metrics,
+        route_templates=route_templates,
+    )
+
+    app.include_router(health.router)
+    route_templates.update({id(route): route.path for route in health.router.routes})
+    guarded = settings.token is not None
+    for module in (backends, decisions, sessions):
+        app.include_router(
+            module.router,
+            prefix="/v1",
+            dependencies=[Depends(require_token)] if guarded else [],
+            responses=problem_responses(401) if guarded else {},
+        )
+        route_templates.update({id(route): "/v1" + route.path for route in module.router.routes})
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            schema = get_openapi(
+                title=app.title,
+                version=app.version,
+                description=app.description,
+                routes=app.routes,
+            )
+            move_problem_schemas(schema)
+            # Document only the backends this instance serves.
+            components = schema.get("components", {}).get("schemas", {})
+            if "BackendName" in components:
+                components["BackendName"]["enum"] = list(reasoners.names)
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+    return app

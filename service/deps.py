@@ -1,0 +1,115 @@
+"""The app's shared resources as FastAPI dependencies (``Annotated`` aliases)."""
+
+from __future__ import annotations
+
+import hmac
+import time
+from concurrent.futures import Future
+from typing import Annotated
+
+from fastapi import Depends, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from knowledge.types import Decision, DecisionTimeout, Observation
+from service.metrics import Metrics
+from service.problems import ProblemError, invalid_request
+from service.reasoning import NotServed, Reasoners
+from service.settings import Settings
+from service.store import Store
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_store(request: Request) -> Store:
+    return request.app.state.store
+
+
+def get_reasoners(request: Request) -> Reasoners:
+    return request.app.state.reasoners
+
+
+def get_metrics(request: Request) -> Metrics:
+    return request.app.state.metrics
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+StoreDep = Annotated[Store, Depends(get_store)]
+ReasonersDep = Annotated[Reasoners, Depends(get_reasoners)]
+MetricsDep = Annotated[Metrics, Depends(get_metrics)]
+
+
+class Decider:
+    """Decisions of the served backends, timed into the app's metrics.
+
+    A backend this instance does not serve is the client's mistake: a 422
+    naming the ``backend`` field.
+    """
+
+    def __init__(self, reasoners: Reasoners, metrics: Metrics) -> None:
+        self.reasoners = reasoners
+        self.metrics = metrics
+
+    def require(self, backend: str) -> None:
+        """Check that ``backend`` is served (422) and available (503)."""
+        try:
+            self.reasoners.get(str(backend))
+        except NotServed as exc:
+            raise invalid_request([{"field": "backend", "message": str(exc)}]) from None
+
+    def decide(self, backend: str, observation: Observation) -> Decision:
+        """Backend ``backend``'s decision on ``observation``, within the deadline."""
+        deadline = time.monotonic() + self.reasoners.timeout
+        started = time.perf_counter()
+        return self._wait(backend, self._submit(backend, observation), deadline, started)
+
+    def decide_all(self, observation: Observation) -> dict[str, Decision]:
+        """Every served backend's decision, in parallel, within one deadline."""
+        deadline = time.monotonic() + self.reasoners.timeout
+        started = time.perf_counter()
+        futures = {name: self._submit(name, observation) for name in self.reasoners.names}
+        return {
+            name: self._wait(name, future, deadline, started) for name, future in futures.items()
+        }
+
+    def _submit(self, backend: str, observation: Observation) -> Future:
+        try:
+            return self.reasoners.submit(str(backend), observation)
+        except NotServed as exc:
+            raise invalid_request([{"field": "backend", "message": str(exc)}]) from None
+
+    def _wait(self, backend: str, future: Future, deadline: float, started: float) -> Decision:
+        try:
+            decision = self.reasoners.wait(backend, future, deadline)
+        except DecisionTimeout:
+            self.metrics.decision_timeouts.labels(backend).inc()
+            raise
+        self.metrics.decision_seconds.labels(backend).observe(time.perf_counter() - started)
+        return decision
+
+
+def get_decider(reasoners: ReasonersDep, metrics: MetricsDep) -> Decider:
+    return Decider(reasoners, metrics)
+
+
+DeciderDep = Annotated[Decider, Depends(get_decider)]
+
+_bearer = HTTPBearer(auto_error=False, description="the value of SURGKB_TOKEN")
+
+
+def require_token(
+    settings: SettingsDep,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> None:
+    """401 unless the request carries ``Authorization: Bearer <SURGKB_TOKEN>``."""
+    expected = settings.token.get_secret_value().encode() if settings.token else b""
+    given = credentials.credentials.encode() if credentials is not None else b""
+    if not expected or not hmac.compare_digest(given, expected):
+        raise ProblemError(
+            401,
+            "this endpoint needs 'Authorization: Bearer <token>'"
+            if credentials is None
+            else "the bearer token is not valid",
+            headers={"WWW-Authenticate": 'Bearer realm="surgkb"'},
+        )

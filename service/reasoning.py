@@ -1,0 +1,166 @@
+"""The backends one service instance serves, each decision run under a deadline.
+
+``Reasoners`` builds the configured backends once (a warm JVM, a clingo
+program), runs every decision on its own worker pool and waits at most the
+deadline for it; past the deadline it interrupts the backend and raises
+``DecisionTimeout``, so the request thread is free again at once while the
+backend abandons the stuck work.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
+
+from knowledge.backends import ReasoningBackend, create_backend
+from knowledge.types import BackendUnavailable, Decision, DecisionTimeout, Observation
+
+logger = logging.getLogger(__name__)
+
+BackendFactory = Callable[..., ReasoningBackend]
+
+# A tiny consistent observation: R0 (move to start) must come back.
+_PROBE = {
+    "robot": {"ee_at_start": False, "gripper": "open"},
+    "rings": [{"color": "red", "position": [0.4, 0.0, 0.02], "on_peg": False}],
+    "pegs": [{"color": "red", "position": [0.5, 0.1, 0.0]}],
+}
+
+
+class NotServed(LookupError):
+    """The backend exists but this instance does not serve it."""
+
+
+class Reasoners:
+    """The served backends and the pool their decisions run on.
+
+    Parameters
+    ----------
+    names : iterable of str
+        Backends to serve (keys of ``knowledge.backends.BACKENDS``).
+    timeout : float
+        Deadline of one decision, seconds.
+    options : callable, optional
+        ``options(name) -> dict`` of keyword options for the factory.
+    factory : callable, optional
+        ``factory(name, **options) -> ReasoningBackend``; default ``create_backend``.
+    workers : int
+        Threads running decisions (a stuck decision holds one until interrupted).
+    """
+
+    def __init__(
+        self,
+        names: Iterable[str],
+        timeout: float,
+        *,
+        options: Callable[[str], dict] | None = None,
+        factory: BackendFactory = create_backend,
+        workers: int = 32,
+    ) -> None:
+        if timeout <= 0:
+            raise ValueError(f"timeout must be positive, got {timeout!r}")
+        self.names = tuple(names)
+        self.timeout = float(timeout)
+        self._options = options or (lambda name: {})
+        self._factory = factory
+        self._workers = workers
+        self._backends: dict[str, ReasoningBackend] = {}
+        self._errors: dict[str, BackendUnavailable] = {}
+        self._executor: ThreadPoolExecutor | None = None
+        self._lock = threading.Lock()
+
+    def start(self) -> None:
+        """Build every backend (errors are kept and reported per backend)."""
+        with self._lock:
+            if self._executor is None:
+                self._executor = ThreadPoolExecutor(self._workers, thread_name_prefix="decide")
+            for name in self.names:
+                if name in self._backends or name in self._errors:
+                    continue
+                started = time.perf_counter()
+                try:
+                    self._backends[name] = self._factory(name, **self._options(name))
+                except BackendUnavailable as exc:
+                    logger.warning("backend %s unavailable: %s", name, exc)
+                    self._errors[name] = exc
+                else:
+                    logger.info(
+                        "backend %s ready",
+                        name,
+                        extra={"startup_ms": round(1e3 * (time.perf_counter() - started), 1)},
+                    )
+
+    def close(self) -> None:
+        """Close the backends and stop the pool."""
+        with self._lock:
+            backends, self._backends = self._backends, {}
+            executor, self._executor = self._executor, None
+            self._errors.clear()
+        for backend in backends.values():
+            backend.close()
+        if executor is not None:
+            executor.shutdown(wait=False, cancel_futures=True)
+
+    def get(self, name: str) -> ReasoningBackend:
+        """The backend ``name``; ``NotServed`` or ``BackendUnavailable`` otherwise."""
+        if name not in self.names:
+            raise NotServed(f"backend {name!r} is not served here; served: {list(self.names)}")
+        if name not in self._backends and name not in self._errors:
+            self.start()
+        if name in self._errors:
+            raise self._errors[name]
+        return self._backends[name]
+
+    def submit(self, name: str, observation: Observation) -> Future:
+        """Start a decision of ``name`` on ``observation``; the future holds the Decision."""
+        backend = self.get(name)
+        if self._executor is None:
+            raise BackendUnavailable("the service is shutting down")
+        return self._executor.submit(backend.decide, observation)
+
+    def wait(self, name: str, future: Future, deadline: float) -> Decision:
+        """The decision of ``future`` by ``deadline`` (``time.monotonic()``), else interrupt."""
+        try:
+            return future.result(timeout=max(0.0, deadline - time.monotonic()))
+        except FutureTimeout:
+            if not future.cancel():
+                self._backends[name].interrupt()
+            logger.warning("backend %s missed the %.3g s deadline; interrupted", name, self.timeout)
+            raise DecisionTimeout(
+                f"backend {name} did not decide within {self.timeout:g} s"
+            ) from None
+
+    def decide(self, name: str, observation: Observation) -> Decision:
+        """The decision of backend ``name``, within the deadline."""
+        deadline = time.monotonic() + self.timeout
+        return self.wait(name, self.submit(name, observation), deadline)
+
+    def describe(self) -> list[dict]:
+        """One ``{name, available, mode, version, ...}`` per served backend."""
+        described = []
+        for name in self.names:
+            try:
+                backend = self.get(name)
+            except BackendUnavailable as exc:
+                described.append({"name": name, "available": False, "detail": str(exc)})
+                continue
+            described.append({**backend.info(), "name": name, "available": True})
+        return described
+
+    def readiness(self) -> dict[str, str | None]:
+        """Per backend: None when it decided the probe in time, else the reason."""
+        probe = Observation.from_json(_PROBE)
+        reasons: dict[str, str | None] = {}
+        for name in self.names:
+            try:
+                decision = self.decide(name, probe)
+            except Exception as exc:  # any failure means "not ready", with its reason
+                reasons[name] = f"{type(exc).__name__}: {exc}"
+            else:
+                ok = decision.action == "move_to_start"
+                reasons[name] = None if ok else f"probe decided {decision.action}, not R0"
+        return reasons

@@ -1,0 +1,212 @@
+"""Sessions: an episode's observations, decided in order, recorded in a trace."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Header, Query, Response, status
+
+from knowledge.types import Decision
+from service.deps import DeciderDep, SettingsDep, StoreDep
+from service.episode import (
+    RetryState,
+    apply_retry_budget,
+    fixed_order,
+    next_retry_state,
+    with_session_order,
+)
+from service.problems import ProblemError, problem_responses
+from service.rdf import TURTLE_MEDIA_TYPE, trace_to_turtle
+from service.schemas import (
+    ObservationIn,
+    SessionDecisionOut,
+    SessionIn,
+    SessionOut,
+    TraceItem,
+    TracePage,
+)
+from service.store import SessionRecord, Store
+
+router = APIRouter(prefix="/sessions", tags=["sessions"])
+
+IdempotencyKey = Annotated[
+    str | None,
+    Header(
+        max_length=128,
+        description="a retried request with the same key is answered from the trace, "
+        "not decided again",
+    ),
+]
+
+
+def _session_or_404(store: Store, session_id: str) -> SessionRecord:
+    session = store.get_session(session_id)
+    if session is None:
+        raise ProblemError(404, f"no session {session_id}")
+    return session
+
+
+def _session_out(store: Store, session: SessionRecord, budget: int) -> SessionOut:
+    last = session.last_decision
+    state = "new" if last is None else "ended" if last["action"] == "end" else "active"
+    retry = RetryState.from_json(session.retry)
+    return SessionOut(
+        id=session.id,
+        backend=session.backend,
+        status=state,
+        sequence=session.sequence,
+        order=session.ring_order,
+        current_action=last,
+        counts={
+            "observations": session.observation_count,
+            "by_action": store.action_counts(session.id),
+        },
+        retry={
+            "action": retry.action,
+            "ring": retry.ring,
+            "failures": retry.failures,
+            "budget": budget,
+        },
+        created_at=session.created_at,
+        updated_at=session.updated_at,
+    )
+
+
+@router.post(
+    "",
+    status_code=status.HTTP_201_CREATED,
+    summary="Start a session",
+    responses={
+        201: {
+            "headers": {
+                "Location": {"description": "the session's URL", "schema": {"type": "string"}}
+            }
+        },
+        **problem_responses(413, 422, 503),
+    },
+)
+def create_session(
+    body: SessionIn, response: Response, store: StoreDep, decider: DeciderDep, settings: SettingsDep
+) -> SessionOut:
+    """A session decides with one backend; `sequence` fixes the ring order from the start."""
+    decider.require(body.backend)
+    session = store.create_session(str(body.backend), body.sequence, RetryState().to_json())
+    response.headers["Location"] = f"/v1/sessions/{session.id}"
+    return _session_out(store, session, settings.retry_budget)
+
+
+@router.get("/{session_id}", summary="A session's state", responses=problem_responses(404))
+def get_session(session_id: str, store: StoreDep, settings: SettingsDep) -> SessionOut:
+    """Backend, status, the latest decision, the fixed order and counts."""
+    return _session_out(store, _session_or_404(store, session_id), settings.retry_budget)
+
+
+@router.delete(
+    "/{session_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    summary="Delete a session and its trace",
+    responses=problem_responses(404),
+)
+def delete_session(session_id: str, store: StoreDep) -> Response:
+    with store.session_lock(session_id):
+        if not store.delete_session(session_id):
+            raise ProblemError(404, f"no session {session_id}")
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.post(
+    "/{session_id}/observations",
+    summary="Decide on the session's next observation",
+    responses=problem_responses(404, 413, 422, 503),
+)
+def post_observation(
+    session_id: str,
+    body: ObservationIn,
+    store: StoreDep,
+    decider: DeciderDep,
+    settings: SettingsDep,
+    idempotency_key: IdempotencyKey = None,
+) -> SessionDecisionOut:
+    """The decision, recorded with the observation in the session's trace.
+
+    Observations without a `sequence` get the session's fixed ring order. After
+    `SURGKB_RETRY_BUDGET` (3) consecutive failures of one action on one ring the
+    decision is `hold` until an observation shows progress. A rejected
+    observation changes nothing stored.
+    """
+    observation = body.to_domain()
+    with store.session_lock(session_id):
+        session = _session_or_404(store, session_id)
+        if idempotency_key is not None:
+            earlier = store.find_by_key(session_id, idempotency_key)
+            if earlier is not None:
+                return SessionDecisionOut(**earlier.decision, position=earlier.position)
+        prepared = with_session_order(observation, session.ring_order)
+        decision: Decision = decider.decide(session.backend, prepared)
+        retry = next_retry_state(RetryState.from_json(session.retry), prepared)
+        decision = apply_retry_budget(decision, retry, settings.retry_budget)
+        position = store.record(
+            session,
+            prepared.to_json(),
+            decision.to_json(),
+            fixed_order(session.ring_order, decision),
+            retry.to_json(),
+            key=idempotency_key,
+        )
+    return SessionDecisionOut(**decision.to_json(), position=position)
+
+
+@router.get(
+    "/{session_id}/trace",
+    summary="The session's observations and decisions, in order",
+    responses={
+        200: {
+            "content": {
+                TURTLE_MEDIA_TYPE: {
+                    "schema": {"type": "string"},
+                    "example": "@prefix pr: <...> .\n<urn:surgkb:session:...> a pr:Episode .",
+                }
+            },
+            "description": "A page of the trace (JSON), or the whole episode as RDF "
+            "(`format=turtle`).",
+        },
+        **problem_responses(404),
+    },
+)
+def get_trace(
+    session_id: str,
+    store: StoreDep,
+    offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+    format: Annotated[
+        Literal["json", "turtle"], Query(description="`turtle`: the whole episode as RDF")
+    ] = "json",
+) -> TracePage:
+    session = _session_or_404(store, session_id)
+    if format == "turtle":
+        entries = store.trace(session_id)
+        return Response(trace_to_turtle(session, entries), media_type=TURTLE_MEDIA_TYPE)
+    entries = store.trace(session_id, offset, limit)
+    total = session.observation_count
+    following = offset + len(entries)
+    return TracePage(
+        items=[
+            TraceItem(
+                position=e.position,
+                observation=e.observation,
+                decision=e.decision,
+                rule=e.rule,
+                elapsed_ms=e.elapsed_ms,
+                recorded_at=e.recorded_at,
+            )
+            for e in entries
+        ],
+        offset=offset,
+        limit=limit,
+        total=total,
+        next=(
+            f"/v1/sessions/{session_id}/trace?offset={following}&limit={limit}"
+            if following < total
+            else None
+        ),
+    )

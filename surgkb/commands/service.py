@@ -1,0 +1,44 @@
+"""``surgkb serve [--host 127.0.0.1] [--port 8000] [--db PATH]``: run the HTTP API."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from service.app import create_app
+    from service.logs import configure_json_logging
+    from service.settings import Settings
+
+    overrides = {
+        key: value
+        for key, value in {"host": args.host, "port": args.port, "db": args.db}.items()
+        if value is not None
+    }
+    settings = Settings(**overrides)
+    configure_json_logging("DEBUG" if args.verbose else settings.log_level)
+    app = create_app(settings)
+    uvicorn.run(
+        app,
+        host=settings.host,
+        port=settings.port,
+        log_config=None,
+        access_log=False,
+        timeout_graceful_shutdown=5,
+    )
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "serve",
+        help="run the reasoning service (HTTP API)",
+        description="Serve the HTTP API; settings also come from SURGKB_* variables "
+        "(SURGKB_BACKENDS, SURGKB_DECISION_TIMEOUT, SURGKB_TOKEN, SURGKB_DATA_DIR, ...).",
+    )
+    parser.add_argument("--host", help="interface to bind (default 127.0.0.1, loopback)")
+    parser.add_argument("--port", type=int, help="TCP port (default 8000)")
+    parser.add_argument("--db", help="SQLite file (default <data dir>/surgkb.sqlite3)")
+    parser.set_defaults(handler=_serve)
