@@ -1,0 +1,58 @@
+"""The paper's scenarios as traces, on every backend: each step's prescribed action and ring."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from knowledge.checker import check_decision
+from knowledge.scenarios import COLORS, drop_and_regrasp, episodes, full_task, missed_grasp
+
+
+def run(backend, episode):
+    return [(d.action, d.ring) for d in (backend.decide(s.observation) for s in episode.steps)]
+
+
+def expected(episode):
+    return [(s.action, s.ring) for s in episode.steps]
+
+
+@pytest.mark.parametrize("order", list(itertools.permutations(COLORS)), ids="-".join)
+def test_full_task_in_every_order(backend, order):
+    episode = full_task(order)
+    trace = run(backend, episode)
+    assert trace == expected(episode)
+    grasped = [ring for action, ring in trace if action == "move_and_grasp"]
+    assert list(dict.fromkeys(grasped)) == list(order)
+    assert trace[-1] == ("end", None)
+
+
+def test_drop_during_carry_then_the_same_ring_again(backend):
+    episode = drop_and_regrasp()
+    trace = run(backend, episode)
+    assert trace == expected(episode)
+    at = trace.index(("drop", "red"))
+    assert trace[at : at + 3] == [("drop", "red"), ("drop", "red"), ("move_and_grasp", "red")]
+
+
+def test_missed_grasp_is_retried(backend):
+    episode = missed_grasp()
+    trace = run(backend, episode)
+    assert trace == expected(episode)
+    assert trace[3:5] == [("move_and_grasp", "red"), ("move_and_grasp", "red")]
+
+
+def test_every_episode_step_passes_the_checker(backend):
+    for episode in episodes():
+        for step in episode.steps:
+            decision = backend.decide(step.observation)
+            assert (decision.action, decision.ring) == (step.action, step.ring), episode.name
+            assert check_decision(step.observation, decision) == [], episode.name
+
+
+def test_moved_ring_keeps_grasping_with_a_new_target(backend):
+    episode = next(e for e in episodes() if e.name == "ring moved while grasping")
+    before, after = (backend.decide(s.observation) for s in episode.steps[3:5])
+    assert (before.action, before.ring) == (after.action, after.ring) == ("move_and_grasp", "red")
+    assert before.target != after.target
