@@ -10,8 +10,8 @@ undefined inside, so ``C`` is clipped from below at ``c_min``: the force stays f
 (and points outward) however close a path comes, and each clipped evaluation is
 counted so the caller can say so.
 
-A peg is a vertical, cylinder-like superquadric (``n = (1, 1, 4)``: a round section
-and a flat-ish top) whose lateral semi-axes are the peg radius plus an inflation
+A peg is a vertical, cylinder-like superquadric (``n = (1, 1, 2)``: a round section
+and a rounded top) whose lateral semi-axes are the peg radius plus an inflation
 that the Decision carries (0.03 m while reaching, 0.08 m while carrying a ring).
 """
 
@@ -31,8 +31,9 @@ DEFAULT_A = 0.05
 DEFAULT_ETA = 1.0
 #: Smallest isopotential value the force is evaluated at.
 DEFAULT_C_MIN = 0.05
-#: Superquadric exponents of a peg: circular section, flat-ish top.
-PEG_EXPONENTS = (1.0, 1.0, 4.0)
+#: Superquadric exponents of a peg: circular section, a top rounded enough that a path
+#: rises over it smoothly instead of bouncing off a sharp rim.
+PEG_EXPONENTS = (1.0, 1.0, 2.0)
 
 
 def _array(value: object, name: str, shape: tuple[int, ...]) -> np.ndarray:
