@@ -43,12 +43,12 @@ inconsistent :- conflict(_).
 % ------------------------------------------------ R1 classification: the order
 % Without a sequence: nearest to the base in the xy-plane first, ties by color name.
 distance(C, X*X + Y*Y) :- ring(I, C), ring_xy(I, X, Y).
-nearer(C1, C2) :- distance(C1, D1), distance(C2, D2), (D1, C1) < (D2, C2).
-order(N, C) :- color(C), not sequence_given, N = #count { C1 : nearer(C1, C) }.
+order(N, C) :- distance(C, D), not sequence_given,
+                N = #count { C1 : distance(C1, D1), (D1, C1) < (D, C) }.
 order(K, C) :- seq(K, C).
 remaining(N, C) :- order(N, C), ring(I, C), not on_peg(I).
-later(N) :- remaining(N, _), remaining(M, _), M < N.
-next(C) :- remaining(N, C), not later(N).
+first_remaining(N) :- N = #min { M : remaining(M, _) }, remaining(N, _).
+next(C) :- first_remaining(N), remaining(N, C).
 some_next :- next(_).
 unplaced(C) :- ring(I, C), not on_peg(I).
 
