@@ -14,6 +14,7 @@ from importlib import metadata
 from fastapi import Depends, FastAPI
 from fastapi.openapi.utils import get_openapi
 from starlette.concurrency import run_in_threadpool
+from starlette.routing import compile_path
 
 from service.deps import require_token
 from service.metrics import Metrics
@@ -122,4 +123,13 @@ def create_app(settings: Settings | None = None, *, reasoners: Reasoners | None 
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]
+
+    def allowed_methods(path: str) -> list[str]:
+        """The documented methods of the path template ``path`` matches (405's Allow)."""
+        for template, operations in app.openapi()["paths"].items():
+            if compile_path(template)[0].match(path):
+                return sorted(method.upper() for method in operations)
+        return []
+
+    app.state.allowed_methods = allowed_methods
     return app

@@ -195,7 +195,10 @@ def install_problem_handlers(app: FastAPI) -> None:
     async def on_http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         phrase = HTTPStatus(exc.status_code).phrase
         detail = exc.detail if exc.detail and exc.detail != phrase else None
-        problem = ProblemError(exc.status_code, detail or phrase, headers=dict(exc.headers or {}))
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:
+            headers["Allow"] = ", ".join(request.app.state.allowed_methods(request.url.path))
+        problem = ProblemError(exc.status_code, detail or phrase, headers=headers)
         return problem_response(request.url.path, problem)
 
     async def on_knowledge(request: Request, exc: Exception) -> JSONResponse:
@@ -216,6 +219,15 @@ def install_problem_handlers(app: FastAPI) -> None:
 
 
 _EXAMPLES: dict[int, dict[str, dict]] = {
+    400: {
+        "unparseable body": {
+            "type": "about:blank",
+            "title": "Bad Request",
+            "status": 400,
+            "detail": "There was an error parsing the body",
+            "instance": "/v1/decide",
+        }
+    },
     401: {
         "missing token": {
             "type": "about:blank",
@@ -286,6 +298,7 @@ _EXAMPLES: dict[int, dict[str, dict]] = {
 }
 
 _DESCRIPTIONS = {
+    400: "The body could not be parsed (e.g. not UTF-8).",
     401: "Missing or wrong bearer token (only when SURGKB_TOKEN is set).",
     404: "No such resource.",
     413: "Request body larger than SURGKB_MAX_BODY_BYTES (1 MiB).",
@@ -303,17 +316,18 @@ _HEADERS = {
 
 def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses`` entries for ``statuses``, with problem examples."""
-    responses: dict[int | str, dict[str, Any]] = {}
-    for status in statuses:
-        entry: dict[str, Any] = {
-            "model": Problem,
-            "description": _DESCRIPTIONS[status],
-            "content": {PROBLEM_MEDIA_TYPE: {"examples": _named_examples(status)}},
-        }
-        if status in _HEADERS:
-            entry["headers"] = _HEADERS[status]
-        responses[status] = entry
-    return responses
+    return {status: {"model": Problem, **problem_entry(status)} for status in statuses}
+
+
+def problem_entry(status: int) -> dict[str, Any]:
+    """The OpenAPI response object of ``status`` (without its schema)."""
+    entry: dict[str, Any] = {
+        "description": _DESCRIPTIONS[status],
+        "content": {PROBLEM_MEDIA_TYPE: {"examples": _named_examples(status)}},
+    }
+    if status in _HEADERS:
+        entry["headers"] = _HEADERS[status]
+    return entry
 
 
 def _named_examples(status: int) -> dict[str, dict]:
@@ -323,14 +337,23 @@ def _named_examples(status: int) -> dict[str, dict]:
 def move_problem_schemas(openapi: dict) -> dict:
     """Document error responses as ``application/problem+json`` only.
 
-    FastAPI files an error response's model under ``application/json``; the
-    service never answers an error with that media type, so the schema moves.
+    FastAPI files an error response's model under ``application/json``, and
+    its default 422 as ``HTTPValidationError``; the service answers every error
+    with a ``Problem`` of media type problem+json, so the document says that.
     """
     for path_item in openapi.get("paths", {}).values():
         for operation in path_item.values():
             for status, response in operation.get("responses", {}).items():
                 content = response.get("content", {})
-                if int(status) >= 400 and "application/json" in content:
-                    schema = content.pop("application/json").get("schema")
-                    content.setdefault(PROBLEM_MEDIA_TYPE, {})["schema"] = schema
+                if int(status) < 400 or "application/json" not in content:
+                    continue
+                schema = content.pop("application/json").get("schema")
+                if schema == {"$ref": "#/components/schemas/HTTPValidationError"}:
+                    response.update(problem_entry(int(status)))
+                    content = response["content"]
+                    schema = {"$ref": "#/components/schemas/Problem"}
+                content.setdefault(PROBLEM_MEDIA_TYPE, {})["schema"] = schema
+    schemas = openapi.get("components", {}).get("schemas", {})
+    for unused in ("HTTPValidationError", "ValidationError"):
+        schemas.pop(unused, None)
     return openapi

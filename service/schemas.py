@@ -12,7 +12,15 @@ import enum
 from collections.abc import Sequence
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, Strict, StrictBool, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    Strict,
+    StrictBool,
+    WithJsonSchema,
+    field_validator,
+)
 
 from knowledge.backends import BACKENDS
 from knowledge.types import (
@@ -36,10 +44,28 @@ Identifier = Annotated[
 Coordinate = Annotated[
     float, Strict(), Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE, allow_inf_nan=False)
 ]
+
+
+def _triple_schema(item: dict) -> WithJsonSchema:
+    # An array of three numbers; plain `items`, which every OpenAPI tool reads
+    # (schemathesis rejects pydantic's `prefixItems` inside `anyOf`).
+    return WithJsonSchema(
+        {
+            "type": "array",
+            "items": {"type": "number", **item},
+            "minItems": 3,
+            "maxItems": 3,
+            "description": "metres in the robot base frame",
+            "examples": [[0.45, -0.1, 0.02]],
+        }
+    )
+
+
 Vector3 = Annotated[
     tuple[Coordinate, Coordinate, Coordinate],
-    Field(description="metres in the robot base frame", examples=[[0.45, -0.1, 0.02]]),
+    _triple_schema({"minimum": -MAX_COORDINATE, "maximum": MAX_COORDINATE}),
 ]
+Vector3Out = Annotated[tuple[float, float, float], _triple_schema({})]
 Colors = Annotated[list[Identifier], Field(max_length=MAX_RINGS)]
 
 _FORBID = ConfigDict(extra="forbid")
@@ -174,7 +200,7 @@ class DecisionOut(BaseModel):
     action: Literal["move_to_start", "move_and_grasp", "carry_and_leave", "drop", "end", "hold"]
     ring: str | None
     peg: str | None
-    target: tuple[float, float, float] | None
+    target: Vector3Out | None
     obstacle_radius: float | None
     rule: str | None
     because: list[str]

@@ -10,7 +10,7 @@ from service.schemas import CompareIn, CompareOut, DecideIn, DecisionOut
 
 router = APIRouter(tags=["decisions"])
 
-_ERRORS = problem_responses(413, 422, 503)
+_ERRORS = problem_responses(400, 413, 422, 503)
 
 
 @router.post("/decide", summary="The next action for one observation", responses=_ERRORS)

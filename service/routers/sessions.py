@@ -82,7 +82,7 @@ def _session_out(store: Store, session: SessionRecord, budget: int) -> SessionOu
                 "Location": {"description": "the session's URL", "schema": {"type": "string"}}
             }
         },
-        **problem_responses(413, 422, 503),
+        **problem_responses(400, 413, 422, 503),
     },
 )
 def create_session(
@@ -117,7 +117,7 @@ def delete_session(session_id: str, store: StoreDep) -> Response:
 @router.post(
     "/{session_id}/observations",
     summary="Decide on the session's next observation",
-    responses=problem_responses(404, 413, 422, 503),
+    responses=problem_responses(400, 404, 413, 422, 503),
 )
 def post_observation(
     session_id: str,
@@ -170,7 +170,7 @@ def post_observation(
             "description": "A page of the trace (JSON), or the whole episode as RDF "
             "(`format=turtle`).",
         },
-        **problem_responses(404),
+        **problem_responses(404, 422),
     },
 )
 def get_trace(

@@ -1,0 +1,58 @@
+"""Schemathesis over the service's own OpenAPI document, in-process, default checks."""
+
+from __future__ import annotations
+
+import tempfile
+
+import schemathesis
+from hypothesis import HealthCheck, settings
+
+from service.app import create_app
+from service.settings import Settings
+
+
+def _app(tmp_dir: str):
+    return create_app(Settings(db=f"{tmp_dir}/schemathesis.sqlite3", backends=("asp",)))
+
+
+def _make_consistent(observation: dict) -> None:
+    """Repair a generated Observation so its facts can all hold.
+
+    JSON Schema cannot say "each ring has a peg of its color" or "sequence
+    lists exactly the rings", so positive cases are made consistent here (the
+    inconsistent ones are covered by the contract suite, answered with 422).
+    """
+    rings = {ring["color"]: ring for ring in observation["rings"]}
+    observation["rings"] = list(rings.values())
+    pegs = {peg["color"]: peg for peg in observation["pegs"]}
+    template = {"position": [0.5, 0.0, 0.0]}
+    observation["pegs"] = [pegs.get(color, {**template, "color": color}) for color in rings]
+    if observation.get("sequence") is not None:
+        observation["sequence"] = list(rings)
+    last = observation.get("last_action")
+    if last is not None and last.get("ring") is not None and last["ring"] not in rings:
+        observation["last_action"] = None
+    if observation.get("tracking") and last is not None:
+        ring = rings.get(last.get("ring"))
+        if ring is not None:
+            ring["on_peg"] = False
+
+
+schema = schemathesis.openapi.from_asgi(
+    "/openapi.json", _app(tempfile.mkdtemp(prefix="surgkb-st-"))
+)
+
+
+@schema.parametrize()
+@settings(
+    max_examples=25,
+    deadline=None,
+    suppress_health_check=list(HealthCheck),
+)
+def test_api_conforms_to_its_openapi_document(case):
+    positive = case.meta is not None and case.meta.generation.mode.is_positive
+    if positive and isinstance(case.body, dict):
+        observation = case.body.get("observation", case.body)
+        if isinstance(observation, dict) and {"robot", "rings", "pegs"} <= set(observation):
+            _make_consistent(observation)
+    case.call_and_validate()
