@@ -63,7 +63,7 @@ RING_OUTER_RADIUS = RING_RADIUS + RING_TUBE_RADIUS
 RING_HOLE_RADIUS = RING_RADIUS - RING_TUBE_RADIUS
 RING_MASS = 0.02
 """Kilograms: a light silicone ring."""
-RING_PIECES = 16
+RING_PIECES = 12
 ON_PEG_TOLERANCE = 0.003
 """Slack on the hole clearance when judging ``on_peg`` (a ring leaning on its peg), metres."""
 
@@ -277,6 +277,11 @@ class PegRingScene:
         self._client.setAdditionalSearchPath(pybullet_data.getDataPath())
         self.reset(seed)
 
+    @property
+    def client(self) -> BulletClient:
+        """The scene's pybullet client (for tests and tools, e.g. pybullet's own IK)."""
+        return self._client
+
     # -- lifecycle -------------------------------------------------------------------------
 
     def reset(self, seed: int) -> None:
@@ -288,12 +293,13 @@ class PegRingScene:
         c = self._client
         c.resetSimulation()
         c.setPhysicsEngineParameter(
-            fixedTimeStep=DT, numSolverIterations=100, deterministicOverlappingPairs=1
+            fixedTimeStep=DT, numSolverIterations=50, deterministicOverlappingPairs=1
         )
         c.setGravity(0.0, 0.0, -9.81)
         self._steps = 0
         self._gripper_command = "open"
-        self._slipping: dict[int, dict] = {}
+        self._slipping: int | None = None  # the ring whose grasp inject_drop made fail
+        self._finger_target = FINGER_OPEN
         self._layout = sample_layout(self._rng)
         self._board = self._make_board()
         self.robot = c.loadURDF(
@@ -400,8 +406,8 @@ class PegRingScene:
         for _ in range(n):
             self._client.stepSimulation()
             self._steps += 1
-            if self._slipping:
-                self._end_slips()
+            if self._slipping is not None:
+                self._end_slip()
 
     # -- arm -----------------------------------------------------------------------------
 
@@ -459,13 +465,15 @@ class PegRingScene:
         return float(sum(s[0] for s in states))
 
     def _command_fingers(self, position: float) -> None:
+        self._finger_target = position
+        force = 0.0 if self._slipping is not None else FINGER_FORCE
         for joint in FINGER_JOINTS:
             self._client.setJointMotorControl2(
                 self.robot,
                 joint,
                 pybullet.POSITION_CONTROL,
                 targetPosition=position,
-                force=FINGER_FORCE,
+                force=force,
                 positionGain=0.2,
                 maxVelocity=_FINGER_SPEED,
             )
@@ -486,29 +494,28 @@ class PegRingScene:
     def inject_drop(self) -> str | None:
         """Make the carried ring slip out of the hand now; returns its color (None if empty).
 
-        The ring's friction is taken away until it no longer touches the fingers, so gravity
-        pulls it out of the pinch: a physical slip, no teleport. The gripper command is left
-        as it was (``"closed"``), as when a real grasp fails.
+        The fingers' grip force fails (their motors go slack) until the ring no longer touches
+        them, so gravity pulls the ring out of the pinch: a physical slip, no teleport. The
+        gripper command is left as it was (``"closed"``), as when a real grasp fails; once the
+        ring is out, the fingers close on nothing.
         """
         color = self.held_ring()
         if color is None:
             logger.info("inject_drop: no ring in the hand")
             return None
-        ring = self.rings[color]
-        self._slipping[ring] = {**_RING_FRICTION}
-        self._client.changeDynamics(
-            ring, -1, lateralFriction=0.0, spinningFriction=0.0, rollingFriction=0.0
-        )
+        self._slipping = self.rings[color]
+        self._command_fingers(self._finger_target)
         logger.info("inject_drop: %s ring slips out of the hand", color)
         return color
 
-    def _end_slips(self) -> None:
-        for ring in list(self._slipping):
-            touching = any(
-                self._client.getContactPoints(self.robot, ring, link) for link in _FINGER_LINKS
-            )
-            if not touching:
-                self._client.changeDynamics(ring, -1, **self._slipping.pop(ring))
+    def _end_slip(self) -> None:
+        touching = any(
+            self._client.getContactPoints(self.robot, self._slipping, link)
+            for link in _FINGER_LINKS
+        )
+        if not touching:
+            self._slipping = None
+            self._command_fingers(self._finger_target)
 
     def move_ring(self, color: str, xy: Sequence[float] | None = None) -> np.ndarray:
         """An external agent moves a ring lying on the board to ``xy`` (2,) or a free place.
