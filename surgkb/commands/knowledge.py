@@ -1,10 +1,11 @@
-"""``surgkb decide``: next actions for observations, from a file or standard input.
+"""``surgkb decide`` and ``surgkb compare``: next actions for observations, from a file or standard input.
 
 Input is one Observation JSON document, or JSON Lines (one observation per line).
 Output is one JSON object per line: the Decision, or a problem object (``type``,
 ``title``, ``detail``, ``line``, plus ``errors`` or ``conflicts``) for an observation
 that was rejected. Exit status 0 when every observation was decided, 2 when any was
-rejected, 1 when the backend cannot be built.
+rejected, 1 when the backend cannot be built. ``surgkb compare`` runs
+:func:`knowledge.compare.run` (exit 1 when the backends disagree anywhere).
 """
 
 from __future__ import annotations
@@ -116,6 +117,20 @@ def _decide(args: argparse.Namespace) -> int:
     return 0 if all_decided else 2
 
 
+def _compare(args: argparse.Namespace) -> int:
+    from knowledge.compare import run
+
+    try:
+        rings = [int(n) for n in args.rings.split(",") if n.strip()]
+        report = run(rings=rings, out=args.out, traces=args.traces, quick=args.quick)
+    except ValueError as exc:
+        print(f"surgkb compare: {exc}", file=sys.stderr)
+        return 2
+    print(Path(args.out, "compare.md").read_text())
+    print(f"wrote {Path(args.out) / 'compare.json'}, compare.md, latency.svg, disagreements.jsonl")
+    return 0 if report["disagreements"] == 0 else 1
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "decide",
@@ -130,3 +145,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--mode", choices=("warm", "cold"), default=None, help="warm (default) or cold reasoning"
     )
     parser.set_defaults(handler=_decide)
+
+    compare = subparsers.add_parser(
+        "compare", help="compare the owl and asp planners: agreement, latency, scaling"
+    )
+    compare.add_argument("--rings", default="3,5,10,20,50", help="task sizes N, comma-separated")
+    compare.add_argument("--out", default="out/compare", help="folder for compare.json/.md/.svg")
+    compare.add_argument("--traces", default=None, help="folder of *.jsonl observation traces")
+    compare.add_argument("--quick", action="store_true", help="subsampled, for a smoke run")
+    compare.set_defaults(handler=_compare)

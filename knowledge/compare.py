@@ -1,0 +1,450 @@
+"""Comparing the OWL and ASP planners: agreement, latency, scaling with the task, model size.
+
+:func:`run` writes ``compare.json``, ``compare.md`` and ``latency.svg`` (log-log latency
+against the number of rings) into a folder; ``surgkb compare`` is its command line.
+
+- Agreement on (a) the exhaustive 3-ring space, (b) observations recorded in trace
+  files (JSON Lines, one observation or ``{"observation": ...}`` per line), (c) random
+  observations with more rings. Two outcomes agree when both backends reject the
+  observation with the same conflicts, or choose the same decision (``same_choice``).
+- Latency per backend and mode (asp warm/cold; owl warm; owl cold, the paper's setup).
+- Scaling: decision latency and process memory per backend for N rings and pegs, and the
+  exponent k of a fit ``latency ~ N^k``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from knowledge.backends import create_backend
+from knowledge.bench import percentiles
+from knowledge.scenarios import board_ring, episodes, exhaustive_observations
+from knowledge.types import (
+    EXECUTED_ACTIONS,
+    RING_ACTIONS,
+    STATUSES,
+    BackendUnavailable,
+    Decision,
+    InconsistentObservation,
+    InvalidObservation,
+    LastAction,
+    Observation,
+    Peg,
+    Robot,
+)
+
+logger = logging.getLogger(__name__)
+
+PAPER_OWL_SIZE = {
+    "logical_axioms": 113,
+    "classes": 40,
+    "object_properties": 14,
+    "data_properties": 17,
+}
+DEFAULT_RINGS = (3, 5, 10, 20, 50)
+
+
+def outcome(backend, observation: Observation) -> Decision | tuple[str, ...]:
+    """The backend's decision, or its conflicts when it rejects the observation."""
+    try:
+        return backend.decide(observation)
+    except InconsistentObservation as exc:
+        return exc.conflicts
+
+
+def _agree(a: Decision | tuple[str, ...], b: Decision | tuple[str, ...]) -> bool:
+    if isinstance(a, Decision) and isinstance(b, Decision):
+        return a.same_choice(b)
+    return a == b
+
+
+def _as_json(result: Decision | tuple[str, ...]) -> dict:
+    return result.to_json() if isinstance(result, Decision) else {"conflicts": list(result)}
+
+
+def agreement(backends: dict, observations: Iterable[Observation]) -> tuple[int, list[dict]]:
+    """(states compared, disagreements) of the first backend against the others."""
+    (first_name, first), *others = backends.items()
+    states, disagreements = 0, []
+    for observation in observations:
+        states += 1
+        reference = outcome(first, observation)
+        for name, backend in others:
+            other = outcome(backend, observation)
+            if not _agree(reference, other):
+                disagreements.append(
+                    {
+                        "observation": observation.to_json(),
+                        first_name: _as_json(reference),
+                        name: _as_json(other),
+                    }
+                )
+    return states, disagreements
+
+
+def random_observations(n_rings: int, count: int, rng: np.random.Generator) -> list[Observation]:
+    """``count`` random observations of an N-ring task over the whole vocabulary.
+
+    Positions are uniform in the workspace (x in [0.35, 0.65], y in [-0.25, 0.25]); every
+    ring has its peg; sequence, gripper, end-effector, tracking and last action are drawn
+    uniformly, so a few observations are inconsistent (a tracked ring on its peg).
+    """
+    colors = [f"ring{i:02d}" for i in range(n_rings)]
+    pegs = tuple(
+        Peg(c, (0.62, -0.25 + 0.5 * i / max(1, n_rings - 1), 0.0), 0.1)
+        for i, c in enumerate(colors)
+    )
+    names = (None, *EXECUTED_ACTIONS)
+    result = []
+    for _ in range(count):
+        xy = rng.uniform((0.35, -0.25), (0.55, 0.25), size=(n_rings, 2)).round(4)
+        on_peg = rng.random(n_rings) < 0.5
+        rings = tuple(
+            board_ring(c, (float(x), float(y), 0.01), bool(p))
+            for c, (x, y), p in zip(colors, xy, on_peg, strict=True)
+        )
+        name = names[rng.integers(len(names))]
+        last = None
+        if name is not None:
+            ring = colors[rng.integers(n_rings)] if name in RING_ACTIONS else None
+            last = LastAction(name, ring, STATUSES[rng.integers(len(STATUSES))])
+        sequence = tuple(rng.permutation(colors).tolist()) if rng.random() < 0.5 else None
+        tracking = (None, True, False)[rng.integers(3)]
+        robot = Robot(bool(rng.random() < 0.5), ("open", "closed")[rng.integers(2)])
+        result.append(Observation(robot, rings, pegs, sequence, tracking, last))
+    return result
+
+
+def trace_observations(folder: Path) -> list[Observation]:
+    """Observations recorded in ``folder/**/*.jsonl`` (lines that are not valid are skipped)."""
+    found = []
+    for path in sorted(Path(folder).rglob("*.jsonl")):
+        for line in path.read_text(encoding="utf-8").splitlines():
+            try:
+                data = json.loads(line)
+                data = data.get("observation", data) if isinstance(data, dict) else data
+                found.append(Observation.from_json(data))
+            except (json.JSONDecodeError, InvalidObservation, AttributeError):
+                continue
+    return found
+
+
+def latency(backend, observations: Sequence[Observation]) -> dict[str, float]:
+    """p50/p95/max decision wall time (ms) of ``backend`` over ``observations``."""
+    samples = []
+    for observation in observations:
+        start = time.perf_counter()
+        outcome(backend, observation)
+        samples.append((time.perf_counter() - start) * 1000.0)
+    return {**percentiles(samples), "decisions": len(samples)}
+
+
+def resident_mb() -> float:
+    """This process's resident memory (MB), JVM included."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return math.nan
+
+
+def fit_exponent(rings: Sequence[int], values: Sequence[float]) -> float | None:
+    """k of the least-squares fit ``log value = k log N + c`` (None with fewer than 2 N)."""
+    if len(rings) < 2:
+        return None
+    return float(np.polyfit(np.log(rings), np.log(values), 1)[0])
+
+
+def asp_model_size() -> dict:
+    """The ASP program's statements and its ground size on a 3-ring start observation."""
+    import clingo
+    from clingo import ast as clingo_ast
+
+    from knowledge.asp.backend import PROGRAM, observation_facts
+
+    statements: list = []
+    clingo_ast.parse_files([str(PROGRAM)], statements.append)
+    rules = sum(1 for s in statements if s.ast_type == clingo_ast.ASTType.Rule)
+    observation = episodes()[0].steps[2].observation
+    ctl = clingo.Control(["--warn=none", "--stats"])
+    ctl.load(str(PROGRAM))
+    with ctl.backend() as builder:
+        for fact in observation_facts(observation):
+            builder.add_rule([builder.add_atom(fact)])
+    ctl.ground([("base", []), ("why", [])])
+    ctl.solve()
+    lp = ctl.statistics["problem"]["lp"]
+    return {
+        "rules": rules,
+        "statements": len(statements),
+        "ground_atoms": int(lp["atoms"]),
+        "ground_rules": int(lp["rules"]),
+        "clingo": clingo.__version__,
+    }
+
+
+def owl_model_size() -> dict | None:
+    """The OWL helper's ontology metrics, when the owl package provides them."""
+    try:
+        from knowledge.owl.metrics import ontology_metrics
+    except ImportError:
+        return None
+    return dict(ontology_metrics())
+
+
+def _make(name: str, mode: str, notes: list[str]):
+    try:
+        return create_backend(name, mode=mode)
+    except BackendUnavailable as exc:
+        notes.append(f"{name} {mode} unavailable: {exc}")
+        return None
+
+
+def run(
+    rings: Sequence[int] = DEFAULT_RINGS,
+    out: Path | str = "out/compare",
+    traces: Path | str | None = None,
+    quick: bool = False,
+    seed: int = 0,
+) -> dict:
+    """Compare the backends and write ``compare.json``, ``compare.md``, ``latency.svg``.
+
+    Parameters
+    ----------
+    rings : sequence of int
+        task sizes N (rings and pegs) for the scaling study, each in [1, 64].
+    out : path
+        output folder (created).
+    traces : path or None
+        folder of ``*.jsonl`` observation traces to include in the agreement.
+    quick : bool
+        every 5th exhaustive state, fewer random observations and repetitions.
+    seed : int
+        seed of the random observations.
+    """
+    rings = sorted({int(n) for n in rings})
+    if not rings or rings[0] < 1 or rings[-1] > 64:
+        raise ValueError(f"rings must be integers in [1, 64], got {rings}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    notes: list[str] = []
+    warm = {name: _make(name, "warm", notes) for name in ("asp", "owl")}
+    warm = {k: v for k, v in warm.items() if v is not None}
+
+    exhaustive = list(exhaustive_observations())
+    sets = {"exhaustive_3_rings": exhaustive[::5] if quick else exhaustive}
+    if traces is not None:
+        sets["traces"] = trace_observations(Path(traces))
+    per_n = 5 if quick else 40
+    sets["random"] = [o for n in rings for o in random_observations(n, per_n, rng)]
+
+    agreement_rows, disagreements = {}, []
+    for set_name, observations in sets.items():
+        if len(warm) < 2:
+            break
+        states, found = agreement(warm, observations)
+        agreement_rows[set_name] = {"states": states, "disagreements": len(found)}
+        disagreements += [{"set": set_name, **d} for d in found]
+    states = sum(r["states"] for r in agreement_rows.values())
+    if len(warm) < 2:
+        notes.append("agreement needs both backends; only " + ", ".join(warm) + " available")
+
+    trace = [s.observation for e in episodes() for s in e.steps]
+    latency_ms = {}
+    for name, mode in (("asp", "warm"), ("asp", "cold"), ("owl", "warm"), ("owl", "cold")):
+        backend = warm.get(name) if mode == "warm" else _make(name, mode, notes)
+        if backend is None:
+            continue
+        sample = (
+            trace
+            if mode == "warm" or name == "asp"
+            else trace[:: len(trace) // (2 if quick else 10)]
+        )
+        outcome(backend, sample[0])
+        latency_ms[f"{name}/{mode}"] = latency(backend, sample)
+        if mode == "cold":
+            backend.close()
+
+    scaling = []
+    for name, backend in warm.items():
+        for n in rings:
+            observations = random_observations(n, 5 if quick else 30, rng)
+            outcome(backend, observations[0])
+            stats = latency(backend, observations)
+            scaling.append(
+                {
+                    "backend": name,
+                    "rings": n,
+                    "p50_ms": stats["p50_ms"],
+                    "p95_ms": stats["p95_ms"],
+                    "rss_mb": resident_mb(),
+                }
+            )
+    exponents = {
+        name: fit_exponent(
+            [r["rings"] for r in scaling if r["backend"] == name],
+            [r["p50_ms"] for r in scaling if r["backend"] == name],
+        )
+        for name in warm
+    }
+    for backend in warm.values():
+        backend.close()
+
+    report = {
+        "agreement": 1.0 if states == 0 else 1.0 - len(disagreements) / states,
+        "states": states,
+        "disagreements": len(disagreements),
+        "sets": agreement_rows,
+        "latency_ms": latency_ms,
+        "scaling": scaling,
+        "exponents": exponents,
+        "model_size": {
+            "asp": asp_model_size(),
+            "owl": owl_model_size(),
+            "paper_owl": PAPER_OWL_SIZE,
+        },
+        "quick": quick,
+        "notes": notes,
+    }
+    (out / "compare.json").write_text(json.dumps(report, indent=2))
+    with (out / "disagreements.jsonl").open("w") as stream:
+        for d in disagreements:
+            stream.write(json.dumps(d) + "\n")
+    (out / "latency.svg").write_text(loglog_svg(scaling))
+    (out / "compare.md").write_text(render_markdown(report))
+    return report
+
+
+def _table(header: Sequence[str], rows: Iterable[Sequence]) -> str:
+    def cell(v):
+        return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def render_markdown(report: dict) -> str:
+    """The report's tables and a short reading of the numbers."""
+    parts = ["# surgkb: OWL (Pellet) vs ASP (clingo)\n\n## Agreement\n\n"]
+    parts.append(
+        _table(
+            ["set", "states", "disagreements"],
+            [(k, v["states"], v["disagreements"]) for k, v in report["sets"].items()],
+        )
+    )
+    parts.append(f"\nOverall agreement {report['agreement']:.4f} over {report['states']} states.\n")
+    parts.append("\n## Latency per decision (ms, in-process)\n\n")
+    parts.append(
+        _table(
+            ["backend/mode", "decisions", "p50", "p95", "max"],
+            [
+                (k, v["decisions"], v["p50_ms"], v["p95_ms"], v["max_ms"])
+                for k, v in report["latency_ms"].items()
+            ],
+        )
+    )
+    parts.append("\n## Scaling with the number of rings\n\n![latency](latency.svg)\n\n")
+    parts.append(
+        _table(
+            ["backend", "rings", "p50 ms", "p95 ms", "RSS MB"],
+            [
+                (r["backend"], r["rings"], r["p50_ms"], r["p95_ms"], r["rss_mb"])
+                for r in report["scaling"]
+            ],
+        )
+    )
+    for name, k in report["exponents"].items():
+        if k is not None:
+            parts.append(f"\n{name}: latency grows like N^{k:.2f}.\n")
+    size = report["model_size"]
+    parts.append("\n## Task-model size\n\n")
+    asp = size["asp"]
+    parts.append(
+        f"ASP: {asp['rules']} rules ({asp['statements']} statements); ground on 3 rings: "
+        f"{asp['ground_atoms']} atoms, {asp['ground_rules']} rules.\n\n"
+    )
+    if size["owl"]:
+        parts.append("OWL: " + ", ".join(f"{k} {v}" for k, v in size["owl"].items()) + "\n\n")
+    parts.append(
+        "Paper's ontology: " + ", ".join(f"{k} {v}" for k, v in size["paper_owl"].items()) + "\n"
+    )
+    parts.append("\n## Which backend\n\n" + _advice(report) + "\n")
+    for note in report["notes"]:
+        parts.append(f"\n- {note}")
+    return "".join(parts) + "\n"
+
+
+def _advice(report: dict) -> str:
+    lat = report["latency_ms"]
+    if "asp/warm" not in lat or "owl/warm" not in lat:
+        return "Only one backend was measured."
+    asp, owl = lat["asp/warm"]["p50_ms"], lat["owl/warm"]["p50_ms"]
+    text = (
+        f"Both backends agree on {report['agreement']:.2%} of {report['states']} states. "
+        f"ASP decides in {asp:.2g} ms (p50), OWL warm in {owl:.2g} ms, {owl / asp:.0f} times slower"
+    )
+    if "owl/cold" in lat:
+        text += f"; OWL cold (a JVM per call, the paper's setup) takes {lat['owl/cold']['p50_ms']:.0f} ms"
+    exps = report["exponents"]
+    if exps.get("asp") is not None and exps.get("owl") is not None:
+        text += (
+            f". With N rings ASP grows like N^{exps['asp']:.2f} and OWL like N^{exps['owl']:.2f}"
+        )
+    return text + (
+        ". Choose ASP inside a control loop or for larger tasks; choose OWL when the task model "
+        "must be shared as a standard ontology (RDF tooling, SPARQL, Protégé) and a few ms per "
+        "decision are affordable."
+    )
+
+
+def loglog_svg(scaling: list[dict], width: int = 480, height: int = 320) -> str:
+    """A log-log plot of p50 latency against N, one polyline per backend (plain SVG)."""
+    if not scaling:
+        return f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}"></svg>'
+    xs = [math.log10(r["rings"]) for r in scaling]
+    ys = [math.log10(max(r["p50_ms"], 1e-3)) for r in scaling]
+    x0, x1 = min(xs), max(xs) + 1e-9
+    y0, y1 = math.floor(min(ys)), math.ceil(max(ys) + 1e-9)
+    pad = 50
+
+    def px(x, y):
+        return (
+            pad + (x - x0) / (x1 - x0) * (width - 2 * pad),
+            height - pad - (y - y0) / max(y1 - y0, 1e-9) * (height - 2 * pad),
+        )
+
+    parts = [
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" '
+        'font-family="sans-serif" font-size="11">',
+        f'<rect width="{width}" height="{height}" fill="white"/>',
+    ]
+    for decade in range(y0, y1 + 1):
+        _, y = px(x0, decade)
+        parts.append(
+            f'<line x1="{pad}" x2="{width - pad}" y1="{y:.1f}" y2="{y:.1f}" stroke="#ddd"/>'
+        )
+        parts.append(f'<text x="5" y="{y + 4:.1f}">{10.0**decade:g} ms</text>')
+    for n in sorted({r["rings"] for r in scaling}):
+        x, _ = px(math.log10(n), y0)
+        parts.append(f'<text x="{x - 6:.1f}" y="{height - pad + 15}">{n}</text>')
+    parts.append(f'<text x="{width / 2 - 30}" y="{height - 10}">rings N (log)</text>')
+    colors = {"asp": "#1f77b4", "owl": "#d62728"}
+    for i, name in enumerate(sorted({r["backend"] for r in scaling})):
+        rows = sorted((r for r in scaling if r["backend"] == name), key=lambda r: r["rings"])
+        points = " ".join(
+            "{:.1f},{:.1f}".format(*px(math.log10(r["rings"]), math.log10(max(r["p50_ms"], 1e-3))))
+            for r in rows
+        )
+        color = colors.get(name, "#333")
+        parts.append(f'<polyline points="{points}" fill="none" stroke="{color}" stroke-width="2"/>')
+        parts.append(f'<text x="{width - pad + 5}" y="{pad + 15 * i}" fill="{color}">{name}</text>')
+    parts.append("</svg>")
+    return "\n".join(parts)

@@ -1,0 +1,48 @@
+"""``surgkb compare --rings 3,5 --quick``: runs, writes its report, and the backends agree."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from knowledge.compare import fit_exponent, random_observations
+from surgkb.cli import main
+
+
+def test_compare_quick_writes_a_report_with_full_agreement(tmp_path, owl_backend, capsys):
+    code = main(["compare", "--rings", "3,5", "--quick", "--out", str(tmp_path)])
+    report = json.loads((tmp_path / "compare.json").read_text())
+    assert code == 0
+    assert set(report) >= {
+        "agreement",
+        "states",
+        "disagreements",
+        "latency_ms",
+        "scaling",
+        "exponents",
+        "model_size",
+        "sets",
+    }
+    assert report["sets"]["exhaustive_3_rings"]["disagreements"] == 0
+    assert report["agreement"] == 1.0 and report["disagreements"] == 0
+    assert report["states"] == sum(s["states"] for s in report["sets"].values()) > 1000
+    for key in ("asp/warm", "asp/cold", "owl/warm", "owl/cold"):
+        assert set(report["latency_ms"][key]) == {"p50_ms", "p95_ms", "max_ms", "decisions"}
+    assert {(r["backend"], r["rings"]) for r in report["scaling"]} == {
+        (b, n) for b in ("asp", "owl") for n in (3, 5)
+    }
+    assert (tmp_path / "latency.svg").read_text().startswith("<svg")
+    assert "Agreement" in (tmp_path / "compare.md").read_text()
+
+
+def test_random_observations_are_seeded_and_sized():
+    a = random_observations(7, 3, np.random.default_rng(0))
+    b = random_observations(7, 3, np.random.default_rng(0))
+    assert a == b and all(len(o.rings) == len(o.pegs) == 7 for o in a)
+
+
+def test_fit_exponent_recovers_a_power_law():
+    n = np.array([3, 5, 10, 20, 50])
+    assert abs(fit_exponent(n, 0.2 * n**1.5) - 1.5) < 1e-9
+    assert fit_exponent([3], [1.0]) is None
