@@ -144,15 +144,19 @@ class _Script:
         expect = ("end", None) if following is None else ("move_and_grasp", following)
         self.observe(expect, last=("carry_and_leave", color, "done"))
 
+    def place_all(self, order: Sequence[str]) -> None:
+        """Grasp and carry every ring of ``order`` onto its peg, then ``end``."""
+        for i, color in enumerate(order):
+            self.grasp(color)
+            self.carry(color, order[i + 1] if i + 1 < len(order) else None)
+
 
 def full_task(sequence: Sequence[str] | None) -> Episode:
     """All rings onto their pegs in ``sequence`` (None: the reasoner's distance order)."""
     order = DISTANCE_ORDER if sequence is None else tuple(sequence)
     script = _Script(sequence)
     script.start(order[0])
-    for i, color in enumerate(order):
-        script.grasp(color)
-        script.carry(color, order[i + 1] if i + 1 < len(order) else None)
+    script.place_all(order)
     name = "full task, " + ("distance order" if sequence is None else "order " + "-".join(order))
     return Episode(name, tuple(script.steps))
 
@@ -180,10 +184,7 @@ def drop_and_regrasp(sequence: Sequence[str] = COLORS) -> Episode:
     )
     script.observe(("drop", first), gripper="closed", last=("drop", first, "running"))
     script.observe(("move_and_grasp", first), last=("drop", first, "done"))
-    script.rings[first] = board_ring(first, (0.52, -0.05, BOARD_Z))
-    for i, color in enumerate(order):
-        script.grasp(color)
-        script.carry(color, order[i + 1] if i + 1 < len(order) else None)
+    script.place_all(order)
     return Episode("drop during carry and re-grasp", tuple(script.steps))
 
 
@@ -195,9 +196,7 @@ def missed_grasp(sequence: Sequence[str] = COLORS) -> Episode:
     script.start(first)
     script.observe(("move_and_grasp", first), last=("move_and_grasp", first, "running"))
     script.observe(("move_and_grasp", first), last=("move_and_grasp", first, "failed"))
-    for i, color in enumerate(order):
-        script.grasp(color)
-        script.carry(color, order[i + 1] if i + 1 < len(order) else None)
+    script.place_all(order)
     return Episode("missed grasp", tuple(script.steps))
 
 
