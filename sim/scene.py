@@ -20,10 +20,22 @@ Geometry (why these numbers):
 - Ring collision is a compound of ``RING_PIECES`` capsules along the centreline (convex
   pieces; no run-time convex decomposition); the visual is a smooth torus mesh made in code.
 
-The grasp is a friction grasp: position-controlled fingers squeeze the tube with up to
-``FINGER_FORCE`` each, with high lateral and spinning friction on the finger pads and the ring,
-so a ring held by its rim neither slips nor swings about the pinch axis while carried. There is
-no grasp constraint.
+Grasping a ring (how the worker should do it): the fingers close along the hand's y axis, so
+for a rim grasp the gripper points down with its y axis along the ring's radius at the grasp
+point (a pinch turned by pi is the same grasp: pick the wrist yaw nearer ``START_Q``'s), with
+``panda_grasptarget`` at ``RIM_GRASP_HEIGHT`` above the board, then ``close_gripper()``.
+The hold is a pure friction grasp, no constraint: the fingers are coupled by a gear constraint
+(pybullet ignores the URDF's ``<mimic>``, and two independent finger motors let the pinch
+drift sideways), squeeze with ``FINGER_FORCE`` each, and their pads carry lateral, spinning
+and rolling friction. Rolling friction matters most: a ring pinched at its rim hangs from a
+round tube, and only rolling friction stops it from swinging about the tube's own axis.
+Measured with tests/sim/test_scene.py's helpers: carried at up to 0.8 m/s (min-jerk, about
+2 m/s^2) the ring keeps its pose in the hand to 0.1 mm and stays level to 3 degrees.
+
+Faults: ``inject_drop()`` lets the grip force fail until the ring has left the fingers (it
+falls physically; the gripper command stays ``"closed"``); ``move_ring()`` places a ring that
+lies on the board elsewhere with ``resetBasePositionAndOrientation`` (an external agent's move
+is the injected fault, so it is not simulated).
 """
 
 from __future__ import annotations
@@ -70,8 +82,10 @@ ON_PEG_TOLERANCE = 0.003
 RIM_GRASP_HEIGHT = 0.009
 """Height of ``panda_grasptarget`` above the board for a grasp of a ring lying flat.
 
-The finger tips reach 11 mm below ``panda_grasptarget``; at this height they clear the board
-by about 2 mm and the finger pads squeeze the tube across its centre (at z = 8 mm).
+The finger tips reach 7 mm below ``panda_grasptarget`` and their flat pads are the lowest
+18 mm of each finger: at this height the tips clear the board by about 2 mm and the pads cover
+the tube's whole height (0 to 16 mm), so they squeeze it across its centre and do not wedge
+under or over it (a wedge tilts the ring in the hand).
 """
 
 WORKSPACE_X = (0.35, 0.65)
@@ -94,8 +108,9 @@ _FINGER_LINKS = (9, 10)
 _GRASPTARGET_LINK = 11
 _ARM_FORCES = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # the Panda's joint torque limits, N m
 # Gains of pybullet's position motor (a velocity constraint: kp on the position error, kd on
-# the velocity error). With a target velocity given along with each target position, these
-# track a DMP's joint path within a few milliradians without overshoot.
+# the velocity error). Given the path's velocity with each target position, they track a
+# 0.3 m/s minimum-jerk path of the grasp frame within 4 mrad per joint (measured), without
+# overshoot.
 _ARM_POSITION_GAIN = 0.3
 _ARM_VELOCITY_GAIN = 1.0
 FINGER_OPEN = 0.04
@@ -116,13 +131,14 @@ START_EE_POSITION = np.array([0.40, 0.0, 0.30])
 EE_DOWN_QUATERNION = np.array([1.0, 0.0, 0.0, 0.0])
 """Orientation (x, y, z, w) of ``panda_grasptarget`` pointing down, fingers closing along y."""
 
-# Camera: Intel RealSense D415 (the paper's camera) in its 640x480 depth mode, the 4:3 mode
-# below the 1280x720 default that TinyRenderer renders at a usable rate. The D415's depth FOV
-# is 65 deg x 40 deg (H x V, 16:9, +-2 deg) according to Intel's D400 series product family
-# datasheet (document 337029, "Depth Field of View" table); the 4:3 modes keep the full
-# 40 deg vertical FOV and crop the sides (about 50 deg horizontally). pybullet takes the
-# vertical FOV and square pixels, which gives fx = fy = 240 / tan(20 deg) = 659.4 px and
-# 51.6 deg horizontally. Range: the D415's minimum depth is about 0.16 m; 3 m is plenty here.
+# Camera: Intel RealSense D415 (the paper's camera) in its 640x480 depth mode, a 4:3 mode of
+# the D400 series' image-format table, instead of the 1280x720 default that TinyRenderer
+# renders too slowly. Field of view: Intel gives the D415's depth FOV (HD 16:9) as
+# 65 deg x 40 deg (H x V, +-2 deg; D400 series product family datasheet, document 337029,
+# and the D415 product page); a D400 comparison table lists 63.4 deg x 40.4 deg, and its
+# range as 0.16 m to 10 m. The vertical 40 deg is common to both and the 4:3 mode keeps it
+# (cropping the sides). pybullet takes the vertical FOV and square pixels:
+# fx = fy = 240 / tan(20 deg) = 659.4 px, 51.6 deg horizontally.
 CAMERA_WIDTH = 640
 CAMERA_HEIGHT = 480
 CAMERA_VFOV_DEG = 40.0
@@ -158,7 +174,9 @@ class CameraFrame:
 
 
 @dataclasses.dataclass(frozen=True)
-class _Layout:
+class Layout:
+    """Where a seed puts things: xy (2,) of each peg and ring centre, and each ring's yaw."""
+
     peg_xy: dict[str, np.ndarray]
     ring_xy: dict[str, np.ndarray]
     ring_yaw: dict[str, float]
@@ -227,7 +245,7 @@ def _distance_order(xy: dict[str, np.ndarray]) -> list[str]:
     return sorted(xy, key=lambda color: (round(float(np.hypot(*xy[color])), 9), color))
 
 
-def sample_layout(rng: np.random.Generator) -> _Layout:
+def sample_layout(rng: np.random.Generator) -> Layout:
     """Draw peg and ring positions and ring yaws until a valid layout comes up.
 
     Valid: every footprint inside the workspace, pegs at least ``_PEG_SPACING`` apart, rings
@@ -250,7 +268,7 @@ def sample_layout(rng: np.random.Generator) -> _Layout:
         ring_xy = dict(zip(COLORS, rings, strict=True))
         if _distance_order(peg_xy) == _distance_order(ring_xy):
             continue
-        return _Layout(peg_xy, ring_xy, dict(zip(COLORS, map(float, yaws), strict=True)))
+        return Layout(peg_xy, ring_xy, dict(zip(COLORS, map(float, yaws), strict=True)))
     raise RuntimeError(f"no valid layout in {_MAX_PLACEMENT_DRAWS} draws")
 
 
@@ -272,6 +290,7 @@ class PegRingScene:
     """
 
     def __init__(self, seed: int = 0) -> None:
+        _check_seed(seed)
         with _stdout_silenced():
             self._client = BulletClient(connection_mode=pybullet.DIRECT)
         self._client.setAdditionalSearchPath(pybullet_data.getDataPath())
@@ -286,8 +305,7 @@ class PegRingScene:
 
     def reset(self, seed: int) -> None:
         """Rebuild the world with a fresh layout drawn from ``seed``; the arm at ``START_Q``."""
-        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
-            raise ValueError(f"seed must be an int, got {seed!r}")
+        _check_seed(seed)
         self.seed = int(seed)
         self._rng = np.random.default_rng(self.seed)
         c = self._client
@@ -535,7 +553,7 @@ class PegRingScene:
             xy = np.asarray(xy, dtype=float)
             if xy.shape != (2,):
                 raise ValueError(f"xy must have shape (2,), got {xy.shape}")
-            if not self._is_free(color, xy):
+            if not self.is_free_place(color, xy):
                 raise ValueError(f"xy {xy.tolist()} is not a free place on the board for a ring")
         _, orientation = self._client.getBasePositionAndOrientation(self.rings[color])
         yaw = pybullet.getEulerFromQuaternion(orientation)[2]
@@ -548,7 +566,10 @@ class PegRingScene:
         logger.info("move_ring: %s ring moved to %s", color, xy.tolist())
         return xy
 
-    def _is_free(self, color: str, xy: np.ndarray) -> bool:
+    def is_free_place(self, color: str, xy: Sequence[float]) -> bool:
+        """Whether ring ``color`` could lie at ``xy`` (2,): in the workspace, clear of pegs,
+        the other rings and the hand, with room for a finger around it."""
+        xy = np.asarray(xy, dtype=float)
         inside = (
             WORKSPACE_X[0] <= xy[0] <= WORKSPACE_X[1] and WORKSPACE_Y[0] <= xy[1] <= WORKSPACE_Y[1]
         )
@@ -573,7 +594,7 @@ class PegRingScene:
         high = np.array([WORKSPACE_X[1], WORKSPACE_Y[1]])
         for _ in range(_MAX_PLACEMENT_DRAWS):
             xy = self._rng.uniform(low, high)
-            if self._is_free(color, xy):
+            if self.is_free_place(color, xy):
                 return xy
         raise RuntimeError(f"no free place for the {color} ring in {_MAX_PLACEMENT_DRAWS} draws")
 
@@ -691,6 +712,11 @@ def look_at_pose(eye: Sequence[float], target: Sequence[float]) -> np.ndarray:
     pose[:3, :3] = np.column_stack([right, down, forward])
     pose[:3, 3] = eye
     return pose
+
+
+def _check_seed(seed: object) -> None:
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+        raise ValueError(f"seed must be an int, got {seed!r}")
 
 
 def _joint_vector(values: Sequence[float], name: str) -> np.ndarray:

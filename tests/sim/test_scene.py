@@ -310,7 +310,7 @@ def test_inject_drop_makes_the_carried_ring_fall_to_the_board():
 def test_move_ring_places_a_lying_ring_somewhere_free():
     with PegRingScene(2) as scene:
         target = np.array([0.5, 0.0])
-        if not scene._is_free("red", target):
+        if not scene.is_free_place("red", target):
             target = None
         xy = scene.move_ring("red", target)
         scene.step(120)
