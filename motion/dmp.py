@@ -43,6 +43,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.linalg import expm
 
+from motion._validation import finite_array, positive
 from motion.obstacles import ObstacleField, Superquadric
 
 logger = logging.getLogger(__name__)
@@ -50,22 +51,6 @@ logger = logging.getLogger(__name__)
 FRAMES = ("world", "gesture")
 #: Run past the nominal duration by at most this factor before giving up on the stop test.
 MAX_OVERRUN = 3.0
-
-
-def _finite_vector(value: object, name: str, n_dims: int) -> np.ndarray:
-    array = np.asarray(value, dtype=float)
-    if array.shape != (n_dims,):
-        raise ValueError(f"{name} must have shape ({n_dims},), got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite, got {array}")
-    return array
-
-
-def _positive(value: float, name: str) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be a positive finite number, got {value}")
-    return value
 
 
 def rbf_basis(s: np.ndarray, centers: np.ndarray, widths: np.ndarray) -> np.ndarray:
@@ -268,8 +253,8 @@ class DMP:
             raise ValueError(f"K must be positive and finite, got {K}")
         self.K = stiffness
         self.D = 2.0 * np.sqrt(stiffness)
-        self.alpha = _positive(alpha, "alpha")
-        self.tolerance = _positive(tolerance, "tolerance")
+        self.alpha = positive(alpha, "alpha")
+        self.tolerance = positive(tolerance, "tolerance")
         if regularization < 0:
             raise ValueError(f"regularization must be >= 0, got {regularization}")
         self.regularization = float(regularization)
@@ -302,7 +287,7 @@ class DMP:
         -------
         self
         """
-        dt = _positive(dt, "dt")
+        dt = positive(dt, "dt")
         if isinstance(demos, np.ndarray) and demos.ndim == 2:
             demos = [demos]
         demos = [np.asarray(demo, dtype=float) for demo in demos]
@@ -387,10 +372,10 @@ class DMP:
             raise RuntimeError("DMP is not fitted: call fit(demos, dt) first")
         return DMPRun(
             self,
-            _finite_vector(start, "start", self.n_dims),
-            _finite_vector(goal, "goal", self.n_dims),
-            _positive(duration, "duration"),
-            _positive(dt, "dt"),
+            finite_array(start, "start", (self.n_dims,)),
+            finite_array(goal, "goal", (self.n_dims,)),
+            positive(duration, "duration"),
+            positive(dt, "dt"),
             ObstacleField(obstacles, self.n_dims),
         )
 
@@ -483,11 +468,11 @@ class DMPRun:
 
     def set_goal(self, goal: Sequence[float]) -> None:
         """Change the goal online (a ring moved); the movement bends towards it."""
-        self.goal = _finite_vector(goal, "goal", self.dmp.n_dims)
+        self.goal = finite_array(goal, "goal", (self.dmp.n_dims,))
 
     def set_duration(self, duration: float) -> None:
         """Temporal scaling online: the remaining phase runs at the new speed."""
-        self.tau = _positive(duration, "duration")
+        self.tau = positive(duration, "duration")
 
     def step(
         self,
@@ -517,7 +502,7 @@ class DMPRun:
             self.set_duration(duration)
         extra = None
         if coupling is not None:
-            extra = _finite_vector(coupling, "coupling", self.dmp.n_dims)
+            extra = finite_array(coupling, "coupling", (self.dmp.n_dims,))
         self._advance(1, extra)
         return self.state.x.copy()
 
@@ -526,9 +511,11 @@ class DMPRun:
         nominal = max(math.ceil((self.tau - self.state.t) / self.dt - 1e-9), 0)
         if nominal:
             self._advance(nominal, None)
-        limit = math.ceil(MAX_OVERRUN * self.tau / self.dt)
-        while not self.done and len(self._t) <= limit:
-            self._advance(1, None)
+        if not self.done:
+            # Overrun: the stop test, checked at every step inside the loop.
+            remaining = math.ceil((MAX_OVERRUN * self.tau - self.state.t) / self.dt - 1e-9)
+            reference = max(float(np.linalg.norm(self.goal - self.start)), 1e-9)
+            self._advance(max(remaining, 1), None, stop_radius=self.dmp.tolerance * reference)
         if not self.converged:
             logger.warning(
                 "DMP did not reach the goal within %.0f %% after %.2f s (distance %.4f)",
@@ -538,8 +525,14 @@ class DMPRun:
             )
         return self
 
-    def _advance(self, n_steps: int, extra: np.ndarray | None) -> None:
-        """Integrate ``n_steps`` with constant goal and ``tau``: the inner loop."""
+    def _advance(
+        self, n_steps: int, extra: np.ndarray | None, stop_radius: float | None = None
+    ) -> None:
+        """Integrate ``n_steps`` with constant goal and ``tau``: the inner loop.
+
+        With ``stop_radius`` it stops early at the first step within that distance of
+        the goal.
+        """
         dmp, tau, dt, state = self.dmp, self.tau, self.dt, self.state
         Ad, Bd = dmp.transitions(tau, dt)
         decay = math.exp(-dmp.alpha * dt / tau)
@@ -555,20 +548,24 @@ class DMPRun:
         z = np.concatenate([state.x, state.xd])
         history = np.empty((n_steps, len(z)))
         field = self.field
+        n = dmp.n_dims
         clipped = 0
+        done = n_steps
         for k in range(n_steps):
             u = drive[k]
             if field:
-                repulsion, near = field.force(z[: dmp.n_dims])
+                repulsion, near = field.force(z[:n])
                 u = u + repulsion
                 clipped += near
             z = Ad @ z + Bd @ u
             history[k] = z
-        n = dmp.n_dims
+            if stop_radius is not None and np.linalg.norm(z[:n] - self.goal) <= stop_radius:
+                done = k + 1
+                break
         t0 = state.t
-        self._t.extend(t0 + dt * np.arange(1, n_steps + 1))
-        self._x.extend(history[:, :n])
-        self._v.extend(history[:, n:])
+        self._t.extend(t0 + dt * np.arange(1, done + 1))
+        self._x.extend(history[:done, :n])
+        self._v.extend(history[:done, n:])
         self.clipped_steps += clipped
         if clipped and not self._warned_clipping:
             self._warned_clipping = True
@@ -577,6 +574,4 @@ class DMPRun:
                 "distance of a superquadric surface",
                 clipped,
             )
-        self.state = DMPState(
-            t0 + n_steps * dt, z[:n].copy(), z[n:].copy(), state.s * decay**n_steps
-        )
+        self.state = DMPState(t0 + done * dt, z[:n].copy(), z[n:].copy(), state.s * decay**done)

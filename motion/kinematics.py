@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from motion._validation import finite_array
+
 logger = logging.getLogger(__name__)
 
 GRASP_FRAME = "panda_grasptarget"
@@ -86,15 +88,6 @@ class JointPathError(RuntimeError):
         self.jump = jump
 
 
-def _vector(value: object, name: str, n: int) -> np.ndarray:
-    array = np.asarray(value, dtype=float)
-    if array.shape != (n,):
-        raise ValueError(f"{name} must have shape ({n},), got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite, got {array}")
-    return array
-
-
 def _rotation(value: object, name: str) -> np.ndarray:
     array = np.asarray(value, dtype=float)
     if array.shape == (4,):  # quaternion, xyzw as pybullet returns it
@@ -148,7 +141,7 @@ class PandaKinematics:
         self.upper = self.model.upperPositionLimit.copy()
         self.n_joints = self.model.nq
         self._robot_geometries = self.geometry.ngeoms
-        self._board_extent = _vector(board_extent, "board_extent", 4)
+        self._board_extent = finite_array(board_extent, "board_extent", (4,))
         self._obstacle_ids: list[int] = []
         self.set_pegs(())
 
@@ -165,7 +158,7 @@ class PandaKinematics:
         -------
         T : ndarray, shape (4, 4)
         """
-        q = _vector(q, "q", self.n_joints)
+        q = finite_array(q, "q", (self.n_joints,))
         pin.framesForwardKinematics(self.model, self.data, q)
         return self.data.oMf[self.frame_id].homogeneous.copy()
 
@@ -202,9 +195,9 @@ class PandaKinematics:
         IKResult
             ``q`` always within the joint limits.
         """
-        target = _vector(position, "position", 3)
+        target = finite_array(position, "position", (3,))
         rotation = DOWN if orientation is None else _rotation(orientation, "orientation")
-        q = READY_Q.copy() if q0 is None else _vector(q0, "q0", self.n_joints).copy()
+        q = READY_Q.copy() if q0 is None else finite_array(q0, "q0", (self.n_joints,)).copy()
         if max_iterations < 1:
             raise ValueError(f"max_iterations must be >= 1, got {max_iterations}")
         q = np.clip(q, self.lower, self.upper)
@@ -263,7 +256,7 @@ class PandaKinematics:
         )
         ids = [self.geometry.addGeometryObject(board)]
         for i, peg in enumerate(shapes):
-            foot = _vector(peg.position, f"pegs[{i}].position", 3)
+            foot = finite_array(peg.position, f"pegs[{i}].position", (3,))
             height = peg.height + margin
             cylinder = coal.Cylinder(peg.radius + margin, height)
             centre = foot + np.array([0.0, 0.0, height / 2])
@@ -284,7 +277,7 @@ class PandaKinematics:
 
     def in_collision(self, q: Sequence[float]) -> bool:
         """Whether a link at ``q`` (7,) touches a peg or the board."""
-        q = _vector(q, "q", self.n_joints)
+        q = finite_array(q, "q", (self.n_joints,))
         return bool(
             pin.computeCollisions(self.model, self.data, self.geometry, self.geometry_data, q, True)
         )
@@ -303,7 +296,8 @@ class PandaKinematics:
 
         Seeds: ``q_prev`` itself, then ``n_samples`` random configurations, half
         drawn around ``q_prev`` (normal, ``spread`` radians) and half uniformly
-        within the joint limits. Each is solved with :meth:`ik`; a solution is kept
+        within the joint limits (these get a third of ``max_iterations``: from far
+        away DLS either converges quickly or stalls against a limit). Each is solved with :meth:`ik`; a solution is kept
         if it converged and no link collides with the pegs or the board. Sampling
         stops early once the ``q_prev`` seed itself gives a valid solution that moved
         less than ``spread / 2`` (nothing random can be nearer in practice).
@@ -314,8 +308,10 @@ class PandaKinematics:
             The valid solution nearest ``q_prev`` (``collision_free=True``), or the
             best failure (``success=False``).
         """
-        target = _vector(position, "position", 3)
-        previous = READY_Q.copy() if q_prev is None else _vector(q_prev, "q_prev", self.n_joints)
+        target = finite_array(position, "position", (3,))
+        previous = (
+            READY_Q.copy() if q_prev is None else finite_array(q_prev, "q_prev", (self.n_joints,))
+        )
         if n_samples < 0:
             raise ValueError(f"n_samples must be >= 0, got {n_samples}")
         rng = np.random.default_rng(0) if rng is None else rng
@@ -331,7 +327,9 @@ class PandaKinematics:
                 )
             else:
                 seed = rng.uniform(self.lower, self.upper)
-            result = self.ik(target, orientation, seed, max_iterations=max_iterations)
+            # A uniform seed either converges quickly or is stuck against the limits.
+            budget = max_iterations if k % 2 or k == 0 else max(max_iterations // 3, 1)
+            result = self.ik(target, orientation, seed, max_iterations=budget)
             total_iterations += result.iterations
             if result.success and not self.in_collision(result.q):
                 valid.append(result)
@@ -392,7 +390,7 @@ class PandaKinematics:
             raise ValueError(f"x_path must have shape (n, 3), got {path.shape}")
         if not np.all(np.isfinite(path)):
             raise ValueError("x_path contains non-finite values")
-        previous = _vector(q0, "q0", self.n_joints)
+        previous = finite_array(q0, "q0", (self.n_joints,))
         if max_joint_step <= 0:
             raise ValueError(f"max_joint_step must be positive, got {max_joint_step}")
         rng = np.random.default_rng(0) if rng is None else rng

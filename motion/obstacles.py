@@ -18,10 +18,12 @@ that the Decision carries (0.03 m while reaching, 0.08 m while carrying a ring).
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from motion._validation import finite_array
 
 logger = logging.getLogger(__name__)
 
@@ -34,15 +36,6 @@ DEFAULT_C_MIN = 0.05
 #: Superquadric exponents of a peg: circular section, a top rounded enough that a path
 #: rises over it smoothly instead of bouncing off a sharp rim.
 PEG_EXPONENTS = (1.0, 1.0, 2.0)
-
-
-def _array(value: object, name: str, shape: tuple[int, ...]) -> np.ndarray:
-    array = np.asarray(value, dtype=float)
-    if array.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite, got {array}")
-    return array
 
 
 @dataclass(frozen=True)
@@ -78,12 +71,12 @@ class Superquadric:
             raise ValueError(f"center must be a 1-D array, got shape {center.shape}")
         n_dims = len(center)
         object.__setattr__(self, "n_dims", n_dims)
-        object.__setattr__(self, "center", _array(center, "center", (n_dims,)))
-        axes = _array(self.axes, "axes", (n_dims,))
+        object.__setattr__(self, "center", finite_array(center, "center", (n_dims,)))
+        axes = finite_array(self.axes, "axes", (n_dims,))
         if np.any(axes <= 0):
             raise ValueError(f"axes must be positive, got {axes}")
         object.__setattr__(self, "axes", axes)
-        exponents = _array(self.exponents, "exponents", (n_dims,))
+        exponents = finite_array(self.exponents, "exponents", (n_dims,))
         if np.any(exponents < 1):
             raise ValueError(f"exponents must be >= 1, got {exponents}")
         object.__setattr__(self, "exponents", exponents)
@@ -138,7 +131,7 @@ def peg_obstacle(
         Centred at the foot, lateral semi-axes ``radius + inflation``, vertical
         semi-axis ``height + inflation`` (the half below the board is never reached).
     """
-    foot = _array(position, "position", (3,))
+    foot = finite_array(position, "position", (3,))
     for name, value in (("radius", radius), ("height", height)):
         if not np.isfinite(value) or value <= 0:
             raise ValueError(f"{name} must be positive, got {value}")
@@ -152,6 +145,49 @@ def peg_obstacle(
         A=A,
         eta=eta,
     )
+
+
+def peg_obstacles(
+    pegs: Sequence[Mapping],
+    inflation: float,
+    exclude: Sequence[str] = (),
+    radius: float = 0.01,
+    height: float = 0.10,
+) -> list[Superquadric]:
+    """Obstacles for every peg of an Observation (or of the scene's ground truth).
+
+    Parameters
+    ----------
+    pegs : sequence of mappings
+        Each with ``position`` (3,) and optionally ``color``, ``radius``, ``height``
+        (the Observation's ``pegs`` entries).
+    inflation : float
+        The Decision's ``obstacle_radius``.
+    exclude : sequence of str
+        Colors of pegs that are not obstacles (the target peg of ``carry_and_leave``:
+        the ring goes onto it).
+    radius, height : float
+        Used where a peg does not say.
+
+    Returns
+    -------
+    list of Superquadric
+    """
+    obstacles = []
+    for i, peg in enumerate(pegs):
+        if "position" not in peg:
+            raise ValueError(f"pegs[{i}] has no position")
+        if peg.get("color") in exclude:
+            continue
+        obstacles.append(
+            peg_obstacle(
+                peg["position"],
+                peg.get("radius") or radius,
+                peg.get("height") or height,
+                inflation,
+            )
+        )
+    return obstacles
 
 
 class ObstacleField:

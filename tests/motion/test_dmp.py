@@ -10,7 +10,7 @@ import pytest
 
 from motion.demonstrations import DT, fitted_dmp, load
 from motion.dmp import DMP, resample
-from motion.obstacles import Superquadric, peg_obstacle
+from motion.obstacles import Superquadric, peg_obstacle, peg_obstacles
 
 
 def _lift_demo(start, goal, n=101, lift=0.08):
@@ -229,3 +229,15 @@ def test_bad_obstacles_raise_value_error():
     dmp = DMP(2).fit(np.zeros((5, 2)), 0.01)
     with pytest.raises(ValueError, match="obstacles"):
         dmp.rollout([0, 0], [1, 1], 1.0, obstacles=[peg_obstacle([0.5, 0.0, 0.0])])
+
+
+def test_peg_obstacles_from_an_observation_skip_the_target_peg():
+    pegs = [
+        {"color": "red", "position": [0.55, 0.15, 0.0], "height": 0.10},
+        {"color": "blue", "position": [0.45, -0.1, 0.0]},
+    ]
+    obstacles = peg_obstacles(pegs, inflation=0.08, exclude=("red",))
+    assert len(obstacles) == 1
+    np.testing.assert_allclose(obstacles[0].axes, [0.09, 0.09, 0.18])
+    with pytest.raises(ValueError, match=r"pegs\[0\]"):
+        peg_obstacles([{"color": "red"}], 0.03)
