@@ -40,15 +40,17 @@ def percentiles(samples_ms: list[float]) -> dict[str, float]:
     }
 
 
-def time_decisions(backend, observations, repeats: int) -> list[float]:
-    """Wall time (ms) of ``backend.decide`` for each observation, ``repeats`` passes."""
+def time_decisions(backend, observations, repeats: int) -> tuple[list[float], float]:
+    """Wall time (ms) of ``backend.decide`` per observation over ``repeats`` passes, and the
+    mean process CPU time (ms, all threads, JVM included) per decision."""
     samples = []
+    cpu_start = time.process_time()
     for _ in range(repeats):
         for observation in observations:
             start = time.perf_counter()
             backend.decide(observation)
             samples.append((time.perf_counter() - start) * 1000.0)
-    return samples
+    return samples, (time.process_time() - cpu_start) * 1000.0 / len(samples)
 
 
 def run(quick: bool) -> dict:
@@ -70,12 +72,18 @@ def run(quick: bool) -> dict:
         try:
             backend.decide(subset[0])  # warm-up: imports, JVM start, ontology load
             repeats = 1 if quick or steps is not None else 5
-            samples = time_decisions(backend, subset, repeats)
+            samples, cpu_ms = time_decisions(backend, subset, repeats)
             info = backend.info()
         finally:
             backend.close()
         rows.append(
-            {"backend": name, "mode": mode, "decisions": len(samples), **percentiles(samples)}
+            {
+                "backend": name,
+                "mode": mode,
+                "decisions": len(samples),
+                **percentiles(samples),
+                "cpu_mean_ms": cpu_ms,
+            }
         )
         classification = info.get("classification_ms")
         if classification is not None:
@@ -85,7 +93,9 @@ def run(quick: bool) -> dict:
             )
     notes.append(
         f"{len(observations)} observations from {len(episodes())} scripted episodes; "
-        "owl cold starts one JVM per decision and runs on a subset."
+        "owl cold starts one JVM per decision and runs on a subset. cpu_mean_ms is process CPU "
+        "time per decision (robust when other work shares the cores; a cold JVM's own CPU is "
+        "not counted)."
     )
     return {
         "title": "Knowledge: decision latency per backend and mode",
