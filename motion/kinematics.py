@@ -118,7 +118,7 @@ class PandaKinematics:
         self,
         urdf: str | Path | None = None,
         finger_opening: float = 0.04,
-        board_extent: Sequence[float] = (0.2, 0.8, -0.4, 0.4),
+        board_extent: Sequence[float] = (0.2, 0.9, -0.45, 0.45),
     ) -> None:
         urdf = Path(urdf) if urdf is not None else panda_urdf()
         if not urdf.is_file():

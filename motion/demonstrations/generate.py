@@ -32,7 +32,7 @@ FOLDER = Path(__file__).resolve().parent
 
 #: Nominal scene points of the gestures (the workspace of docs/SIM_API: x 0.35-0.65, y +-0.25).
 START_POSITION = np.array([0.40, 0.0, 0.30])  # above the board, gripper down
-RING_GRASP = np.array([0.46, -0.12, 0.012])  # rim of a ring lying on the board
+RING_GRASP = np.array([0.46, -0.12, 0.009])  # grasp frame at the rim of a ring lying flat
 PEG_RELEASE = np.array([0.56, 0.14, 0.12])  # 2 cm above a 10 cm peg
 
 
