@@ -59,7 +59,7 @@ def consistent(observations_strategy):
         pegs = tuple(Peg(c, (0.6, 0.1 * i, 0.0), 0.1) for i, c in enumerate(colors))
         last = obs.last_action
         if last is not None and last.ring is not None and colors:
-            last = LastAction(last.name, colors[hash(last.ring) % len(colors)], last.status)
+            last = LastAction(last.name, colors[COLORS.index(last.ring) % len(colors)], last.status)
         sequence = None if obs.sequence is None else tuple(reversed(colors))
         return Observation(obs.robot, rings, pegs, sequence, obs.tracking, last)
 
