@@ -568,7 +568,7 @@ class PegRingScene:
 
     def is_free_place(self, color: str, xy: Sequence[float]) -> bool:
         """Whether ring ``color`` could lie at ``xy`` (2,): in the workspace, clear of pegs,
-        the other rings and the hand, with room for a finger around it."""
+        the other rings and (when it is low) the hand, with room for a finger around it."""
         xy = np.asarray(xy, dtype=float)
         inside = (
             WORKSPACE_X[0] <= xy[0] <= WORKSPACE_X[1] and WORKSPACE_Y[0] <= xy[1] <= WORKSPACE_Y[1]
@@ -586,8 +586,10 @@ class PegRingScene:
                 and np.linalg.norm(xy - other_xy) < 2 * RING_OUTER_RADIUS + _FINGER_CLEARANCE
             ):
                 return False
-        ee_xy = self.ee_pose()[0][:2]
-        return bool(np.linalg.norm(xy - ee_xy) >= RING_OUTER_RADIUS + _FINGER_CLEARANCE)
+        ee = self.ee_pose()[0]
+        if ee[2] > PEG_HEIGHT:
+            return True  # the hand is high above the board: not in the way
+        return bool(np.linalg.norm(xy - ee[:2]) >= RING_OUTER_RADIUS + _FINGER_CLEARANCE)
 
     def _free_place(self, color: str) -> np.ndarray:
         low = np.array([WORKSPACE_X[0], WORKSPACE_Y[0]])

@@ -117,7 +117,14 @@ def _trace(scene: PegRingScene) -> np.ndarray:
 
 
 def _drive(scene: PegRingScene, k: int, phase: float = 0.0) -> None:
-    """A joint motion that swings the hand down through the workspace, closing the gripper."""
+    """A joint motion swinging the hand over the board, closing and opening the gripper;
+    at the first step the red ring is tossed up tilted, so it falls and bounces on the board."""
+    if k == 0:
+        ring = scene.rings["red"]
+        xy = scene.client.getBasePositionAndOrientation(ring)[0][:2]
+        tilted = pybullet.getQuaternionFromEuler((0.6, 0.3, phase))
+        scene.client.resetBasePositionAndOrientation(ring, (*xy, 0.08), tilted)
+        scene.client.resetBaseVelocity(ring, (0.1, -0.2, 0.5), (3.0, 1.0, 2.0))
     q = S.START_Q + np.array([0.5, 0.35, 0.0, 0.4, 0.0, -0.2, 0.3]) * math.sin(
         2 * math.pi * k / 400 + phase
     )
@@ -160,8 +167,11 @@ def test_same_seed_same_physics_at_every_step_and_scenes_do_not_interfere():
             np.testing.assert_array_equal(_trace(a), _trace(b), err_msg=f"step {k}")
             np.testing.assert_array_equal(_trace(a), reference[k], err_msg=f"step {k}")
         assert a.time == pytest.approx(300 * S.DT)
-        # the motion was not trivial: the arm travelled, a finger closed and opened
-        assert np.ptp(np.array(reference)[:, 0]) > 0.5
+        # the motion was not trivial: the arm travelled, a finger moved, the ring bounced
+        trace = np.array(reference)
+        assert np.ptp(trace[:, 0]) > 0.5 and np.ptp(trace[:, 18]) > 0.01
+        red_z = trace[:, 26]
+        assert red_z.max() > 0.08 and red_z[-1] < 0.03
 
 
 def test_reset_rebuilds_the_same_world_as_a_fresh_scene():
@@ -309,22 +319,28 @@ def test_inject_drop_makes_the_carried_ring_fall_to_the_board():
 
 def test_move_ring_places_a_lying_ring_somewhere_free():
     with PegRingScene(2) as scene:
-        target = np.array([0.5, 0.0])
-        if not scene.is_free_place("red", target):
-            target = None
-        xy = scene.move_ring("red", target)
+        home = np.array(_ring(scene, "red")["position"][:2])
+        xy = scene.move_ring("red")  # a free place drawn from the scene's RNG
+        assert np.linalg.norm(xy - home) > 0.01 and scene.is_free_place("red", xy)
         scene.step(120)
         ring = _ring(scene, "red")
         np.testing.assert_allclose(ring["position"][:2], xy, atol=1e-3)
+        assert ring["position"][2] == pytest.approx(S.RING_TUBE_RADIUS, abs=5e-4)
         assert _tilt(ring["orientation"]) < 1e-3
+        np.testing.assert_array_equal(scene.move_ring("red", home), home)  # its old place is free
         peg_xy = np.array(_peg(scene, "green")["position"][:2])
-        with pytest.raises(ValueError, match="not a free place"):
-            scene.move_ring("red", peg_xy)
+        blue_xy = np.array(_ring(scene, "blue")["position"][:2])
+        for taken in (peg_xy, blue_xy, [0.9, 0.0]):
+            with pytest.raises(ValueError, match="not a free place"):
+                scene.move_ring("red", taken)
+        assert scene.is_free_place("red", xy)  # vacated again
+        _move(scene, [*xy, 0.05], _down(0.0))  # a hand low over a place is in the way
+        assert not scene.is_free_place("red", xy)
         with pytest.raises(ValueError, match="color"):
             scene.move_ring("purple", (0.5, 0.0))
         with pytest.raises(ValueError, match="shape"):
             scene.move_ring("red", (0.5, 0.0, 0.0))
-    with PegRingScene(2) as a, PegRingScene(2) as b:  # a free place drawn from the scene's RNG
+    with PegRingScene(2) as a, PegRingScene(2) as b:
         np.testing.assert_array_equal(a.move_ring("blue"), b.move_ring("blue"))
 
 
