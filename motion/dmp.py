@@ -51,6 +51,8 @@ logger = logging.getLogger(__name__)
 FRAMES = ("world", "gesture")
 #: Run past the nominal duration by at most this factor before giving up on the stop test.
 MAX_OVERRUN = 3.0
+#: Smallest distance to the goal the stop test accepts (same unit as x; 1 mm for positions).
+MIN_STOP_RADIUS = 1e-3
 
 
 def rbf_basis(s: np.ndarray, centers: np.ndarray, widths: np.ndarray) -> np.ndarray:
@@ -216,7 +218,7 @@ class DMP:
         Decay of the canonical system; ``s(tau) = exp(-alpha)``.
     tolerance : float
         Stop test: the movement is over once the nominal duration has passed and
-        ``|x - g| <= tolerance |g - x0|``.
+        ``|x - g| <= max(tolerance |g - x0|, MIN_STOP_RADIUS)``.
     regularization : float
         Relative ridge of the least-squares fit (see :func:`ridge_regression`).
     frame : {"world", "gesture"}
@@ -457,9 +459,14 @@ class DMPRun:
     @property
     def converged(self) -> bool:
         """The stop test: nominal duration over and within tolerance of the goal."""
-        reference = max(float(np.linalg.norm(self.goal - self.start)), 1e-9)
-        close = np.linalg.norm(self.state.x - self.goal) <= self.dmp.tolerance * reference
+        close = np.linalg.norm(self.state.x - self.goal) <= self.stop_radius
         return bool(self.state.t >= self.tau - 1e-9 and close)
+
+    @property
+    def stop_radius(self) -> float:
+        """``tolerance |g - x0|``, at least ``MIN_STOP_RADIUS`` (a goal at the start)."""
+        distance = float(np.linalg.norm(self.goal - self.start))
+        return max(self.dmp.tolerance * distance, MIN_STOP_RADIUS)
 
     @property
     def done(self) -> bool:
@@ -514,8 +521,7 @@ class DMPRun:
         if not self.done:
             # Overrun: the stop test, checked at every step inside the loop.
             remaining = math.ceil((MAX_OVERRUN * self.tau - self.state.t) / self.dt - 1e-9)
-            reference = max(float(np.linalg.norm(self.goal - self.start)), 1e-9)
-            self._advance(max(remaining, 1), None, stop_radius=self.dmp.tolerance * reference)
+            self._advance(max(remaining, 1), None, stop_radius=self.stop_radius)
         if not self.converged:
             logger.warning(
                 "DMP did not reach the goal within %.0f %% after %.2f s (distance %.4f)",

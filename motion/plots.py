@@ -171,7 +171,8 @@ def plot_dmp(gesture: str, out: str | Path, dpi: int = 200) -> Path:
             S, Z, quadric.isopotential(plane), levels=[0.0], colors=colours["dmp"], linewidths=1.0
         )
     for i, peg in enumerate(pegs):
-        offset = float(np.cross(along, peg[:2] - start[:2]))
+        relative = peg[:2] - start[:2]
+        offset = float(along[0] * relative[1] - along[1] * relative[0])
         if abs(offset) < 0.03:  # the peg stands in the plane: draw it
             centre = float((peg[:2] - start[:2]) @ along)
             ax_side.add_patch(

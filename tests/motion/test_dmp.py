@@ -241,3 +241,10 @@ def test_peg_obstacles_from_an_observation_skip_the_target_peg():
     np.testing.assert_allclose(obstacles[0].axes, [0.09, 0.09, 0.18])
     with pytest.raises(ValueError, match=r"pegs\[0\]"):
         peg_obstacles([{"color": "red"}], 0.03)
+
+
+def test_a_goal_at_the_start_stops_at_the_floor_radius():
+    dmp = fitted_dmp("carry_and_leave")
+    run = dmp.rollout([0.5, 0.0, 0.05], [0.5, 0.0, 0.05], 1.0)
+    assert run.converged
+    assert np.linalg.norm(run.x[-1] - [0.5, 0.0, 0.05]) <= 1e-3
