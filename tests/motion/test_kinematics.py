@@ -104,3 +104,14 @@ def test_joint_path_refuses_jumps(kinematics):
 def test_bad_input_raises_value_error_naming_the_argument(kinematics, call, argument):
     with pytest.raises(ValueError, match=f"^{argument}"):
         call(kinematics)
+
+
+def test_moving_the_pegs_moves_the_collisions():
+    kinematics = PandaKinematics()
+    inside = kinematics.ik([0.5, 0.0, 0.05], q0=READY_Q).q
+    assert not kinematics.in_collision(inside)  # only the board so far
+    kinematics.set_pegs([{"position": [0.5, 0.0, 0.0]}])
+    assert kinematics.in_collision(inside)
+    kinematics.set_pegs([PegShape((0.6, 0.2, 0.0))])
+    assert not kinematics.in_collision(inside)
+    assert kinematics.geometry.ngeoms == 11 + 2  # 11 link meshes, the board, one peg
