@@ -13,6 +13,7 @@ Measurements (median wall time over repetitions, one process, one core):
 
 from __future__ import annotations
 
+import logging
 import statistics
 import time
 from collections.abc import Callable
@@ -99,9 +100,17 @@ def run(quick: bool) -> dict:
     fit = _median_ms(lambda: DMP(3, frame="gesture").fit(demos, DT), max(3, repeats // 5))
     dmp = fitted_dmp(GESTURE)
     obstacles = [peg_obstacle([x, y, 0.0], 0.01, 0.10, 0.08) for x, y in PEGS]
-    rollout_obstacles = _median_ms(
-        lambda: dmp.rollout(START, GOAL, 1.0, dt=0.01, obstacles=obstacles), repeats
-    )
+    sample = dmp.rollout(START, GOAL, 1.0, dt=0.01, obstacles=obstacles)
+    closest = min(float(o.isopotential(sample.x).min()) for o in obstacles)
+    dmp_logger = logging.getLogger("motion.dmp")
+    level = dmp_logger.level
+    dmp_logger.setLevel(logging.ERROR)  # the clipping warning once, not once per repetition
+    try:
+        rollout_obstacles = _median_ms(
+            lambda: dmp.rollout(START, GOAL, 1.0, dt=0.01, obstacles=obstacles), repeats
+        )
+    finally:
+        dmp_logger.setLevel(level)
     rollout_free = _median_ms(lambda: dmp.rollout(START, GOAL, 1.0, dt=0.01), repeats)
     try:
         theirs = _movement_primitives_rows(demos, max(3, repeats // 5))
@@ -155,6 +164,8 @@ def run(quick: bool) -> dict:
             "CouplingTermObstacleAvoidance3D (Hoffmann et al. 2009), one per peg, summed.",
             "movement_primitives' rollouts use its default integrator (rk4, Cython when built); "
             "surgkb integrates the linear part exactly (matrix exponential) at dt = 10 ms.",
+            f"The 1 s rollout with obstacles passes the pegs with closest isopotential "
+            f"C = {closest:.3f} (C < 0 is inside) and {sample.clipped_steps} clipped step(s).",
             "Sampled IK: the previous configuration plus 6 random seeds, damped least squares "
             "(pinocchio), collision check of the URDF meshes against 3 pegs and the board (coal).",
         ],
