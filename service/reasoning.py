@@ -87,6 +87,11 @@ class Reasoners:
                 except BackendUnavailable as exc:
                     logger.warning("backend %s unavailable: %s", name, exc)
                     self._errors[name] = exc
+                except Exception as exc:  # a broken backend must not take the others down
+                    logger.exception("backend %s failed to start", name)
+                    self._errors[name] = BackendUnavailable(
+                        f"backend {name!r} failed to start: {type(exc).__name__}: {exc}"
+                    )
                 else:
                     logger.info(
                         "backend %s ready",

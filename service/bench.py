@@ -1,0 +1,122 @@
+"""``surgkb bench service``: ``POST /v1/decide`` throughput and client latency.
+
+One real uvicorn (``surgkb serve``) on loopback serves every backend; for each
+backend and 1, 8 and 32 concurrent clients, keep-alive connections post the
+observations of the scripted full task (``knowledge.scenarios``) in turn and
+time each request on the client side. The clients are one asyncio loop with
+raw HTTP/1.1 on the sockets, so the client costs little of the 2 cores.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from knowledge.scenarios import full_task
+from service.process import ServerProcess
+
+logger = logging.getLogger(__name__)
+
+CONCURRENCY = (1, 8, 32)
+
+
+def _requests(host: str, backend: str) -> list[bytes]:
+    """Raw ``POST /v1/decide`` requests, one per step of the scripted full task."""
+    requests = []
+    for step in full_task(None).steps:
+        body = json.dumps({"backend": backend, "observation": step.observation.to_json()})
+        data = body.encode()
+        head = (
+            f"POST /v1/decide HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json\r\n"
+            f"Content-Length: {len(data)}\r\n\r\n"
+        )
+        requests.append(head.encode() + data)
+    return requests
+
+
+async def _client(
+    host: str, port: int, requests: list[bytes], count: int, offset: int, latencies: list[float]
+) -> None:
+    reader, writer = await asyncio.open_connection(host, port)
+    try:
+        for i in range(count):
+            request = requests[(offset + i) % len(requests)]
+            started = time.perf_counter()
+            writer.write(request)
+            await writer.drain()
+            head = await reader.readuntil(b"\r\n\r\n")
+            status = int(head.split(b" ", 2)[1])
+            length = 0
+            for line in head.split(b"\r\n")[1:]:
+                name, _, value = line.partition(b":")
+                if name.strip().lower() == b"content-length":
+                    length = int(value)
+            await reader.readexactly(length)
+            latencies.append(time.perf_counter() - started)
+            if status != 200:
+                raise RuntimeError(f"POST /v1/decide answered {status}")
+    finally:
+        writer.close()
+        await writer.wait_closed()
+
+
+async def _load(
+    host: str, port: int, requests: list[bytes], clients: int, per_client: int
+) -> tuple[float, list[float]]:
+    latencies: list[float] = []
+    started = time.perf_counter()
+    await asyncio.gather(
+        *(_client(host, port, requests, per_client, 7 * c, latencies) for c in range(clients))
+    )
+    return time.perf_counter() - started, latencies
+
+
+def measure(url: str, backend: str, clients: int, total: int) -> dict:
+    """Requests/s and client p50/p99 (ms) of ``total`` decisions over ``clients`` connections."""
+    host, port = url.removeprefix("http://").split(":")
+    requests = _requests(host, backend)
+    per_client = max(1, total // clients)
+    asyncio.run(_load(host, int(port), requests, clients, min(per_client, 20)))  # warm up
+    seconds, latencies = asyncio.run(_load(host, int(port), requests, clients, per_client))
+    ms = 1e3 * np.asarray(latencies)
+    return {
+        "backend": backend,
+        "clients": clients,
+        "requests": len(latencies),
+        "req_per_s": len(latencies) / seconds,
+        "p50_ms": float(np.percentile(ms, 50)),
+        "p99_ms": float(np.percentile(ms, 99)),
+    }
+
+
+def run(quick: bool) -> dict:
+    """The benchmark table (see the module docstring)."""
+    total = 300 if quick else 3000
+    rows: list[dict] = []
+    notes = [
+        "Client-side latency of `POST /v1/decide` (JSON in, Decision out) against one "
+        "`surgkb serve` (uvicorn, 1 process) on loopback; the clients share the machine's "
+        f"cores with the server. {total} requests per row cycling through the "
+        "observations of the scripted full task; keep-alive connections.",
+    ]
+    with tempfile.TemporaryDirectory(prefix="surgkb-bench-") as tmp:
+        server = ServerProcess(Path(tmp) / "bench.sqlite3")
+        with server.start(ready_path="/health"):
+            backends = httpx.get(server.url + "/v1/backends", timeout=120).json()
+            for info in backends:
+                if not info["available"]:
+                    notes.append(f"backend {info['name']} skipped: {info.get('detail')}")
+                    continue
+                mode = info.get("mode")
+                for clients in CONCURRENCY:
+                    row = measure(server.url, info["name"], clients, total)
+                    rows.append({"backend": info["name"], "mode": mode, **row})
+                    logger.info("%s", row)
+    return {"title": "Service: POST /v1/decide over HTTP", "rows": rows, "notes": notes}

@@ -1,0 +1,227 @@
+"""Sessions: fixed ring order, retry budget, trace, RDF export, idempotency, nothing lost."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+from fastapi.testclient import TestClient
+from rdflib import Graph
+from servicekit import make_app, observation
+
+from knowledge.scenarios import board_ring, full_task
+from knowledge.types import Decision, LastAction, Observation
+from service.episode import RetryState, apply_retry_budget, next_retry_state
+from service.rdf import TASK
+
+
+@pytest.fixture
+def client(tmp_path):
+    with TestClient(make_app(tmp_path)) as client:
+        yield client
+
+
+def new_session(client, **body) -> str:
+    response = client.post("/v1/sessions", json={"backend": "asp", **body})
+    assert response.status_code == 201, response.text
+    assert response.headers["location"] == f"/v1/sessions/{response.json()['id']}"
+    return response.json()["id"]
+
+
+def post(client, session_id: str, obs: Observation | dict, **headers):
+    data = obs.to_json() if isinstance(obs, Observation) else obs
+    return client.post(f"/v1/sessions/{session_id}/observations", json=data, headers=headers)
+
+
+def with_last(obs: Observation, name: str, ring: str | None, status: str, **robot) -> Observation:
+    changed = replace(obs, last_action=LastAction(name, ring, status))
+    return replace(changed, robot=replace(obs.robot, **robot)) if robot else changed
+
+
+def test_a_full_episode_walks_to_end_and_the_session_reports_it(client):
+    session_id = new_session(client)
+    assert client.get(f"/v1/sessions/{session_id}").json()["status"] == "new"
+    steps = full_task(None).steps
+    for position, step in enumerate(steps):
+        decision = post(client, session_id, step.observation).json()
+        assert (decision["action"], decision["ring"]) == (step.action, step.ring)
+        assert decision["position"] == position
+    state = client.get(f"/v1/sessions/{session_id}").json()
+    assert state["status"] == "ended" and state["current_action"]["action"] == "end"
+    assert state["order"] == ["green", "red", "blue"]
+    assert state["counts"]["observations"] == len(steps)
+    assert sum(state["counts"]["by_action"].values()) == len(steps)
+
+
+def test_the_session_keeps_the_order_of_its_first_decision(client):
+    steps = full_task(None).steps
+    # Green is on its peg; red is moved so far that blue is now nearer the base.
+    after_green = steps[6].observation
+    rings = tuple(
+        board_ring("red", (0.60, 0.24, 0.01)) if ring.color == "red" else ring
+        for ring in after_green.rings
+    )
+    moved = replace(after_green, rings=rings)
+    stateless = client.post("/v1/decide", json={"backend": "asp", "observation": moved.to_json()})
+    assert stateless.json()["ring"] == "blue"
+
+    session_id = new_session(client)
+    assert post(client, session_id, steps[2].observation).json()["order"] == [
+        "green",
+        "red",
+        "blue",
+    ]
+    decision = post(client, session_id, moved).json()
+    assert (decision["action"], decision["ring"]) == ("move_and_grasp", "red")
+    recorded = client.get(f"/v1/sessions/{session_id}/trace").json()["items"][-1]
+    assert recorded["observation"]["sequence"] == ["green", "red", "blue"]
+
+
+def test_a_session_created_with_a_sequence_uses_it_from_the_start(client):
+    session_id = new_session(client, sequence=["blue", "green", "red"])
+    assert client.get(f"/v1/sessions/{session_id}").json()["order"] == ["blue", "green", "red"]
+    decision = post(client, session_id, full_task(None).steps[2].observation).json()
+    assert (decision["ring"], decision["order"]) == ("blue", ["blue", "green", "red"])
+
+
+def test_session_sequence_must_not_repeat_colors(client):
+    response = client.post("/v1/sessions", json={"backend": "asp", "sequence": ["red", "red"]})
+    assert response.status_code == 422
+    assert response.json()["errors"][0]["field"] == "sequence"
+
+
+def test_three_failed_grasps_hold_until_progress(client):
+    session_id = new_session(client)
+    steps = full_task(None).steps
+    post(client, session_id, steps[2].observation)
+    running = steps[3].observation  # move_and_grasp(green) running
+    failed = with_last(running, "move_and_grasp", "green", "failed")
+    decisions = []
+    for _ in range(3):
+        assert post(client, session_id, running).json()["action"] == "move_and_grasp"
+        decisions.append(post(client, session_id, failed).json())
+    assert [d["action"] for d in decisions] == ["move_and_grasp", "move_and_grasp", "hold"]
+    held = decisions[-1]
+    assert held["rule"] == "hold" and "failed 3 consecutive times" in held["because"][0]
+    # The worker posts the same failed snapshot again: still holding, not a fourth failure.
+    again = post(client, session_id, failed).json()
+    assert again["action"] == "hold"
+    assert client.get(f"/v1/sessions/{session_id}").json()["retry"]["failures"] == 3
+    # Progress (the grasp succeeded after all) lifts the hold.
+    grasped = with_last(running, "move_and_grasp", "green", "done", gripper="closed")
+    assert post(client, session_id, grasped).json()["action"] == "carry_and_leave"
+    assert client.get(f"/v1/sessions/{session_id}").json()["retry"]["failures"] == 0
+
+
+def test_retry_state_counts_outcomes_not_snapshots():
+    obs = full_task(None).steps[3].observation
+    failed = with_last(obs, "move_and_grasp", "green", "failed")
+    state = RetryState()
+    for _ in range(2):
+        state = next_retry_state(state, failed)  # one failure posted twice
+    assert state.failures == 1
+    state = next_retry_state(next_retry_state(state, obs), failed)
+    assert state.failures == 2
+    other = with_last(obs, "move_and_grasp", "red", "failed")
+    assert next_retry_state(state, other).failures == 1  # another ring: a new streak
+    done = with_last(obs, "move_to_start", None, "done")
+    assert next_retry_state(state, done) == RetryState(rings_on_peg=0)
+
+
+def test_the_budget_only_stops_a_retry_of_the_failing_action():
+    state = RetryState("move_and_grasp", "green", 3, True, 0)
+    retry = Decision("move_and_grasp", ring="green", rule="R2", backend="asp")
+    other = Decision("drop", ring="green", rule="R5", backend="asp")
+    assert apply_retry_budget(retry, state, 3).action == "hold"
+    assert apply_retry_budget(retry, state, 4) == retry
+    assert apply_retry_budget(other, state, 3) == other
+
+
+def test_a_rejected_observation_changes_nothing(client):
+    session_id = new_session(client)
+    post(client, session_id, full_task(None).steps[2].observation)
+    before = client.get(f"/v1/sessions/{session_id}").json()
+    trace_before = client.get(f"/v1/sessions/{session_id}/trace").json()
+    inconsistent = observation(sequence=["pink", "green", "red", "blue"])
+    assert post(client, session_id, inconsistent).status_code == 422
+    assert post(client, session_id, {"robot": {}}).status_code == 422
+    assert client.get(f"/v1/sessions/{session_id}").json() == before
+    assert client.get(f"/v1/sessions/{session_id}/trace").json() == trace_before
+
+
+def test_a_retried_request_is_answered_from_the_trace(client):
+    session_id = new_session(client)
+    step = full_task(None).steps[0]
+    first = post(client, session_id, step.observation, **{"Idempotency-Key": "k1"}).json()
+    second = post(client, session_id, step.observation, **{"Idempotency-Key": "k1"}).json()
+    assert first == second
+    assert client.get(f"/v1/sessions/{session_id}").json()["counts"]["observations"] == 1
+
+
+def test_the_trace_pages_in_order(client):
+    session_id = new_session(client)
+    steps = full_task(None).steps[:5]
+    for step in steps:
+        post(client, session_id, step.observation)
+    path = f"/v1/sessions/{session_id}/trace?limit=2"
+    items = []
+    while path:
+        page = client.get(path).json()
+        assert page["total"] == 5 and len(page["items"]) <= 2
+        items += page["items"]
+        path = page["next"]
+    assert [item["position"] for item in items] == list(range(5))
+    recorded = [Observation.from_json(item["observation"]) for item in items]
+    # What the reasoner saw: the observation, with the session's order once it was fixed.
+    order = ("green", "red", "blue")
+    assert recorded[:3] == [step.observation for step in steps[:3]]
+    assert recorded[3:] == [step.observation.with_sequence(order) for step in steps[3:]]
+    assert [item["decision"]["action"] for item in items] == [s.action for s in steps]
+
+
+def test_the_trace_exports_as_turtle_individuals_queryable_with_sparql(client):
+    session_id = new_session(client)
+    steps = full_task(None).steps[:5]
+    for step in steps:
+        post(client, session_id, step.observation)
+    response = client.get(f"/v1/sessions/{session_id}/trace", params={"format": "turtle"})
+    assert response.status_code == 200
+    assert response.headers["content-type"].startswith("text/turtle")
+    graph = Graph().parse(data=response.text, format="turtle")
+    rows = graph.query(
+        """
+        SELECT ?position ?class ?rule WHERE {
+            ?episode a task:Episode ; task:hasStep ?step .
+            ?step task:position ?position ; task:decided ?action .
+            ?action a ?class .
+            OPTIONAL { ?action task:byRule ?rule }
+        } ORDER BY ?position
+        """,
+        initNs={"task": TASK},
+    )
+    classes = [str(row[1]).removeprefix(str(TASK)) for row in rows]
+    assert classes == [
+        "MoveToStart",
+        "MoveToStart",
+        "MoveAndGrasp",
+        "MoveAndGrasp",
+        "CarryAndLeave",
+    ]
+
+
+def test_delete_removes_the_session_and_its_trace(client):
+    session_id = new_session(client)
+    post(client, session_id, full_task(None).steps[0].observation)
+    assert client.delete(f"/v1/sessions/{session_id}").status_code == 204
+    for response in (
+        client.get(f"/v1/sessions/{session_id}"),
+        client.get(f"/v1/sessions/{session_id}/trace"),
+        client.delete(f"/v1/sessions/{session_id}"),
+        post(client, session_id, full_task(None).steps[0].observation),
+    ):
+        assert response.status_code == 404
+        assert response.headers["content-type"] == "application/problem+json"
+
+
+def test_the_database_is_in_wal_mode(client):
+    assert client.app.state.store.journal_mode == "wal"
