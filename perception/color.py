@@ -1,0 +1,102 @@
+"""ColorIDs from RGB pixels: hue ranges in OpenCV's HSV space.
+
+OpenCV's 8-bit HSV has hue in ``[0, 180)`` (degrees / 2) and saturation and value in
+``[0, 255]``. A pixel gets a color when its saturation and value are high enough (grey board,
+white robot, black shadows get none) and its hue falls in one of the color's ranges.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from collections.abc import Mapping
+
+import cv2
+import numpy as np
+
+__all__ = ["DEFAULT_HUE_RANGES", "UNKNOWN", "ColorTable"]
+
+UNKNOWN = -1
+"""Label of a pixel with no color."""
+
+DEFAULT_HUE_RANGES: dict[str, tuple[tuple[int, int], ...]] = {
+    "red": ((0, 10), (170, 180)),
+    "green": ((40, 85),),
+    "blue": ((100, 135),),
+}
+"""Half-open hue intervals ``[low, high)`` per color, OpenCV units (0..180)."""
+
+_COLOR_ID = re.compile(r"^[a-z][a-z0-9_]{0,31}$")
+
+
+@dataclasses.dataclass(frozen=True)
+class ColorTable:
+    """Named hue ranges and the saturation/value floor a colored pixel must reach.
+
+    Parameters
+    ----------
+    hue_ranges : mapping of color name to ((low, high), ...)
+        Names are DESIGN's identifiers (``^[a-z][a-z0-9_]{0,31}$``); intervals are
+        ``[low, high)`` within ``[0, 180]`` and must not overlap between colors.
+    min_saturation, min_value : int
+        0..255.
+    """
+
+    hue_ranges: Mapping[str, tuple[tuple[int, int], ...]] = dataclasses.field(
+        default_factory=lambda: dict(DEFAULT_HUE_RANGES)
+    )
+    min_saturation: int = 90
+    min_value: int = 40
+
+    def __post_init__(self) -> None:
+        if not self.hue_ranges:
+            raise ValueError("hue_ranges must name at least one color")
+        for name in self.hue_ranges:
+            if not _COLOR_ID.match(name):
+                raise ValueError(f"hue_ranges: color name {name!r} is not an identifier")
+        for name, value in (("min_saturation", self.min_saturation), ("min_value", self.min_value)):
+            if not 0 <= value <= 255:
+                raise ValueError(f"{name} must be in [0, 255], got {value}")
+        # building the table checks the intervals
+        object.__setattr__(self, "_lut", self._hue_lookup())
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Color names; label ``i`` is ``names[i]``."""
+        return tuple(self.hue_ranges)
+
+    def _hue_lookup(self) -> np.ndarray:
+        lut = np.full(256, UNKNOWN, dtype=np.int8)
+        for label, (name, intervals) in enumerate(self.hue_ranges.items()):
+            for low, high in intervals:
+                if not 0 <= low < high <= 180:
+                    raise ValueError(f"hue_ranges[{name!r}]: bad interval ({low}, {high})")
+                if np.any(lut[low:high] != UNKNOWN):
+                    raise ValueError(f"hue_ranges[{name!r}]: ({low}, {high}) overlaps a color")
+                lut[low:high] = label
+        return lut
+
+    def labels(self, rgb: np.ndarray) -> np.ndarray:
+        """Per-pixel color labels.
+
+        Parameters
+        ----------
+        rgb : ndarray, shape (height, width, 3), uint8
+
+        Returns
+        -------
+        labels : ndarray, shape (height, width), int8
+            Index into ``names``, or ``UNKNOWN``.
+        """
+        rgb = np.asarray(rgb)
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+            raise ValueError(f"rgb must be a (height, width, 3) uint8 image, got {rgb.shape}")
+        hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+        labels = self._lut[hsv[:, :, 0]]
+        dull = (hsv[:, :, 1] < self.min_saturation) | (hsv[:, :, 2] < self.min_value)
+        labels[dull] = UNKNOWN
+        return labels
+
+    def name(self, label: int) -> str | None:
+        """The color name of ``label``; None for ``UNKNOWN``."""
+        return None if label == UNKNOWN else self.names[label]

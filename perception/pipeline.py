@@ -1,0 +1,638 @@
+"""The perception pipeline: one RGB-D frame and the robot's state in, an Observation out.
+
+Stages (the paper's, Fig. 5): depth -> point cloud in the base frame (image-space stride,
+workspace crop, voxel grid) -> RANSAC plane (the board) -> points above it -> pegs located
+once and cached -> Euclidean clusters per colorID -> rings (pose, rim grasp point, on_peg)
+-> RGB tracking of the carried ring.
+
+``Perceiver.perceive`` returns a ``Perception``: ``.observation`` is exactly DESIGN.md's
+Observation (a JSON-ready dict), with ``sequence`` absent and ``last_action`` None: the
+worker, which knows what it is running, fills ``last_action`` (and ``sequence`` if it fixes
+one). What could not be seen is in ``.diagnostics``, kept out of the observation; perception
+never invents a ring to fill a gap.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from collections.abc import Mapping
+
+import numpy as np
+
+from perception.color import UNKNOWN, ColorTable
+from perception.objects import (
+    PegPose,
+    RingPose,
+    fit_peg,
+    fit_ring,
+    plane_basis,
+    rim_grasp_point,
+    ring_around_peg,
+)
+from perception.pointcloud import (
+    camera_center,
+    check_intrinsics,
+    check_pose,
+    crop_box,
+    depth_to_points,
+    voxel_downsample,
+)
+from perception.segmentation import cluster_euclidean, plane_distances, segment_plane
+from perception.tracking import TrackingResult, track_blob
+
+__all__ = [
+    "Cluster",
+    "PegDetection",
+    "Perceiver",
+    "Perception",
+    "PerceptionConfig",
+    "RingDetection",
+]
+
+logger = logging.getLogger(__name__)
+
+STAGES = ("color", "cloud", "plane", "pegs", "clusters", "rings", "tracking")
+"""Keys of ``Perception.timings_ms`` besides ``"total"``, in pipeline order."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PerceptionConfig:
+    """Parameters of the pipeline; the defaults suit the scene's D415-class 640x480 camera.
+
+    Lengths are metres in the base frame unless they say pixels.
+    """
+
+    colors: ColorTable = dataclasses.field(default_factory=ColorTable)
+    pixel_stride: int = 2
+    """Every n-th row and column of the depth image (1.4 mm per pixel at 0.9 m: 2 loses
+    nothing a 3 mm voxel grid keeps)."""
+    depth_range: tuple[float, float] = (0.10, 3.0)
+    workspace_lower: tuple[float, float, float] = (0.25, -0.38, -0.05)
+    workspace_upper: tuple[float, float, float] = (0.80, 0.38, 0.45)
+    """The crop box: the scene's workspace (x 0.35..0.65, y -0.25..0.25) with a ring's
+    reach around it and room above for the hand and the carried ring."""
+    voxel_size: float = 0.003
+    plane_distance_threshold: float = 0.004
+    plane_iterations: int = 1000
+    min_plane_fraction: float = 0.2
+    """The board must hold at least this fraction of the cropped cloud."""
+    seed: int = 0
+    """Seeds RANSAC afresh for every frame, so one frame always gives one answer."""
+    cluster_tolerance: float = 0.008
+    min_cluster_points: int = 10
+    min_ring_points: int = 20
+    max_ring_radius: float = 0.06
+    """A colored cluster reaching farther than this from its centroid is not a ring."""
+    fragment_distance: float = 0.08
+    """Clusters of one color this close (centroids) are pieces of one ring cut by the hand."""
+    peg_min_height: float = 0.04
+    """Peg evidence: points this high above the board (a lying ring reaches 16 mm)."""
+    peg_max_diameter: float = 0.04
+    peg_clearance: float = 0.005
+    """Points within the peg's radius plus this of a cached peg's axis belong to the peg."""
+    robot_clearance: float = 0.15
+    """Uncolored clusters this close to the end-effector are the hand, not a diagnostic."""
+    tracking_radius_px: float = 70.0
+    tracking_gate: float = 0.08
+    """The carried ring's blob: its color pixels within this of the end-effector in 3-D."""
+    tracking_min_pixels: int = 10
+
+    def __post_init__(self) -> None:
+        positive = (
+            "voxel_size",
+            "plane_distance_threshold",
+            "cluster_tolerance",
+            "max_ring_radius",
+            "fragment_distance",
+            "peg_min_height",
+            "peg_max_diameter",
+            "tracking_radius_px",
+            "tracking_gate",
+        )
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if int(self.pixel_stride) != self.pixel_stride or self.pixel_stride < 1:
+            raise ValueError(f"pixel_stride must be a positive int, got {self.pixel_stride!r}")
+        if not 0 < self.min_plane_fraction <= 1:
+            raise ValueError(f"min_plane_fraction must be in (0, 1], got {self.min_plane_fraction}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Cluster:
+    """A segmented cluster, for drawing and diagnostics.
+
+    Attributes
+    ----------
+    kind : str
+        ``"ring"``, ``"peg"``, ``"robot"`` (uncolored, above the board or at the hand),
+        ``"unknown"`` (uncolored, on the board: reported) or ``"rejected"`` (colored but not
+        taken as a ring: too large, or a second cluster of a color).
+    color : str or None
+    points : ndarray, shape (n, 3)
+    pixels : ndarray, shape (n, 2), int
+        ``(row, column)`` of each point in the image.
+    """
+
+    kind: str
+    color: str | None
+    points: np.ndarray
+    pixels: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class RingDetection:
+    color: str
+    pose: RingPose
+    grasp_point: np.ndarray
+    on_peg: bool
+    around_peg: str | None
+    cluster: Cluster
+
+
+@dataclasses.dataclass(frozen=True)
+class PegDetection:
+    color: str
+    pose: PegPose
+    cluster: Cluster
+
+
+@dataclasses.dataclass(frozen=True)
+class Perception:
+    """What one frame showed.
+
+    Attributes
+    ----------
+    observation : dict
+        DESIGN.md's Observation, JSON-ready; ``last_action`` None for the caller to fill.
+    diagnostics : tuple of str
+        What could not be seen or was ambiguous, one sentence each.
+    perceived : bool
+        False when the frame showed nothing usable (no depth, no board plane).
+    plane : ndarray, shape (4,) or None
+        The board, unit normal towards the camera.
+    rings, pegs : tuple
+        Detections; ``pegs`` are the cached ones.
+    clusters : tuple of Cluster
+        Every cluster segmented in this frame (pegs only in the frame that located them).
+    tracking : TrackingResult or None
+        None when nothing is carried.
+    timings_ms : dict
+        Milliseconds per stage (``STAGES``) and ``"total"``.
+    """
+
+    observation: dict
+    diagnostics: tuple[str, ...]
+    perceived: bool
+    plane: np.ndarray | None
+    rings: tuple[RingDetection, ...]
+    pegs: tuple[PegDetection, ...]
+    clusters: tuple[Cluster, ...]
+    tracking: TrackingResult | None
+    timings_ms: dict[str, float]
+
+
+@dataclasses.dataclass
+class _Frame:
+    """The frame's cloud at the stages the pipeline passes it between."""
+
+    labels: np.ndarray  # (H, W) colorIDs
+    points: np.ndarray  # (n, 3) strided and cropped, full density: tracking uses these
+    pixels: np.ndarray  # (n, 2)
+    cloud: np.ndarray  # (m, 3) voxel centroids
+    cloud_pixels: np.ndarray  # (m, 2)
+    cloud_labels: np.ndarray  # (m,)
+
+
+def _round(vector: np.ndarray) -> list[float]:
+    return [round(float(v), 4) for v in vector]
+
+
+def _check_robot(robot: Mapping, needs_ee: bool) -> tuple[dict, np.ndarray | None]:
+    if not isinstance(robot, Mapping):
+        raise ValueError(f"robot must be a mapping, got {type(robot).__name__}")
+    ee_at_start = robot.get("ee_at_start")
+    if not isinstance(ee_at_start, (bool, np.bool_)):
+        raise ValueError(f"robot['ee_at_start'] must be a bool, got {ee_at_start!r}")
+    gripper = robot.get("gripper")
+    if gripper not in ("open", "closed"):
+        raise ValueError(f"robot['gripper'] must be 'open' or 'closed', got {gripper!r}")
+    ee_position = robot.get("ee_position")
+    if ee_position is not None:
+        ee_position = np.asarray(ee_position, dtype=float)
+        if ee_position.shape != (3,) or not np.all(np.isfinite(ee_position)):
+            raise ValueError(
+                f"robot['ee_position'] must be a finite (3,) vector, got {ee_position}"
+            )
+    elif needs_ee:
+        raise ValueError("robot['ee_position'] is needed to track a carried ring")
+    return {"ee_at_start": bool(ee_at_start), "gripper": gripper}, ee_position
+
+
+class Perceiver:
+    """Turns RGB-D frames into Observations; locates the pegs once and caches them.
+
+    Parameters
+    ----------
+    config : PerceptionConfig, optional
+
+    Use ``perceive(frame, robot, carried=...)`` once per frame and ``reset()`` for a new scene.
+    """
+
+    def __init__(self, config: PerceptionConfig | None = None) -> None:
+        self.config = config or PerceptionConfig()
+        self._pegs: dict[str, PegDetection] = {}
+
+    def reset(self) -> None:
+        """Forget the cached pegs (a new scene)."""
+        self._pegs = {}
+
+    @property
+    def pegs(self) -> tuple[PegDetection, ...]:
+        """The cached pegs, in the color table's order."""
+        return tuple(self._pegs[c] for c in self.config.colors.names if c in self._pegs)
+
+    def perceive(self, frame: object, robot: Mapping, carried: str | None = None) -> Perception:
+        """Perceive one frame.
+
+        Parameters
+        ----------
+        frame : object with ``rgb`` (H, W, 3) uint8, ``depth`` (H, W) metres (NaN: nothing
+            seen), ``K`` (3, 3), ``T_base_camera`` (4, 4)
+        robot : mapping
+            ``{"ee_at_start": bool, "gripper": "open" | "closed", "ee_position": (3,)}``;
+            ``ee_position`` is optional unless ``carried`` is given.
+        carried : str, optional
+            Color of the ring the robot is carrying (the worker knows it from the action it
+            runs); then ``tracking`` is checked, else it is None.
+
+        Returns
+        -------
+        Perception
+        """
+        started = time.perf_counter()
+        config = self.config
+        rgb = np.asarray(frame.rgb)
+        depth = np.asarray(frame.depth, dtype=float)
+        K = check_intrinsics(frame.K, "frame.K")
+        T = check_pose(frame.T_base_camera, "frame.T_base_camera")
+        if depth.ndim != 2 or rgb.shape != (*depth.shape, 3):
+            raise ValueError(
+                f"frame.rgb (H, W, 3) and frame.depth (H, W) must agree, got "
+                f"{rgb.shape} and {depth.shape}"
+            )
+        if carried is not None and carried not in config.colors.names:
+            raise ValueError(f"carried must be one of {config.colors.names}, got {carried!r}")
+        robot_fact, ee_position = _check_robot(robot, needs_ee=carried is not None)
+
+        diagnostics: list[str] = []
+        timings: dict[str, float] = {}
+        result = _Result(self, robot_fact, carried, diagnostics, timings, started)
+
+        clock = time.perf_counter()
+        labels = config.colors.labels(rgb)
+        timings["color"] = _ms(clock)
+
+        clock = time.perf_counter()
+        scan = self._cloud(depth, K, T, labels, diagnostics)
+        timings["cloud"] = _ms(clock)
+        if scan is None:
+            return result.finish(perceived=False)
+
+        clock = time.perf_counter()
+        plane = self._plane(scan.cloud, T, diagnostics)
+        timings["plane"] = _ms(clock)
+        if plane is None:
+            return result.finish(perceived=False)
+        result.plane = plane
+
+        heights = plane_distances(scan.cloud, plane)
+        above = heights > config.plane_distance_threshold
+
+        clock = time.perf_counter()
+        if len(self._pegs) < len(config.colors.names):
+            result.clusters += self._locate_pegs(scan, above, plane, diagnostics)
+        timings["pegs"] = _ms(clock)
+
+        clock = time.perf_counter()
+        free = above.copy()
+        free[above] = ~self._inside_pegs(scan.cloud[above])
+        clusters = self._color_clusters(scan, free)
+        timings["clusters"] = _ms(clock)
+
+        clock = time.perf_counter()
+        rings, others = self._rings(clusters, plane, ee_position, diagnostics)
+        result.rings = rings
+        result.clusters += others + tuple(r.cluster for r in rings)
+        timings["rings"] = _ms(clock)
+
+        clock = time.perf_counter()
+        if carried is not None:
+            result.tracking = self._track(scan, carried, ee_position, K, T)
+            if result.tracking.centroid is None:
+                diagnostics.append(
+                    f"tracking: the carried {carried} ring is not seen near the hand"
+                )
+        timings["tracking"] = _ms(clock)
+        return result.finish(perceived=True)
+
+    # -- stages ------------------------------------------------------------------------
+
+    def _cloud(
+        self,
+        depth: np.ndarray,
+        K: np.ndarray,
+        T: np.ndarray,
+        labels: np.ndarray,
+        diagnostics: list[str],
+    ) -> _Frame | None:
+        config = self.config
+        points, pixels = depth_to_points(depth, K, T, config.pixel_stride, config.depth_range)
+        if len(points) == 0:
+            diagnostics.append("depth: no valid pixel (the depth image is empty or all NaN)")
+            return None
+        inside = crop_box(points, config.workspace_lower, config.workspace_upper)
+        points, pixels = points[inside], pixels[inside]
+        if len(points) < 3:
+            diagnostics.append(
+                f"depth: {len(points)} valid points inside the workspace box "
+                f"{list(config.workspace_lower)}..{list(config.workspace_upper)}"
+            )
+            return None
+        cloud, representative = voxel_downsample(points, config.voxel_size)
+        cloud_pixels = pixels[representative]
+        cloud_labels = labels[cloud_pixels[:, 0], cloud_pixels[:, 1]]
+        return _Frame(labels, points, pixels, cloud, cloud_pixels, cloud_labels)
+
+    def _plane(self, cloud: np.ndarray, T: np.ndarray, diagnostics: list[str]) -> np.ndarray | None:
+        config = self.config
+        plane, inliers = segment_plane(
+            cloud,
+            config.plane_distance_threshold,
+            num_iterations=config.plane_iterations,
+            rng=np.random.default_rng(config.seed),
+        )
+        needed = config.min_plane_fraction * len(cloud)
+        if len(inliers) < needed:
+            diagnostics.append(
+                f"plane: no supporting plane found (the best holds {len(inliers)} of "
+                f"{len(cloud)} points, {needed:.0f} needed)"
+            )
+            return None
+        if plane_distances(camera_center(T), plane) < 0:
+            plane = -plane  # heights are measured towards the camera
+        return plane
+
+    def _color_clusters(self, scan: _Frame, mask: np.ndarray) -> list[Cluster]:
+        """Euclidean clusters of the masked cloud, each color (and the uncolored) apart."""
+        config = self.config
+        clusters = []
+        for label in np.unique(scan.cloud_labels[mask]):
+            members = np.flatnonzero(mask & (scan.cloud_labels == label))
+            ids = cluster_euclidean(
+                scan.cloud[members], config.cluster_tolerance, config.min_cluster_points
+            )
+            color = config.colors.name(int(label))
+            kind = "unknown" if label == UNKNOWN else "colored"
+            for cluster_id in range(ids.max() + 1):
+                chosen = members[ids == cluster_id]
+                clusters.append(Cluster(kind, color, scan.cloud[chosen], scan.cloud_pixels[chosen]))
+        return clusters
+
+    def _locate_pegs(
+        self, scan: _Frame, above: np.ndarray, plane: np.ndarray, diagnostics: list[str]
+    ) -> tuple[Cluster, ...]:
+        """Pegs not cached yet: colored clusters with a thin column above ``peg_min_height``."""
+        config = self.config
+        basis = plane_basis(plane[:3])
+        found: dict[str, list[tuple[int, Cluster, np.ndarray]]] = {}
+        for cluster in self._color_clusters(scan, above):
+            if cluster.color is None or cluster.color in self._pegs:
+                continue
+            heights = plane_distances(cluster.points, plane)
+            upper = cluster.points[heights >= config.peg_min_height]
+            if len(upper) < 5 or heights.min() > config.peg_min_height:
+                continue
+            if np.ptp(upper @ basis.T, axis=0).max() > config.peg_max_diameter:
+                continue
+            found.setdefault(cluster.color, []).append((len(upper), cluster, upper))
+        drawn = []
+        for color, candidates in found.items():
+            candidates.sort(key=lambda c: -c[0])
+            _, cluster, upper = candidates[0]
+            pose = fit_peg(upper, plane, top_margin=2.0 * config.voxel_size)
+            peg_cluster = dataclasses.replace(cluster, kind="peg")
+            self._pegs[color] = PegDetection(color, pose, peg_cluster)
+            drawn.append(peg_cluster)
+            if len(candidates) > 1:
+                diagnostics.append(
+                    f"peg: {len(candidates)} peg-like {color} clusters; kept the tallest "
+                    f"evidence at {_round(pose.position)}"
+                )
+            logger.debug("located the %s peg at %s", color, pose.position)
+        return tuple(drawn)
+
+    def _inside_pegs(self, points: np.ndarray) -> np.ndarray:
+        """Mask (n,) of the points inside a cached peg's cylinder (radius + clearance)."""
+        inside = np.zeros(len(points), dtype=bool)
+        config = self.config
+        for peg in self._pegs.values():
+            radius = peg.pose.radius
+            if not np.isfinite(radius) or radius > config.peg_max_diameter / 2:
+                radius = config.peg_max_diameter / 2
+            offset = points - peg.pose.position
+            along = offset @ peg.pose.axis
+            across = np.linalg.norm(offset - along[:, None] * peg.pose.axis, axis=1)
+            inside |= (across <= radius + config.peg_clearance) & (
+                along <= peg.pose.height + config.peg_clearance
+            )
+        return inside
+
+    def _rings(
+        self,
+        clusters: list[Cluster],
+        plane: np.ndarray,
+        ee_position: np.ndarray | None,
+        diagnostics: list[str],
+    ) -> tuple[tuple[RingDetection, ...], tuple[Cluster, ...]]:
+        config = self.config
+        others: list[Cluster] = []
+        by_color: dict[str, list[Cluster]] = {}
+        for cluster in clusters:
+            if cluster.color is None:
+                others.append(self._uncolored(cluster, plane, ee_position, diagnostics))
+            elif len(cluster.points) >= config.min_ring_points:
+                by_color.setdefault(cluster.color, []).append(cluster)
+        rings = []
+        for color in config.colors.names:
+            candidate = self._ring_candidate(color, by_color.get(color, []), others, diagnostics)
+            if candidate is None:
+                diagnostics.append(f"ring: no {color} ring seen")
+                continue
+            pose = fit_ring(candidate.points)
+            grasp = rim_grasp_point(pose.center, pose.axis, pose.radius)
+            around = [p.color for p in self.pegs if ring_around_peg(pose, p.pose)]
+            around_peg = around[0] if around else None
+            if around_peg not in (None, color):
+                diagnostics.append(f"ring: the {color} ring is around the {around_peg} peg")
+            rings.append(
+                RingDetection(color, pose, grasp, around_peg == color, around_peg, candidate)
+            )
+        for color in config.colors.names:
+            if color not in self._pegs:
+                diagnostics.append(f"peg: no {color} peg located")
+        return tuple(rings), tuple(others)
+
+    def _ring_candidate(
+        self, color: str, clusters: list[Cluster], others: list[Cluster], diagnostics: list[str]
+    ) -> Cluster | None:
+        """One ring's cluster from the clusters of ``color``: fragments merged, the rest out."""
+        config = self.config
+        fitting = []
+        for cluster in clusters:
+            reach = np.linalg.norm(cluster.points - cluster.points.mean(axis=0), axis=1).max()
+            if reach > config.max_ring_radius:
+                others.append(dataclasses.replace(cluster, kind="rejected"))
+                diagnostics.append(
+                    f"ring: a {color} cluster of {len(cluster.points)} points at "
+                    f"{_round(cluster.points.mean(axis=0))} is too large for a ring "
+                    f"(reaches {reach:.3f} m from its centre)"
+                )
+            else:
+                fitting.append(cluster)
+        if not fitting:
+            return None
+        fitting.sort(key=lambda c: -len(c.points))
+        anchor = fitting[0].points.mean(axis=0)
+        near = [
+            c
+            for c in fitting
+            if np.linalg.norm(c.points.mean(axis=0) - anchor) <= config.fragment_distance
+        ]
+        far = [c for c in fitting if not any(c is n for n in near)]
+        for cluster in far:
+            others.append(dataclasses.replace(cluster, kind="rejected"))
+        if far:
+            diagnostics.append(
+                f"ring: {len(far) + 1} separate {color} clusters; kept the largest at "
+                f"{_round(anchor)}, ignored the one(s) at "
+                f"{[_round(c.points.mean(axis=0)) for c in far]}"
+            )
+        return Cluster(
+            "ring",
+            color,
+            np.concatenate([c.points for c in near]),
+            np.concatenate([c.pixels for c in near]),
+        )
+
+    def _uncolored(
+        self,
+        cluster: Cluster,
+        plane: np.ndarray,
+        ee_position: np.ndarray | None,
+        diagnostics: list[str],
+    ) -> Cluster:
+        """An uncolored cluster is the arm when above the board or at the hand, else reported."""
+        config = self.config
+        center = cluster.points.mean(axis=0)
+        above_board = plane_distances(cluster.points, plane).min() > config.peg_min_height
+        at_hand = (
+            ee_position is not None
+            and np.linalg.norm(center - ee_position) < config.robot_clearance
+        )
+        if above_board or at_hand:
+            return dataclasses.replace(cluster, kind="robot")
+        diagnostics.append(
+            f"cluster: {len(cluster.points)} points of unknown color at {_round(center)}"
+        )
+        return cluster
+
+    def _track(
+        self,
+        scan: _Frame,
+        color: str,
+        ee_position: np.ndarray,
+        K: np.ndarray,
+        T: np.ndarray,
+    ) -> TrackingResult:
+        config = self.config
+        label = config.colors.names.index(color)
+        colored = scan.labels[scan.pixels[:, 0], scan.pixels[:, 1]] == label
+        near = colored & (np.linalg.norm(scan.points - ee_position, axis=1) <= config.tracking_gate)
+        near[near] = ~self._inside_pegs(scan.points[near])
+        return track_blob(
+            color,
+            scan.pixels[near],
+            ee_position,
+            K,
+            T,
+            radius_px=config.tracking_radius_px,
+            min_pixels=config.tracking_min_pixels,
+        )
+
+
+def _ms(since: float) -> float:
+    return (time.perf_counter() - since) * 1000.0
+
+
+@dataclasses.dataclass
+class _Result:
+    """Accumulates one frame's outcome; ``finish`` builds the ``Perception``."""
+
+    perceiver: Perceiver
+    robot: dict
+    carried: str | None
+    diagnostics: list[str]
+    timings: dict[str, float]
+    started: float
+    plane: np.ndarray | None = None
+    rings: tuple[RingDetection, ...] = ()
+    clusters: tuple[Cluster, ...] = ()
+    tracking: TrackingResult | None = None
+
+    def finish(self, perceived: bool) -> Perception:
+        pegs = self.perceiver.pegs
+        if self.carried is None:
+            tracking = None
+        else:
+            tracking = bool(self.tracking is not None and self.tracking.tracked)
+        observation = {
+            "robot": dict(self.robot),
+            "rings": [
+                {
+                    "color": r.color,
+                    "position": _round(r.pose.center),
+                    "grasp_point": _round(r.grasp_point),
+                    "on_peg": r.on_peg,
+                }
+                for r in self.rings
+            ],
+            "pegs": [
+                {
+                    "color": p.color,
+                    "position": _round(p.pose.position),
+                    "height": round(p.pose.height, 4),
+                }
+                for p in pegs
+            ],
+            "tracking": tracking,
+            "last_action": None,
+        }
+        for stage in STAGES:
+            self.timings.setdefault(stage, 0.0)
+        self.timings["total"] = _ms(self.started)
+        for message in self.diagnostics:
+            logger.info("perception: %s", message)
+        return Perception(
+            observation=observation,
+            diagnostics=tuple(self.diagnostics),
+            perceived=perceived,
+            plane=self.plane,
+            rings=self.rings,
+            pegs=pegs,
+            clusters=self.clusters,
+            tracking=self.tracking,
+            timings_ms=self.timings,
+        )

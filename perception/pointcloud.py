@@ -1,0 +1,174 @@
+"""Depth images to point clouds in the robot base frame; cropping and voxel downsampling.
+
+Camera convention (OpenCV): pixel ``(u, v)`` = (column, row), camera z forward, x right,
+y down; ``T_base_camera`` (4, 4) maps camera coordinates to the base frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "camera_center",
+    "check_intrinsics",
+    "check_pose",
+    "crop_box",
+    "depth_to_points",
+    "project_points",
+    "transform_points",
+    "voxel_downsample",
+]
+
+
+def check_intrinsics(K: np.ndarray, name: str = "K") -> np.ndarray:
+    """Validate a pinhole matrix: shape (3, 3), finite, positive focal lengths; returns float64."""
+    K = np.asarray(K, dtype=float)
+    if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+        raise ValueError(f"{name} must be a finite (3, 3) matrix, got shape {K.shape}")
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise ValueError(f"{name} must have positive focal lengths, got {K[0, 0]}, {K[1, 1]}")
+    return K
+
+
+def check_pose(T: np.ndarray, name: str = "T_base_camera") -> np.ndarray:
+    """Validate a rigid transform: shape (4, 4), finite, rotation block orthonormal."""
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"{name} must be a finite (4, 4) matrix, got shape {T.shape}")
+    if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6):
+        raise ValueError(f"{name} must have an orthonormal rotation block")
+    return T
+
+
+def depth_to_points(
+    depth: np.ndarray,
+    K: np.ndarray,
+    T_base_camera: np.ndarray | None = None,
+    stride: int = 1,
+    depth_range: tuple[float, float] = (0.0, np.inf),
+) -> tuple[np.ndarray, np.ndarray]:
+    """Back-project a metric depth image through the pinhole ``K``.
+
+    Parameters
+    ----------
+    depth : ndarray, shape (height, width)
+        Depth along the optical axis, metres; NaN, inf or <= 0 where nothing is seen.
+    K : ndarray, shape (3, 3)
+    T_base_camera : ndarray, shape (4, 4), optional
+        When given, points are returned in the base frame, else in the camera frame.
+    stride : int
+        Use every ``stride``-th row and column (an image-space downsampling, done first
+        because it is free).
+    depth_range : (float, float)
+        Keep depths in ``[near, far]``.
+
+    Returns
+    -------
+    points : ndarray, shape (n, 3)
+    pixels : ndarray, shape (n, 2), int
+        ``(row, column)`` of each point in the full-resolution image.
+    """
+    depth = np.asarray(depth, dtype=float)
+    if depth.ndim != 2:
+        raise ValueError(f"depth must be a 2-D image, got shape {depth.shape}")
+    K = check_intrinsics(K)
+    if int(stride) != stride or stride < 1:
+        raise ValueError(f"stride must be a positive int, got {stride!r}")
+    near, far = depth_range
+    if not near < far:
+        raise ValueError(f"depth_range must be (near, far) with near < far, got {depth_range}")
+    sampled = depth[::stride, ::stride]
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(sampled) & (sampled > 0) & (sampled >= near) & (sampled <= far)
+    rows, cols = np.nonzero(valid)
+    rows *= stride
+    cols *= stride
+    z = sampled[valid]
+    x = (cols - K[0, 2]) * z / K[0, 0]
+    y = (rows - K[1, 2]) * z / K[1, 1]
+    points = np.column_stack([x, y, z])
+    if T_base_camera is not None:
+        points = transform_points(points, check_pose(T_base_camera))
+    return points, np.column_stack([rows, cols])
+
+
+def transform_points(points: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Apply the rigid transform ``T`` (4, 4) to ``points`` (n, 3)."""
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+def camera_center(T_base_camera: np.ndarray) -> np.ndarray:
+    """The camera's optical centre in the base frame, shape (3,)."""
+    return np.asarray(T_base_camera, dtype=float)[:3, 3].copy()
+
+
+def project_points(
+    points: np.ndarray, K: np.ndarray, T_base_camera: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Project base-frame ``points`` (n, 3) into the image.
+
+    Returns
+    -------
+    uv : ndarray, shape (n, 2)
+        ``(u, v)`` = (column, row) in pixels; NaN for points not in front of the camera.
+    depth : ndarray, shape (n,)
+        Depth along the optical axis.
+    """
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    T = check_pose(T_base_camera)
+    K = check_intrinsics(K)
+    camera = (points - T[:3, 3]) @ T[:3, :3]  # inverse rigid transform, row-wise
+    z = camera[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = np.column_stack(
+            [K[0, 0] * camera[:, 0] / z + K[0, 2], K[1, 1] * camera[:, 1] / z + K[1, 2]]
+        )
+    uv[z <= 0] = np.nan
+    return uv, z
+
+
+def crop_box(points: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Mask (n,) of the ``points`` (n, 3) inside the axis-aligned box ``[lower, upper]``."""
+    lower = np.asarray(lower, dtype=float)
+    upper = np.asarray(upper, dtype=float)
+    if lower.shape != (3,) or upper.shape != (3,) or np.any(lower > upper):
+        raise ValueError(f"crop box needs lower <= upper, each (3,), got {lower} and {upper}")
+    return np.all((points >= lower) & (points <= upper), axis=1)
+
+
+def voxel_downsample(points: np.ndarray, voxel_size: float) -> tuple[np.ndarray, np.ndarray]:
+    """One point per occupied voxel of a grid with cell ``voxel_size``: the cell's centroid.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+    voxel_size : float
+        Edge of the cubic cells, metres (> 0).
+
+    Returns
+    -------
+    centroids : ndarray, shape (m, 3)
+        Mean of the points of each occupied cell, cells in lexicographic order of their index.
+    representative : ndarray, shape (m,), int
+        Index into ``points`` of one member of each cell (the first), to carry per-point
+        attributes such as pixel coordinates and colors over to the downsampled cloud.
+    """
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must have shape (n, 3), got {points.shape}")
+    if not voxel_size > 0:
+        raise ValueError(f"voxel_size must be > 0, got {voxel_size}")
+    if len(points) == 0:
+        return points.copy(), np.zeros(0, dtype=int)
+    cells = np.floor(points / voxel_size).astype(np.int64)
+    cells -= cells.min(axis=0)
+    extent = cells.max(axis=0) + 1
+    # one int64 key per cell (row-major over the occupied bounding box) sorts faster than rows
+    keys = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
+    _, representative, inverse, counts = np.unique(
+        keys, return_index=True, return_inverse=True, return_counts=True
+    )
+    centroids = np.empty((len(counts), 3))
+    for axis in range(3):
+        centroids[:, axis] = np.bincount(inverse, weights=points[:, axis]) / counts
+    return centroids, representative
