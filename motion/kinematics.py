@@ -20,7 +20,7 @@ and the board (a box whose top is z = 0).
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,6 +73,20 @@ class PegShape:
     position: tuple[float, float, float]
     radius: float = 0.01
     height: float = 0.10
+
+
+def _peg_shape(peg: PegShape | Mapping, name: str) -> PegShape:
+    """A :class:`PegShape` from itself or from an Observation/ground-truth peg mapping."""
+    if isinstance(peg, PegShape):
+        return peg
+    if not isinstance(peg, Mapping) or "position" not in peg:
+        raise ValueError(f"{name} must be a PegShape or a mapping with a position, got {peg!r}")
+    position = tuple(finite_array(peg["position"], f"{name}.position", (3,)))
+    return PegShape(
+        position,
+        radius=peg.get("radius") or PegShape.radius,
+        height=peg.get("height") or PegShape.height,
+    )
 
 
 class JointPathError(RuntimeError):
@@ -232,8 +246,9 @@ class PandaKinematics:
 
         Parameters
         ----------
-        pegs : sequence of PegShape or dicts with ``position`` and optional ``radius``, ``height``
-            (the shape of the scene's ground truth and of the Observation's pegs).
+        pegs : sequence of PegShape or mappings
+            With ``position`` and optionally ``radius`` and ``height`` (other keys such
+            as ``color`` are ignored): the Observation's and the ground truth's pegs.
         margin : float
             Added to each peg's radius and height, metres.
         """
@@ -242,7 +257,7 @@ class PandaKinematics:
         for geometry_id in reversed(self._obstacle_ids):
             self.geometry.removeGeometryObject(self.geometry.geometryObjects[geometry_id].name)
         self.geometry.removeAllCollisionPairs()
-        shapes = [p if isinstance(p, PegShape) else PegShape(**p) for p in pegs]
+        shapes = [_peg_shape(peg, f"pegs[{i}]") for i, peg in enumerate(pegs)]
         x_min, x_max, y_min, y_max = self._board_extent
         thickness = 0.02
         board = pin.GeometryObject(
