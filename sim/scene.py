@@ -285,6 +285,15 @@ class PegRingScene:
     seed : int
         Seeds the layout and every later random draw (e.g. ``move_ring`` without a target).
 
+    Attributes
+    ----------
+    robot : int
+        pybullet body id of the Panda (``panda_grasptarget`` is link 11).
+    rings, pegs : dict[str, int]
+        pybullet body ids by color.
+    seed : int
+        The seed of the current layout.
+
     The scene is physics only: it executes joint targets and gripper commands, renders the
     camera, reports ground truth and injects faults; it takes no decisions.
     """
@@ -466,10 +475,12 @@ class PegRingScene:
     # -- gripper -------------------------------------------------------------------------
 
     def open_gripper(self) -> None:
+        """Command the fingers open (8 cm)."""
         self._gripper_command = "open"
         self._command_fingers(FINGER_OPEN)
 
     def close_gripper(self) -> None:
+        """Command the fingers shut; they stop on what is between them, squeezing it."""
         self._gripper_command = "closed"
         self._command_fingers(0.0)
 
