@@ -6,13 +6,14 @@ from dataclasses import replace
 
 import pytest
 from fastapi.testclient import TestClient
-from rdflib import Graph
+from rdflib import OWL, RDF, Graph
 from servicekit import make_app, observation
 
+from knowledge.owl.vocabulary import ONTOLOGY_PATH
 from knowledge.scenarios import board_ring, full_task
 from knowledge.types import Decision, LastAction, Observation
 from service.episode import RetryState, apply_retry_budget, next_retry_state
-from service.rdf import TASK
+from service.rdf import SERVICE, TASK
 
 
 @pytest.fixture
@@ -179,7 +180,7 @@ def test_the_trace_pages_in_order(client):
     assert [item["decision"]["action"] for item in items] == [s.action for s in steps]
 
 
-def test_the_trace_exports_as_turtle_individuals_queryable_with_sparql(client):
+def test_the_trace_exports_as_turtle_individuals_of_the_task_ontology(client):
     session_id = new_session(client)
     steps = full_task(None).steps[:5]
     for step in steps:
@@ -187,26 +188,38 @@ def test_the_trace_exports_as_turtle_individuals_queryable_with_sparql(client):
     response = client.get(f"/v1/sessions/{session_id}/trace", params={"format": "turtle"})
     assert response.status_code == 200
     assert response.headers["content-type"].startswith("text/turtle")
-    graph = Graph().parse(data=response.text, format="turtle")
-    rows = graph.query(
+    export = Graph().parse(data=response.text, format="turtle")
+    rows = export.query(
         """
         SELECT ?position ?class ?rule WHERE {
-            ?episode a task:Episode ; task:hasStep ?step .
-            ?step task:position ?position ; task:decided ?action .
-            ?action a ?class .
-            OPTIONAL { ?action task:byRule ?rule }
+            ?episode a svc:Episode ; svc:hasState ?state .
+            ?state svc:position ?position ; task:hasNextAction ?action .
+            ?action a ?class ; task:ofRule ?rule .
         } ORDER BY ?position
         """,
-        initNs={"task": TASK},
+        initNs={"task": TASK, "svc": SERVICE},
     )
-    classes = [str(row[1]).removeprefix(str(TASK)) for row in rows]
-    assert classes == [
-        "MoveToStart",
-        "MoveToStart",
-        "MoveAndGrasp",
-        "MoveAndGrasp",
-        "CarryAndLeave",
+    assert [(str(c).removeprefix(TASK), str(r).removeprefix(TASK)) for _, c, r in rows] == [
+        ("MoveToStart", "R0"),
+        ("MoveToStart", "R0"),
+        ("MoveAndGrasp", "R2"),
+        ("MoveAndGrasp", "R2"),
+        ("CarryAndLeave", "R3"),
     ]
+    # Every task term the export uses is declared by the ontology.
+    ontology = Graph().parse(ONTOLOGY_PATH, format="xml")
+    declared_classes = set(ontology.subjects(RDF.type, OWL.Class))
+    declared_properties = set(ontology.subjects(RDF.type, OWL.ObjectProperty)) | set(
+        ontology.subjects(RDF.type, OWL.DatatypeProperty)
+    )
+    individuals = set(ontology.subjects(RDF.type, OWL.NamedIndividual))
+    for _, predicate, obj in export:
+        if predicate == RDF.type and str(obj).startswith(TASK):
+            assert obj in declared_classes, obj
+        elif str(predicate).startswith(TASK):
+            assert predicate in declared_properties, predicate
+            if str(obj).startswith(TASK):
+                assert obj in individuals, obj
 
 
 def test_delete_removes_the_session_and_its_trace(client):
