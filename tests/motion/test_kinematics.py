@@ -115,3 +115,38 @@ def test_moving_the_pegs_moves_the_collisions():
     kinematics.set_pegs([PegShape((0.6, 0.2, 0.0))])
     assert not kinematics.in_collision(inside)
     assert kinematics.geometry.ngeoms == 11 + 2  # 11 link meshes, the board, one peg
+
+
+def test_fk_agrees_with_pybullet_on_the_same_urdf(kinematics):
+    pybullet = pytest.importorskip("pybullet")
+    from pybullet_utils.bullet_client import BulletClient
+
+    from motion.kinematics import panda_urdf
+
+    client = BulletClient(connection_mode=pybullet.DIRECT)
+    try:
+        robot = client.loadURDF(str(panda_urdf()), useFixedBase=True)
+        names = [
+            client.getJointInfo(robot, j)[1].decode() for j in range(client.getNumJoints(robot))
+        ]
+        arm = [names.index(f"panda_joint{i}") for i in range(1, 8)]
+        fingers = [names.index("panda_finger_joint1"), names.index("panda_finger_joint2")]
+        tip = [client.getJointInfo(robot, j)[12].decode() for j in range(len(names))].index(
+            "panda_grasptarget"
+        )
+        rng = np.random.default_rng(0)
+        for _ in range(10):
+            q = rng.uniform(kinematics.lower, kinematics.upper)
+            for joint, value in zip(arm, q, strict=True):
+                client.resetJointState(robot, joint, value)
+            for joint in fingers:
+                client.resetJointState(robot, joint, 0.04)
+            position, quaternion = client.getLinkState(robot, tip, computeForwardKinematics=True)[
+                4:6
+            ]
+            rotation = np.array(client.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
+            T = kinematics.fk(q)
+            np.testing.assert_allclose(T[:3, 3], position, atol=1e-6)
+            np.testing.assert_allclose(T[:3, :3], rotation, atol=1e-6)
+    finally:
+        client.disconnect()
