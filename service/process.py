@@ -106,6 +106,13 @@ class ServerProcess:
                 process.wait()
         return process.returncode
 
+    def kill(self) -> None:
+        """SIGKILL: the process gets no chance to shut down."""
+        process, self._process = self._process, None
+        if process is not None:
+            process.kill()
+            process.wait()
+
     def __enter__(self) -> ServerProcess:
         return self.start()
 
