@@ -43,6 +43,12 @@ class Settings(BaseSettings):
     decision_workers: int = Field(32, ge=1, description="threads that run decisions")
     log_level: str = Field("INFO", description="level of the JSON logs")
 
+    @field_validator("token", mode="before")
+    @classmethod
+    def _empty_token_is_none(cls, value: object) -> object:
+        # `SURGKB_TOKEN=` (as compose passes an unset variable) means "no auth".
+        return None if value == "" else value
+
     @field_validator("backends", mode="before")
     @classmethod
     def _split_backends(cls, value: object) -> object:
