@@ -47,6 +47,7 @@ class ColorTable:
     )
     min_saturation: int = 90
     min_value: int = 40
+    _lut: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.hue_ranges:
@@ -57,8 +58,7 @@ class ColorTable:
         for name, value in (("min_saturation", self.min_saturation), ("min_value", self.min_value)):
             if not 0 <= value <= 255:
                 raise ValueError(f"{name} must be in [0, 255], got {value}")
-        # building the table checks the intervals
-        object.__setattr__(self, "_lut", self._hue_lookup())
+        object.__setattr__(self, "_lut", self._hue_lookup())  # frozen: set once, here
 
     @property
     def names(self) -> tuple[str, ...]:
