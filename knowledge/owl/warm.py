@@ -1,0 +1,225 @@
+"""The warm route: Pellet's OWLAPI reasoner in this process's JVM (JPype).
+
+The task ontology is loaded once into an OWLAPI manager with a buffering Pellet
+reasoner. A decision adds the observation's axioms, lets Pellet apply the SWRL
+rules (``flush``), reads the inferred values, and removes exactly the axioms it
+added, so the ontology is back to the bare task model afterwards. Only the
+translation's facts cross into Java, as OWLAPI objects built by the data factory.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import TypeVar
+
+from knowledge.owl.facts import Fact
+from knowledge.owl.jvm import PELLET_FACTORY, start_jvm
+from knowledge.owl.vocabulary import NAMESPACE, ONTOLOGY_PATH
+
+logger = logging.getLogger(__name__)
+T = TypeVar("T")
+
+
+class ReasonerInterrupted(RuntimeError):
+    """Pellet was interrupted (``PelletSession.interrupt``) while reasoning."""
+
+
+class PelletSession:
+    """One ontology and its Pellet reasoner inside the process-wide JVM.
+
+    Not thread-safe: the backend serialises calls (``interrupt`` is the exception,
+    it may come from any thread).
+
+    Parameters
+    ----------
+    path : Path
+        the task ontology (RDF/XML).
+    """
+
+    def __init__(self, path: Path = ONTOLOGY_PATH):
+        jpype = start_jvm()
+        self._jpype = jpype
+        self._j_file = jpype.JClass("java.io.File")
+        self._j_iri = jpype.JClass("org.semanticweb.owlapi.model.IRI")
+        self._j_hashset = jpype.JClass("java.util.HashSet")
+        aterms = jpype.JClass("org.mindswap.pellet.utils.ATermUtils")
+        self._term = aterms.makeTermAppl
+        self._is_primitive = aterms.isPrimitive
+        self._j_factory = jpype.JClass(PELLET_FACTORY).getInstance()
+        manager_class = jpype.JClass("org.semanticweb.owlapi.apibinding.OWLManager")
+        self._interrupted_errors = (
+            jpype.JClass("org.semanticweb.owlapi.reasoner.ReasonerInterruptedException"),
+            jpype.JClass("org.mindswap.pellet.exceptions.TimerInterruptedException"),
+        )
+        self._manager = manager_class.createOWLOntologyManager()
+        self._data = self._manager.getOWLDataFactory()
+        self.path = Path(path)
+        self.ontology = self._manager.loadOntologyFromOntologyDocument(self._j_file(str(path)))
+        self._entities: dict[tuple[str, str], object] = {}
+        self._literals: dict[tuple[type, object], object] = {}
+        self._axioms: dict[Fact, object] = {}
+        self._reasoner = None
+        self._new_reasoner()
+
+    # -- lifecycle -------------------------------------------------------------
+    def _new_reasoner(self) -> None:
+        if self._reasoner is not None:
+            self._reasoner.dispose()
+        self._reasoner = self._j_factory.createReasoner(self.ontology)
+
+    def reset(self) -> None:
+        """A fresh reasoner over the ontology (after an interrupt left the old one halfway)."""
+        self._new_reasoner()
+
+    def interrupt(self) -> None:
+        """Ask Pellet to stop the running reasoning (from any thread)."""
+        reasoner = self._reasoner
+        if reasoner is not None:
+            reasoner.interrupt()
+
+    def close(self) -> None:
+        if self._reasoner is not None:
+            self._reasoner.dispose()
+            self._reasoner = None
+
+    def classification_ms(self) -> float:
+        """Wall time of a fresh Pellet reasoner classifying the task ontology (ms)."""
+        inference = self._jpype.JClass("org.semanticweb.owlapi.reasoner.InferenceType")
+        start = time.perf_counter()
+        reasoner = self._j_factory.createNonBufferingReasoner(self.ontology)
+        try:
+            reasoner.precomputeInferences(inference.CLASS_HIERARCHY)
+            return (time.perf_counter() - start) * 1000.0
+        finally:
+            reasoner.dispose()
+
+    def axiom_count(self) -> int:
+        return int(self.ontology.getAxiomCount())
+
+    # -- one decision ----------------------------------------------------------
+    def run(self, facts: Iterable[Fact], read: Callable[[PelletModel], T]) -> T:
+        """Add ``facts``, reason, return ``read(model)``, and remove the facts again.
+
+        Raises
+        ------
+        ReasonerInterrupted
+            when :meth:`interrupt` stopped Pellet; the reasoner is rebuilt.
+        """
+        axioms = self._j_hashset()
+        for fact in facts:
+            axioms.add(self._axiom(fact))
+        self._manager.addAxioms(self.ontology, axioms)
+        try:
+            self._reasoner.flush()
+            return read(PelletModel(self))
+        except self._interrupted_errors as exc:
+            raise ReasonerInterrupted(str(exc)) from exc
+        finally:
+            self._manager.removeAxioms(self.ontology, axioms)
+
+    # -- building OWLAPI objects -------------------------------------------------
+    def entity(self, kind: str, name: str):
+        key = (kind, name)
+        entity = self._entities.get(key)
+        if entity is None:
+            iri = self._j_iri.create(NAMESPACE + name)
+            make = {
+                "class": self._data.getOWLClass,
+                "object": self._data.getOWLObjectProperty,
+                "data": self._data.getOWLDataProperty,
+                "individual": self._data.getOWLNamedIndividual,
+            }[kind]
+            entity = make(iri)
+            self._entities[key] = entity
+        return entity
+
+    def _literal(self, value: bool | int | str):
+        key = (type(value), value)
+        literal = self._literals.get(key)
+        if literal is None:
+            if isinstance(value, bool):
+                literal = self._data.getOWLLiteral(self._jpype.JBoolean(value))
+            elif isinstance(value, int):
+                literal = self._data.getOWLLiteral(self._jpype.JInt(value))
+            else:
+                literal = self._data.getOWLLiteral(self._jpype.JString(value))
+            self._literals[key] = literal
+        return literal
+
+    def _axiom(self, fact: Fact):
+        axiom = self._axioms.get(fact)
+        if axiom is None:
+            kind, subject, *rest = fact
+            individual = self.entity("individual", subject)
+            if kind == "type":
+                axiom = self._data.getOWLClassAssertionAxiom(
+                    self.entity("class", rest[0]), individual
+                )
+            elif kind == "object":
+                axiom = self._data.getOWLObjectPropertyAssertionAxiom(
+                    self.entity("object", rest[0]), individual, self.entity("individual", rest[1])
+                )
+            else:
+                axiom = self._data.getOWLDataPropertyAssertionAxiom(
+                    self.entity("data", rest[0]), individual, self._literal(rest[1])
+                )
+            self._axioms[fact] = axiom
+        return axiom
+
+
+def _local_name(entity) -> str:
+    return str(entity.getIRI().toString()).rsplit("#", 1)[-1]
+
+
+def _python_value(literal) -> bool | int | float | str:
+    if literal.isBoolean():
+        return bool(literal.parseBoolean())
+    if literal.isInteger():
+        return int(literal.parseInteger())
+    text = str(literal.getLiteral())
+    datatype = str(literal.getDatatype().getIRI().toString())
+    if datatype.endswith(("#decimal", "#double", "#float")):
+        return float(text)
+    return text
+
+
+class PelletModel:
+    """What Pellet inferred for the facts of one :meth:`PelletSession.run`."""
+
+    def __init__(self, session: PelletSession):
+        self._session = session
+        self._reasoner = session._reasoner
+
+    def is_consistent(self) -> bool:
+        return bool(self._reasoner.isConsistent())
+
+    def types(self, individual: str) -> set[str]:
+        """The named classes in the individual's label of Pellet's completion graph.
+
+        ``PelletReasoner.getTypes`` answers from the realization computed before the
+        previous decision's axioms were removed, so it would leak that decision's
+        classes; the completion graph is rebuilt by every consistency check. The task
+        ontology has no disjunctions, so the label holds exactly the entailed classes.
+        """
+        session = self._session
+        node = self._reasoner.getKB().getABox().getIndividual(session._term(NAMESPACE + individual))
+        if node is None:
+            return set()
+        return {
+            str(t.getName()).rsplit("#", 1)[-1] for t in node.getTypes() if session._is_primitive(t)
+        }
+
+    def objects(self, individual: str, prop: str) -> set[str]:
+        found = self._reasoner.getObjectPropertyValues(
+            self._session.entity("individual", individual), self._session.entity("object", prop)
+        )
+        return {_local_name(i) for i in found.getFlattened()}
+
+    def values(self, individual: str, prop: str) -> list:
+        found = self._reasoner.getDataPropertyValues(
+            self._session.entity("individual", individual), self._session.entity("data", prop)
+        )
+        return sorted(_python_value(v) for v in found)
