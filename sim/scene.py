@@ -15,8 +15,8 @@ Geometry (why these numbers):
   ``RING_TUBE_RADIUS`` = 8 mm, so the outer radius is 3.8 cm and the hole radius 2.2 cm. Over
   a 1 cm peg that leaves 12 mm of clearance in every direction, several times the few
   millimetres of error a released ring has in position, and room for a ring that tilts while
-  it falls. The tube (16 mm thick) fits between the Panda's fingers (80 mm stroke) with one
-  finger in the hole (22 mm radius) and one outside.
+  it falls. A rim grasp straddles the tube (16 mm thick) with one finger in the hole and one
+  outside; see ``FINGER_OPEN`` for why the hand opens to 6 cm, not its full 8 cm.
 - Ring collision is a compound of ``RING_PIECES`` capsules along the centreline (convex
   pieces; no run-time convex decomposition); the visual is a smooth torus mesh made in code.
 
@@ -100,7 +100,12 @@ _BOARD_HALF_EXTENTS = (0.35, 0.45, 0.015)
 # Minimum clear distances between footprints when placing objects.
 _FINGER_CLEARANCE = 0.04  # room for the outer finger (and the hand) beside a ring's rim
 _PEG_SPACING = 0.12  # centre to centre; carrying uses an 8 cm obstacle radius around pegs
-_MAX_PLACEMENT_DRAWS = 1000
+_MAX_PLACEMENT_DRAWS = 10000
+# panda_hand's collision box is 6.3 cm across and 20.4 cm along the fingers' closing direction
+# and its underside is 3.9 cm above panda_grasptarget: at a rim grasp it is far below a peg's
+# top, so no peg may stand under it (plus this margin).
+_HAND_HALF_EXTENTS = (0.032, 0.104)
+_HAND_CLEARANCE = 0.01
 
 ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
 FINGER_JOINTS = (9, 10)
@@ -113,9 +118,15 @@ _ARM_FORCES = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # the Panda's joint to
 # overshoot.
 _ARM_POSITION_GAIN = 0.3
 _ARM_VELOCITY_GAIN = 1.0
-FINGER_OPEN = 0.04
-"""Finger joint position when open (each finger), metres: an 8 cm opening."""
-_FINGER_SPEED = 0.1  # m/s per finger: the hand closes its 8 cm in under half a second
+FINGER_OPEN = 0.03
+"""Finger joint position when open (each finger), metres: a 6 cm opening.
+
+The Panda opens to 8 cm, but then the inner finger of a rim grasp (each fingertip is 14 mm
+thick and 21 mm wide) lands on the far side of the ring's hole, which is 5 to 6.8 cm from the
+grasp point. At 6 cm the inner finger keeps 5 mm from the far side and both fingers keep 22 mm
+from the tube being grasped, room for the approach's error.
+"""
+_FINGER_SPEED = 0.1  # m/s per finger: the hand closes in about a third of a second
 FINGER_FORCE = 40.0
 """Newtons per finger: the Panda hand's continuous grasp force is 70 N in total."""
 _FINGER_FRICTION = {"lateralFriction": 1.5, "spinningFriction": 1.0, "rollingFriction": 1.0}
@@ -245,12 +256,29 @@ def _distance_order(xy: dict[str, np.ndarray]) -> list[str]:
     return sorted(xy, key=lambda color: (round(float(np.hypot(*xy[color])), 9), color))
 
 
+def paper_grasp_point(ring_xy: np.ndarray) -> np.ndarray:
+    """The paper's grasp point of a flat ring at ``ring_xy`` (2,): the point of its centreline
+    nearest the base's x axis, (2,). Unique when ``|y| > RING_RADIUS``."""
+    return np.array([ring_xy[0], ring_xy[1] - math.copysign(RING_RADIUS, ring_xy[1])])
+
+
+def _hand_clears_pegs(ring_xy: np.ndarray, pegs: np.ndarray) -> bool:
+    """Whether the hand, grasping the ring at the paper's grasp point (fingers closing along
+    the radius there, i.e. along y), stands clear of every peg (n, 2)."""
+    grasp = paper_grasp_point(ring_xy)
+    outside = np.maximum(np.abs(pegs - grasp) - np.array(_HAND_HALF_EXTENTS), 0.0)
+    return bool(np.linalg.norm(outside, axis=1).min() >= PEG_RADIUS + _HAND_CLEARANCE)
+
+
 def sample_layout(rng: np.random.Generator) -> Layout:
     """Draw peg and ring positions and ring yaws until a valid layout comes up.
 
     Valid: every footprint inside the workspace, pegs at least ``_PEG_SPACING`` apart, rings
     and pegs apart by their radii plus room for a finger, and the rings' order (nearest to the
     base first) differing from the pegs' order, so the task is not a row of straight moves.
+    Each ring also has a well-posed, collision-free grasp by the paper's rule (the rim point
+    nearest the base's x axis): its centre is more than ``RING_RADIUS`` + 1 cm off the x axis,
+    and the hand grasping there does not stand on a peg.
     """
     low = np.array([WORKSPACE_X[0], WORKSPACE_Y[0]])
     high = np.array([WORKSPACE_X[1], WORKSPACE_Y[1]])
@@ -263,6 +291,10 @@ def sample_layout(rng: np.random.Generator) -> Layout:
         if min(_pairwise(pegs)) < _PEG_SPACING or min(_pairwise(rings)) < ring_gap:
             continue
         if np.linalg.norm(rings[:, None] - pegs[None], axis=-1).min() < ring_peg_gap:
+            continue
+        if np.abs(rings[:, 1]).min() < RING_RADIUS + 0.01:
+            continue
+        if not all(_hand_clears_pegs(ring, pegs) for ring in rings):
             continue
         peg_xy = dict(zip(COLORS, pegs, strict=True))
         ring_xy = dict(zip(COLORS, rings, strict=True))
@@ -475,7 +507,7 @@ class PegRingScene:
     # -- gripper -------------------------------------------------------------------------
 
     def open_gripper(self) -> None:
-        """Command the fingers open (8 cm)."""
+        """Command the fingers open (``2 * FINGER_OPEN`` = 6 cm)."""
         self._gripper_command = "open"
         self._command_fingers(FINGER_OPEN)
 

@@ -88,14 +88,14 @@ def _tilt(quaternion) -> float:
 
 
 def _grasp_and_lift(scene: PegRingScene, color: str, lift_to: float = 0.2) -> tuple:
-    """Grasp ``color``'s rim at the point facing the base and lift it; returns (offset, quat).
+    """Grasp ``color``'s rim at the paper's grasp point and lift it; returns (offset, quat).
 
     ``offset`` (3,) is the ring's centre relative to the grasp frame's position, measured in
     the hand after lifting.
     """
     centre = np.array(_ring(scene, color)["position"])
-    radial = -centre[:2] / np.linalg.norm(centre[:2])
-    rim = centre[:2] + S.RING_RADIUS * radial
+    rim = S.paper_grasp_point(centre[:2])
+    radial = (rim - centre[:2]) / S.RING_RADIUS
     quaternion = _down(math.atan2(radial[1], radial[0]) + math.pi / 2.0)
     _move(scene, [*rim, 0.12], quaternion)
     _move(scene, [*rim, S.RIM_GRASP_HEIGHT], quaternion, peak_speed=0.1)
@@ -224,6 +224,11 @@ def test_layouts_are_valid_and_reachable_over_many_seeds():
             assert ring_ring[np.triu_indices(3, 1)].min() > 2 * S.RING_OUTER_RADIUS
             ring_peg = np.linalg.norm(rings[:, None] - pegs[None], axis=-1)
             assert ring_peg.min() > S.RING_OUTER_RADIUS + S.PEG_RADIUS
+            for centre in rings:  # the hand grasping by the paper's rule stands on no peg
+                grasp = S.paper_grasp_point(centre)
+                assert abs(grasp[1]) < abs(centre[1]) and abs(centre[1]) > S.RING_RADIUS
+                gap = np.maximum(np.abs(pegs - grasp) - [0.032, 0.104], 0.0)
+                assert np.linalg.norm(gap, axis=1).min() > S.PEG_RADIUS
             orders_differ += S._distance_order(layout.peg_xy) != S._distance_order(layout.ring_xy)
             if seed >= 12:
                 continue  # IK on the first seeds only: the layouts above are the same kind
