@@ -1,9 +1,11 @@
 """The perception pipeline: one RGB-D frame and the robot's state in, an Observation out.
 
-Stages (the paper's, Fig. 5): depth -> point cloud in the base frame (image-space stride,
-workspace crop, voxel grid) -> RANSAC plane (the board) -> points above it -> pegs located
-once and cached -> Euclidean clusters per colorID -> rings (pose, rim grasp point, on_peg)
--> RGB tracking of the carried ring.
+Stages (the paper's, Fig. 5): HSV colorIDs -> depth to a point cloud in the base frame
+(image-space stride, workspace crop) -> RANSAC plane (the board) -> the points above it on a
+voxel grid -> pegs located once and cached -> Euclidean clusters per colorID -> rings (torus
+pose, rim grasp point, on_peg) -> RGB tracking of the carried ring. The voxel grid comes
+after the plane: the board is most of the cloud, RANSAC ranks its hypotheses on a random
+subset anyway, and only what stands on the board needs an even density.
 
 ``Perceiver.perceive`` returns a ``Perception``: ``.observation`` is exactly DESIGN.md's
 Observation (a JSON-ready dict), with ``sequence`` absent and ``last_action`` None: the
@@ -53,8 +55,8 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-STAGES = ("color", "cloud", "plane", "pegs", "clusters", "rings", "tracking")
-"""Keys of ``Perception.timings_ms`` besides ``"total"``, in pipeline order."""
+STAGES = ("color", "cloud", "plane", "voxels", "pegs", "clusters", "rings", "tracking")
+"""Keys of ``Perception.timings_ms`` and ``cpu_ms`` besides ``"total"``, in pipeline order."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -180,7 +182,10 @@ class Perception:
     tracking : TrackingResult or None
         None when nothing is carried.
     timings_ms : dict
-        Milliseconds per stage (``STAGES``) and ``"total"``.
+        Wall-clock milliseconds per stage (``STAGES``) and ``"total"``.
+    cpu_ms : dict
+        The same in CPU time of the calling thread (what the stages cost when the machine is
+        shared).
     """
 
     observation: dict
@@ -192,18 +197,19 @@ class Perception:
     clusters: tuple[Cluster, ...]
     tracking: TrackingResult | None
     timings_ms: dict[str, float]
+    cpu_ms: dict[str, float]
 
 
-@dataclasses.dataclass
-class _Frame:
-    """The frame's cloud at the stages the pipeline passes it between."""
+@dataclasses.dataclass(frozen=True)
+class _Points:
+    """Points with the image pixel and colorID each came from."""
 
-    labels: np.ndarray  # (H, W) colorIDs
-    points: np.ndarray  # (n, 3) strided and cropped, full density: tracking uses these
-    pixels: np.ndarray  # (n, 2)
-    cloud: np.ndarray  # (m, 3) voxel centroids
-    cloud_pixels: np.ndarray  # (m, 2)
-    cloud_labels: np.ndarray  # (m,)
+    points: np.ndarray  # (n, 3) base frame
+    pixels: np.ndarray  # (n, 2) (row, column)
+    labels: np.ndarray  # (n,) colorIDs
+
+    def subset(self, index: np.ndarray) -> _Points:
+        return _Points(self.points[index], self.pixels[index], self.labels[index])
 
 
 def _round(vector: np.ndarray) -> list[float]:
@@ -272,7 +278,7 @@ class Perceiver:
         -------
         Perception
         """
-        started = time.perf_counter()
+        watch = _Stopwatch()
         config = self.config
         rgb = np.asarray(frame.rgb)
         depth = np.asarray(frame.depth, dtype=float)
@@ -288,66 +294,59 @@ class Perceiver:
         robot_fact, ee_position = _check_robot(robot, needs_ee=carried is not None)
 
         diagnostics: list[str] = []
-        timings: dict[str, float] = {}
-        result = _Result(self, robot_fact, carried, diagnostics, timings, started)
+        result = _Result(self, robot_fact, carried, diagnostics, watch)
 
-        clock = time.perf_counter()
-        labels = config.colors.labels(rgb)
-        timings["color"] = _ms(clock)
+        stride = config.pixel_stride
+        labels = config.colors.labels(np.ascontiguousarray(rgb[::stride, ::stride]))
+        watch.lap("color")
 
-        clock = time.perf_counter()
-        scan = self._cloud(depth, K, T, labels, diagnostics)
-        timings["cloud"] = _ms(clock)
+        scan = self._scan(depth, K, T, labels, diagnostics)
+        watch.lap("cloud")
         if scan is None:
             return result.finish(perceived=False)
 
-        clock = time.perf_counter()
-        plane = self._plane(scan.cloud, T, diagnostics)
-        timings["plane"] = _ms(clock)
+        plane = self._plane(scan.points, T, diagnostics)
+        watch.lap("plane")
         if plane is None:
             return result.finish(perceived=False)
         result.plane = plane
 
-        heights = plane_distances(scan.cloud, plane)
-        above = heights > config.plane_distance_threshold
+        objects = self._objects(scan, plane)
+        watch.lap("voxels")
 
-        clock = time.perf_counter()
         if len(self._pegs) < len(config.colors.names):
-            result.clusters += self._locate_pegs(scan, above, plane, diagnostics)
-        timings["pegs"] = _ms(clock)
+            result.clusters += self._locate_pegs(objects, plane, diagnostics)
+        watch.lap("pegs")
 
-        clock = time.perf_counter()
-        free = above.copy()
-        free[above] = ~self._inside_pegs(scan.cloud[above])
-        clusters = self._color_clusters(scan, free)
-        timings["clusters"] = _ms(clock)
+        free = objects.subset(~self._inside_pegs(objects.points))
+        clusters = self._color_clusters(free)
+        watch.lap("clusters")
 
-        clock = time.perf_counter()
         rings, others = self._rings(clusters, plane, ee_position, diagnostics)
         result.rings = rings
         result.clusters += others + tuple(r.cluster for r in rings)
-        timings["rings"] = _ms(clock)
+        watch.lap("rings")
 
-        clock = time.perf_counter()
         if carried is not None:
             result.tracking = self._track(scan, carried, ee_position, K, T)
             if result.tracking.centroid is None:
                 diagnostics.append(
                     f"tracking: the carried {carried} ring is not seen near the hand"
                 )
-        timings["tracking"] = _ms(clock)
+        watch.lap("tracking")
         return result.finish(perceived=True)
 
     # -- stages ------------------------------------------------------------------------
 
-    def _cloud(
+    def _scan(
         self,
         depth: np.ndarray,
         K: np.ndarray,
         T: np.ndarray,
         labels: np.ndarray,
         diagnostics: list[str],
-    ) -> _Frame | None:
+    ) -> _Points | None:
+        """The strided, cropped cloud with each point's pixel and colorID (``labels`` strided)."""
         config = self.config
         points, pixels = depth_to_points(depth, K, T, config.pixel_stride, config.depth_range)
         if len(points) == 0:
@@ -361,10 +360,24 @@ class Perceiver:
                 f"{list(config.workspace_lower)}..{list(config.workspace_upper)}"
             )
             return None
-        cloud, representative = voxel_downsample(points, config.voxel_size)
-        cloud_pixels = pixels[representative]
-        cloud_labels = labels[cloud_pixels[:, 0], cloud_pixels[:, 1]]
-        return _Frame(labels, points, pixels, cloud, cloud_pixels, cloud_labels)
+        strided = pixels // config.pixel_stride
+        return _Points(points, pixels, labels[strided[:, 0], strided[:, 1]])
+
+    def _objects(self, scan: _Points, plane: np.ndarray) -> _Points:
+        """What stands on the board, on a voxel grid.
+
+        Points above the board's inlier band, except uncolored ones higher than
+        ``peg_min_height``: nothing uncolored but the arm reaches up there.
+        """
+        config = self.config
+        heights = plane_distances(scan.points, plane)
+        keep = (heights > config.plane_distance_threshold) & (
+            (scan.labels != UNKNOWN) | (heights <= config.peg_min_height)
+        )
+        candidates = scan.subset(keep)
+        voxels, representative = voxel_downsample(candidates.points, config.voxel_size)
+        chosen = candidates.subset(representative)
+        return _Points(voxels, chosen.pixels, chosen.labels)
 
     def _plane(self, cloud: np.ndarray, T: np.ndarray, diagnostics: list[str]) -> np.ndarray | None:
         config = self.config
@@ -385,30 +398,30 @@ class Perceiver:
             plane = -plane  # heights are measured towards the camera
         return plane
 
-    def _color_clusters(self, scan: _Frame, mask: np.ndarray) -> list[Cluster]:
-        """Euclidean clusters of the masked cloud, each color (and the uncolored) apart."""
+    def _color_clusters(self, cloud: _Points) -> list[Cluster]:
+        """Euclidean clusters of ``cloud``, each colorID (and the uncolored) apart."""
         config = self.config
         clusters = []
-        for label in np.unique(scan.cloud_labels[mask]):
-            members = np.flatnonzero(mask & (scan.cloud_labels == label))
+        for label in np.unique(cloud.labels):
+            members = np.flatnonzero(cloud.labels == label)
             ids = cluster_euclidean(
-                scan.cloud[members], config.cluster_tolerance, config.min_cluster_points
+                cloud.points[members], config.cluster_tolerance, config.min_cluster_points
             )
             color = config.colors.name(int(label))
             kind = "unknown" if label == UNKNOWN else "colored"
             for cluster_id in range(ids.max() + 1):
                 chosen = members[ids == cluster_id]
-                clusters.append(Cluster(kind, color, scan.cloud[chosen], scan.cloud_pixels[chosen]))
+                clusters.append(Cluster(kind, color, cloud.points[chosen], cloud.pixels[chosen]))
         return clusters
 
     def _locate_pegs(
-        self, scan: _Frame, above: np.ndarray, plane: np.ndarray, diagnostics: list[str]
+        self, objects: _Points, plane: np.ndarray, diagnostics: list[str]
     ) -> tuple[Cluster, ...]:
         """Pegs not cached yet: colored clusters with a thin column above ``peg_min_height``."""
         config = self.config
         basis = plane_basis(plane[:3])
         found: dict[str, list[tuple[int, Cluster, np.ndarray]]] = {}
-        for cluster in self._color_clusters(scan, above):
+        for cluster in self._color_clusters(objects):
             if cluster.color is None or cluster.color in self._pegs:
                 continue
             heights = plane_distances(cluster.points, plane)
@@ -551,15 +564,14 @@ class Perceiver:
 
     def _track(
         self,
-        scan: _Frame,
+        scan: _Points,
         color: str,
         ee_position: np.ndarray,
         K: np.ndarray,
         T: np.ndarray,
     ) -> TrackingResult:
         config = self.config
-        label = config.colors.names.index(color)
-        colored = scan.labels[scan.pixels[:, 0], scan.pixels[:, 1]] == label
+        colored = scan.labels == config.colors.names.index(color)
         near = colored & (np.linalg.norm(scan.points - ee_position, axis=1) <= config.tracking_gate)
         near[near] = ~self._inside_pegs(scan.points[near])
         return track_blob(
@@ -573,8 +585,27 @@ class Perceiver:
         )
 
 
-def _ms(since: float) -> float:
-    return (time.perf_counter() - since) * 1000.0
+class _Stopwatch:
+    """Wall-clock and CPU (this thread's) milliseconds per stage, lap by lap."""
+
+    def __init__(self) -> None:
+        self.wall_ms: dict[str, float] = {}
+        self.cpu_ms: dict[str, float] = {}
+        self._start = self._last = (time.perf_counter(), time.thread_time())
+
+    def lap(self, stage: str) -> None:
+        now = (time.perf_counter(), time.thread_time())
+        self.wall_ms[stage] = (now[0] - self._last[0]) * 1000.0
+        self.cpu_ms[stage] = (now[1] - self._last[1]) * 1000.0
+        self._last = now
+
+    def stop(self) -> None:
+        for stage in STAGES:
+            self.wall_ms.setdefault(stage, 0.0)
+            self.cpu_ms.setdefault(stage, 0.0)
+        now = (time.perf_counter(), time.thread_time())
+        self.wall_ms["total"] = (now[0] - self._start[0]) * 1000.0
+        self.cpu_ms["total"] = (now[1] - self._start[1]) * 1000.0
 
 
 @dataclasses.dataclass
@@ -585,8 +616,7 @@ class _Result:
     robot: dict
     carried: str | None
     diagnostics: list[str]
-    timings: dict[str, float]
-    started: float
+    watch: _Stopwatch
     plane: np.ndarray | None = None
     rings: tuple[RingDetection, ...] = ()
     clusters: tuple[Cluster, ...] = ()
@@ -620,9 +650,7 @@ class _Result:
             "tracking": tracking,
             "last_action": None,
         }
-        for stage in STAGES:
-            self.timings.setdefault(stage, 0.0)
-        self.timings["total"] = _ms(self.started)
+        self.watch.stop()
         for message in self.diagnostics:
             logger.info("perception: %s", message)
         return Perception(
@@ -634,5 +662,6 @@ class _Result:
             pegs=pegs,
             clusters=self.clusters,
             tracking=self.tracking,
-            timings_ms=self.timings,
+            timings_ms=self.watch.wall_ms,
+            cpu_ms=self.watch.cpu_ms,
         )
