@@ -1,10 +1,15 @@
-"""The app's shared resources as FastAPI dependencies (``Annotated`` aliases)."""
+"""The app's shared resources as FastAPI dependencies (``Annotated`` aliases).
+
+The dependencies are ``async def`` because they never block: FastAPI would run
+a plain ``def`` dependency on its thread pool, one thread hop per dependency.
+"""
 
 from __future__ import annotations
 
 import hmac
 import time
-from concurrent.futures import Future
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Annotated
 
 from fastapi import Depends, Request
@@ -18,19 +23,19 @@ from service.settings import Settings
 from service.store import Store
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_store(request: Request) -> Store:
+async def get_store(request: Request) -> Store:
     return request.app.state.store
 
 
-def get_reasoners(request: Request) -> Reasoners:
+async def get_reasoners(request: Request) -> Reasoners:
     return request.app.state.reasoners
 
 
-def get_metrics(request: Request) -> Metrics:
+async def get_metrics(request: Request) -> Metrics:
     return request.app.state.metrics
 
 
@@ -53,43 +58,41 @@ class Decider:
 
     def require(self, backend: str) -> None:
         """Check that ``backend`` is served (422) and available (503)."""
-        try:
+        with self._measured(backend, None):
             self.reasoners.get(str(backend))
-        except NotServed as exc:
-            raise invalid_request([{"field": "backend", "message": str(exc)}]) from None
 
     def decide(self, backend: str, observation: Observation) -> Decision:
         """Backend ``backend``'s decision on ``observation``, within the deadline."""
-        deadline = time.monotonic() + self.reasoners.timeout
-        started = time.perf_counter()
-        return self._wait(backend, self._submit(backend, observation), deadline, started)
+        with self._measured(backend, time.perf_counter()):
+            return self.reasoners.decide(str(backend), observation)
 
     def decide_all(self, observation: Observation) -> dict[str, Decision]:
         """Every served backend's decision, in parallel, within one deadline."""
         deadline = time.monotonic() + self.reasoners.timeout
         started = time.perf_counter()
-        futures = {name: self._submit(name, observation) for name in self.reasoners.names}
-        return {
-            name: self._wait(name, future, deadline, started) for name, future in futures.items()
-        }
+        futures = {name: self.reasoners.submit(name, observation) for name in self.reasoners.names}
+        decisions = {}
+        for name, future in futures.items():
+            with self._measured(name, started):
+                decisions[name] = self.reasoners.wait(name, future, deadline)
+        return decisions
 
-    def _submit(self, backend: str, observation: Observation) -> Future:
+    @contextmanager
+    def _measured(self, backend: str, started: float | None) -> Iterator[None]:
+        """Time a decision into the metrics; a backend not served is a 422."""
         try:
-            return self.reasoners.submit(str(backend), observation)
+            yield
         except NotServed as exc:
             raise invalid_request([{"field": "backend", "message": str(exc)}]) from None
-
-    def _wait(self, backend: str, future: Future, deadline: float, started: float) -> Decision:
-        try:
-            decision = self.reasoners.wait(backend, future, deadline)
         except DecisionTimeout:
-            self.metrics.decision_timeouts.labels(backend).inc()
+            self.metrics.decision_timeouts.labels(str(backend)).inc()
             raise
-        self.metrics.decision_seconds.labels(backend).observe(time.perf_counter() - started)
-        return decision
+        if started is not None:
+            elapsed = time.perf_counter() - started
+            self.metrics.decision_seconds.labels(str(backend)).observe(elapsed)
 
 
-def get_decider(reasoners: ReasonersDep, metrics: MetricsDep) -> Decider:
+async def get_decider(reasoners: ReasonersDep, metrics: MetricsDep) -> Decider:
     return Decider(reasoners, metrics)
 
 
@@ -98,7 +101,7 @@ DeciderDep = Annotated[Decider, Depends(get_decider)]
 _bearer = HTTPBearer(auto_error=False, description="the value of SURGKB_TOKEN")
 
 
-def require_token(
+async def require_token(
     settings: SettingsDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:

@@ -1,14 +1,20 @@
 """The backends one service instance serves, each decision run under a deadline.
 
 ``Reasoners`` builds the configured backends once (a warm JVM, a clingo
-program), runs every decision on its own worker pool and waits at most the
-deadline for it; past the deadline it interrupts the backend and raises
-``DecisionTimeout``, so the request thread is free again at once while the
-backend abandons the stuck work.
+program). ``decide`` runs the decision on the calling (request) thread and arms
+a ``Watchdog``: past the deadline the watchdog calls the backend's
+``interrupt()``, the backend abandons the stuck work and the call raises
+``DecisionTimeout``. (Handing every decision to another thread and waiting
+there cost about 0.5 ms per request on this 2-core machine; one watchdog
+thread that only wakes at deadlines costs nothing per request.) ``submit`` and
+``wait`` run decisions on a worker pool instead, for ``/v1/compare``, whose
+backends decide in parallel.
 """
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import logging
 import threading
 import time
@@ -33,6 +39,63 @@ _PROBE = {
 
 class NotServed(LookupError):
     """The backend exists but this instance does not serve it."""
+
+
+class _Alarm:
+    __slots__ = ("callback", "deadline", "fired")
+
+    def __init__(self, deadline: float, callback: Callable[[], None]) -> None:
+        self.deadline = deadline
+        self.callback: Callable[[], None] | None = callback
+        self.fired = False
+
+
+class Watchdog:
+    """One daemon thread that calls ``callback`` when an alarm's deadline passes.
+
+    ``arm`` and ``disarm`` only touch a heap under a lock; the thread is woken
+    only when a new alarm is the earliest one, so an alarm that is disarmed in
+    time costs no thread switch.
+    """
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[float, int, _Alarm]] = []
+        self._order = itertools.count()
+        self._condition = threading.Condition()
+        self._thread: threading.Thread | None = None
+
+    def arm(self, deadline: float, callback: Callable[[], None]) -> _Alarm:
+        """Call ``callback`` at ``deadline`` (``time.monotonic()``) unless disarmed."""
+        alarm = _Alarm(deadline, callback)
+        with self._condition:
+            heapq.heappush(self._heap, (deadline, next(self._order), alarm))
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="deadline", daemon=True)
+                self._thread.start()
+            elif self._heap[0][2] is alarm:
+                self._condition.notify()
+        return alarm
+
+    def disarm(self, alarm: _Alarm) -> bool:
+        """Cancel ``alarm``; True when it had already fired."""
+        with self._condition:
+            alarm.callback = None
+            return alarm.fired
+
+    def _run(self) -> None:
+        with self._condition:
+            while True:
+                now = time.monotonic()
+                while self._heap and self._heap[0][0] <= now:
+                    alarm = heapq.heappop(self._heap)[2]
+                    if alarm.callback is not None:
+                        alarm.fired = True
+                        try:
+                            alarm.callback()
+                        except Exception:
+                            logger.exception("interrupting a decision failed")
+                timeout = self._heap[0][0] - now if self._heap else None
+                self._condition.wait(timeout)
 
 
 class Reasoners:
@@ -71,6 +134,7 @@ class Reasoners:
         self._backends: dict[str, ReasoningBackend] = {}
         self._errors: dict[str, BackendUnavailable] = {}
         self._executor: ThreadPoolExecutor | None = None
+        self._watchdog = Watchdog()
         self._lock = threading.Lock()
 
     def start(self) -> None:
@@ -120,6 +184,23 @@ class Reasoners:
             raise self._errors[name]
         return self._backends[name]
 
+    def decide(self, name: str, observation: Observation) -> Decision:
+        """Backend ``name``'s decision, on this thread, interrupted at the deadline."""
+        backend = self.get(name)
+        alarm = self._watchdog.arm(time.monotonic() + self.timeout, backend.interrupt)
+        try:
+            decision = backend.decide(observation)
+        except DecisionTimeout:
+            self._watchdog.disarm(alarm)
+            raise self._timeout(name) from None
+        if self._watchdog.disarm(alarm):
+            raise self._timeout(name)
+        return decision
+
+    def _timeout(self, name: str) -> DecisionTimeout:
+        logger.warning("backend %s missed the %.3g s deadline; interrupted", name, self.timeout)
+        return DecisionTimeout(f"backend {name} did not decide within {self.timeout:g} s")
+
     def submit(self, name: str, observation: Observation) -> Future:
         """Start a decision of ``name`` on ``observation``; the future holds the Decision."""
         backend = self.get(name)
@@ -134,15 +215,7 @@ class Reasoners:
         except FutureTimeout:
             if not future.cancel():
                 self._backends[name].interrupt()
-            logger.warning("backend %s missed the %.3g s deadline; interrupted", name, self.timeout)
-            raise DecisionTimeout(
-                f"backend {name} did not decide within {self.timeout:g} s"
-            ) from None
-
-    def decide(self, name: str, observation: Observation) -> Decision:
-        """The decision of backend ``name``, within the deadline."""
-        deadline = time.monotonic() + self.timeout
-        return self.wait(name, self.submit(name, observation), deadline)
+            raise self._timeout(name) from None
 
     def describe(self) -> list[dict]:
         """One ``{name, available, mode, version, ...}`` per served backend."""
