@@ -183,7 +183,7 @@ class SimPlant:
         self.keep_frames = keep_frames
         self.frames: list[np.ndarray] = []
         self.last_frame: Any = None
-        self.last_diagnostics: list = []
+        self.last_perception: Any = None
         self._observation: dict | None = None
 
     @property
@@ -204,11 +204,14 @@ class SimPlant:
 
     def observe(self, last_action: dict | None) -> dict:
         frame = self.scene.render()
-        observation, diagnostics = perceive(self.perceiver, frame, self.robot_state())
+        robot = self.robot_state()
+        perception = self.perceiver.perceive(frame, robot, carried=carried_ring(robot, last_action))
+        observation = dict(perception.observation)
         observation["last_action"] = last_action
         self.last_frame = frame
-        self.last_diagnostics = diagnostics
+        self.last_perception = perception
         self._observation = observation
+        self.executor.observation = observation  # a re-targeted approach re-reads the ring
         if self.keep_frames:
             self.frames.append(frame.rgb[::2, ::2].copy())
         return observation
@@ -228,20 +231,21 @@ class SimPlant:
             "K": np.asarray(self.last_frame.K).tolist(),
             "T_base_camera": np.asarray(self.last_frame.T_base_camera).tolist(),
             "observation": observation,
-            "diagnostics": list(self.last_diagnostics),
+            "diagnostics": list(self.last_perception.diagnostics),
+            "clusters": [
+                {"kind": c.kind, "color": c.color, "pixels": np.asarray(c.pixels)}
+                for c in self.last_perception.clusters
+            ],
         }
 
 
-def perceive(perceiver: Any, frame: Any, robot: dict) -> tuple[dict, list]:
-    """Call the Perceiver and return ``(observation, diagnostics)``."""
-    result = perceiver.perceive(frame, robot)
-    if isinstance(result, tuple):
-        observation, diagnostics = result
-    else:
-        observation, diagnostics = result.observation, result.diagnostics
-    observation = dict(observation)
-    observation.pop("diagnostics", None)
-    return observation, list(diagnostics or [])
+def carried_ring(robot: dict, last_action: dict | None) -> str | None:
+    """The ring the robot believes it holds: closed hand after grasping it or while carrying it."""
+    if robot["gripper"] != "closed" or last_action is None:
+        return None
+    if last_action["name"] in ("move_and_grasp", "carry_and_leave"):
+        return last_action["ring"]
+    return None
 
 
 @dataclass
@@ -371,7 +375,6 @@ def run_episode(
         Extra per-control-period hook ``f(run, scene)`` (tests restart the service with it).
     """
     from perception.pipeline import Perceiver
-
     from sim import scene as scene_module
     from sim.executor import Executor
     from sim.scene import PegRingScene

@@ -176,6 +176,11 @@ class ActionRun:
         Fraction of the current phase done, in [0, 1].
     target : tuple or None
         The decision target the action pursues.
+    atomic : bool
+        True in the committed last part of an action (fingers closing on a ring;
+        lowering a ring onto its peg and opening): no rule of the task model covers
+        a half-closed hand or a ring threaded on its peg while still held, so the
+        worker does not ask the reasoner until this part is over.
     """
 
     def __init__(
@@ -197,6 +202,7 @@ class ActionRun:
         self.progress = 0.0
         self.goal_changes: list[tuple[float, float, float]] = []
         self.accepts_target = False
+        self.atomic = False
         self._body = body(self)
 
     def advance(self, n_steps: int) -> str:
@@ -476,7 +482,7 @@ class Executor:
         run.accepts_target = False
         grasp, yaw = pose_yaw[0]
         yield from self._line(run, "descend", grasp, yaw, trajectory)
-        run.phase = "close"
+        run.phase, run.atomic = "close", True
         self.scene.close_gripper()
         yield from self._wait(0.6, trajectory)
         self._finish(trajectory)
@@ -513,6 +519,9 @@ class Executor:
         )
         lower = above.copy()
         lower[2] = peg_top - THREAD_DEPTH + GRASP_OVER_TUBE
+        # Committed from here: a ring threaded on its peg while still in the hand is
+        # both on_peg and tracked, a state no rule (rightly) accepts.
+        run.atomic = True
         yield from self._line(run, "lower", lower, yaw, trajectory)
         run.phase = "release"
         self.scene.open_gripper()

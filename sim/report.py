@@ -28,6 +28,7 @@ MAX_SNAPSHOTS = 24
 
 ACTION_ROWS = ("move_to_start", "move_and_grasp", "carry_and_leave", "drop", "hold", "end")
 _COLOR = {"red": "tab:red", "green": "tab:green", "blue": "tab:blue"}
+_TINT = {"red": (255, 80, 80), "green": (80, 255, 80), "blue": (80, 160, 255)}
 
 
 def _pyplot():
@@ -126,7 +127,13 @@ def snapshot_figure(snapshot: dict) -> str:
 
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(4.8, 3.6))
-    ax.imshow(snapshot["rgb"])
+    image = snapshot["rgb"].copy()
+    for cluster in snapshot.get("clusters", []):
+        # Tint each segmented cluster: its points' pixels, in the cluster's color.
+        rows, cols = np.asarray(cluster["pixels"]).T.reshape(2, -1)
+        tint = _TINT.get(cluster["color"] if cluster["kind"] != "unknown" else "", (255, 255, 0))
+        image[rows, cols] = (0.4 * image[rows, cols] + 0.6 * np.array(tint)).astype(np.uint8)
+    ax.imshow(image)
     K, T = np.asarray(snapshot["K"]), np.asarray(snapshot["T_base_camera"])
     observation = snapshot["observation"]
     for ring in observation.get("rings", []):
@@ -254,7 +261,8 @@ font-size:0.85em;text-align:left}}img{{max-width:100%}}.snap img{{width:32%}}</s
 {_changes_table(summary)}
 <h2>Executed trajectories (grasp frame)</h2>{"".join(images)}
 <h2>Camera at each change of decision</h2>
-<p>White circles: perceived ring centres; yellow crosses: grasp points; white lines: pegs.</p>
+<p>Tinted: the point-cloud clusters perception segmented (in their colorID); white circles:
+perceived ring centres; yellow crosses: grasp points; white lines: pegs.</p>
 <div class="snap">{"".join(f'<img src="data:image/png;base64,{s}">' for s in snapshots)}</div>
 {f"<p>{more} more changes not shown.</p>" if more > 0 else ""}
 {'<h2>Camera video</h2><img src="camera.gif">' if video_path else ""}

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
 
@@ -48,18 +49,21 @@ def wait_ready(
     deadline = time.monotonic() + timeout
     last = "no answer"
     delay = 0.05
-    while time.monotonic() < deadline:
-        if process is not None and process.poll() is not None:
-            raise RuntimeError(f"surgkb serve exited with code {process.returncode} before ready")
-        try:
-            response = httpx.get(f"{url}/ready", timeout=2.0)
-            if response.status_code == 200:
-                return
-            last = f"{response.status_code} {response.text[:200]}"
-        except httpx.TransportError as exc:
-            last = repr(exc)
-        time.sleep(delay)
-        delay = min(delay * 1.5, 0.5)
+    with httpx.Client(timeout=2.0) as http:
+        while time.monotonic() < deadline:
+            if process is not None and process.poll() is not None:
+                raise RuntimeError(
+                    f"surgkb serve exited with code {process.returncode} before ready"
+                )
+            try:
+                response = http.get(f"{url}/ready")
+                if response.status_code == 200:
+                    return
+                last = f"{response.status_code} {response.text[:200]}"
+            except httpx.TransportError as exc:
+                last = repr(exc)
+            time.sleep(delay)
+            delay = min(delay * 1.5, 0.5)
     raise RuntimeError(f"service at {url} not ready after {timeout:.0f} s: {last}")
 
 
@@ -78,10 +82,19 @@ class LocalService:
     log_path : Path or None
         File receiving the service's stdout and stderr (default: inside the
         temporary directory, removed at the end).
+    backends : sequence of str or None
+        The backends to serve (``SURGKB_BACKENDS``); default: the service's own
+        default (all). Serving only ``asp`` skips starting a JVM.
     """
 
-    def __init__(self, host: str = "127.0.0.1", log_path: Path | None = None) -> None:
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        log_path: Path | None = None,
+        backends: Sequence[str] | None = None,
+    ) -> None:
         self.host = host
+        self.backends = None if backends is None else tuple(backends)
         self.port = free_port(host)
         self._tmp = tempfile.TemporaryDirectory(prefix="surgkb-service-")
         self.db_path = Path(self._tmp.name) / "surgkb.sqlite3"
@@ -112,6 +125,8 @@ class LocalService:
         self._log = open(self.log_path, "ab")  # noqa: SIM115 - closed in stop()
         env = dict(os.environ)
         env.pop("SURGKB_TOKEN", None)  # a private service needs no auth
+        if self.backends is not None:
+            env["SURGKB_BACKENDS"] = ",".join(self.backends)
         logger.info("starting %s", " ".join(command))
         self._process = subprocess.Popen(
             command, stdout=self._log, stderr=subprocess.STDOUT, env=env

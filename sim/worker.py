@@ -49,7 +49,8 @@ class ServiceError(RuntimeError):
         self.problem = problem
         title = problem.get("title") or ""
         detail = problem.get("detail") or ""
-        super().__init__(f"service answered {status} {title}: {detail}".strip())
+        facts = problem.get("conflicts") or problem.get("errors") or ""
+        super().__init__(f"service answered {status} {title}: {detail} {facts}".strip())
 
 
 class ServiceUnreachable(ConnectionError):
@@ -188,6 +189,7 @@ class ActionRun(Protocol):
     ring: str | None
     status: str  # "running" | "done" | "failed"
     target: tuple[float, float, float] | None  # the decision target it pursues
+    atomic: bool  # in a gripper operation the reasoner is not asked about
 
     def advance(self, n_steps: int) -> str:
         """Step the simulation ``n_steps`` physics steps; return the status."""
@@ -248,7 +250,7 @@ class DecisionRecord:
     time: float
     decision: dict
     latency_ms: float
-    event: str  # "start" | "continue" | "retarget" | "hold"
+    event: str  # "start" | "continue" | "retarget" | "hold" | "rejected"
     last_action: dict | None
 
 
@@ -256,9 +258,10 @@ class DecisionRecord:
 class WorkerLog:
     """What a worker run did: every decision, why it stopped, retries used."""
 
-    outcome: str = "running"  # "end" | "hold" | "timeout"
+    outcome: str = "running"  # "end" | "hold" | "rejected" | "timeout"
     records: list[DecisionRecord] = field(default_factory=list)
     retargets: int = 0
+    rejected: int = 0
     retries: int = 0
 
 
@@ -314,15 +317,31 @@ class Worker:
         while self.plant.time < self.config.max_time:
             observation = self.plant.observe(last_action)
             started = time.perf_counter()
-            new = self.client.decide(session_id, observation)
+            try:
+                new = self.client.decide(session_id, observation)
+                rejected = False
+            except ServiceError as exc:
+                if exc.status != 422:
+                    raise
+                # A frame perception got wrong (e.g. a ring half hidden by the hand): the
+                # service stored nothing; keep doing what was decided and look again.
+                conflicts = exc.problem.get("conflicts") or [str(exc)]
+                new = Decision(action="hold", rule="rejected", because=tuple(conflicts))
+                rejected = True
             latency_ms = (time.perf_counter() - started) * 1000.0
-            event, run = self._apply(new, run, log)
-            changed = (
+            if rejected:
+                event = "rejected"
+                log.rejected += 1
+                logger.warning("observation rejected at %.2f s: %s", self.plant.time, new.because)
+                if run is None or run.status != "running":
+                    run = self.plant.hold()
+            else:
+                event, run = self._apply(new, run, log)
+            changed = not rejected and (
                 decision is None
                 or (new.action, new.ring) != (decision.action, decision.ring)
                 or event == "retarget"
             )
-            decision = new
             record = DecisionRecord(
                 time=round(self.plant.time, 6),
                 decision=new.to_json(),
@@ -333,26 +352,33 @@ class Worker:
             log.records.append(record)
             if changed and self.on_change is not None:
                 self.on_change(record, observation)
+            if not rejected:
+                decision = new
             if new.action == "end":
                 log.outcome = "end"
                 break
             if new.action == "hold":
                 hold_since = self.plant.time if hold_since is None else hold_since
                 if self.plant.time - hold_since >= self.config.hold_timeout:
-                    logger.warning("held for %.1f s: %s", self.config.hold_timeout, new.because)
-                    log.outcome = "hold"
+                    logger.warning("stalled for %.1f s: %s", self.config.hold_timeout, new.because)
+                    log.outcome = "rejected" if rejected else "hold"
                     break
             else:
                 hold_since = None
-            run.advance(self.steps_per_period)
-            if self.on_tick is not None:
-                self.on_tick(run)
-            if new.action != "hold":
+            self._advance(run)
+            while run.status == "running" and run.atomic and self.plant.time < self.config.max_time:
+                self._advance(run)
+            if run.name != "hold":
                 last_action = {"name": run.name, "ring": run.ring, "status": run.status}
         else:
             log.outcome = "timeout"
         log.retries = self.client.retries_used - retries_before
         return log
+
+    def _advance(self, run: ActionRun) -> None:
+        run.advance(self.steps_per_period)
+        if self.on_tick is not None:
+            self.on_tick(run)
 
     def _apply(
         self,
