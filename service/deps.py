@@ -70,7 +70,10 @@ class Decider:
         """Every served backend's decision, in parallel, within one deadline."""
         deadline = time.monotonic() + self.reasoners.timeout
         started = time.perf_counter()
-        futures = {name: self.reasoners.submit(name, observation) for name in self.reasoners.names}
+        futures = {
+            name: self.reasoners.submit(name, observation, deadline)
+            for name in self.reasoners.names
+        }
         decisions = {}
         for name, future in futures.items():
             with self._measured(name, started):

@@ -7,8 +7,8 @@ a ``Watchdog``: past the deadline the watchdog calls the backend's
 ``DecisionTimeout``. (Handing every decision to another thread and waiting
 there cost about 0.5 ms per request on this 2-core machine; one watchdog
 thread that only wakes at deadlines costs nothing per request.) ``submit`` and
-``wait`` run decisions on a worker pool instead, for ``/v1/compare``, whose
-backends decide in parallel.
+``wait`` run ``decide`` on a worker pool, for ``/v1/compare``, whose backends
+decide in parallel.
 """
 
 from __future__ import annotations
@@ -28,6 +28,9 @@ from knowledge.types import BackendUnavailable, Decision, DecisionTimeout, Obser
 logger = logging.getLogger(__name__)
 
 BackendFactory = Callable[..., ReasoningBackend]
+
+# How long past the deadline ``wait`` still waits for an interrupted decision.
+_GRACE = 1.0
 
 # A tiny consistent observation: R0 (move to start) must come back.
 _PROBE = {
@@ -135,6 +138,7 @@ class Reasoners:
         self._errors: dict[str, BackendUnavailable] = {}
         self._executor: ThreadPoolExecutor | None = None
         self._watchdog = Watchdog()
+        self._turns = {name: threading.Lock() for name in self.names}
         self._lock = threading.Lock()
 
     def start(self) -> None:
@@ -184,37 +188,51 @@ class Reasoners:
             raise self._errors[name]
         return self._backends[name]
 
-    def decide(self, name: str, observation: Observation) -> Decision:
-        """Backend ``name``'s decision, on this thread, interrupted at the deadline."""
+    def decide(
+        self, name: str, observation: Observation, deadline: float | None = None
+    ) -> Decision:
+        """Backend ``name``'s decision, on this thread, by ``deadline`` (default: timeout).
+
+        Calls to one backend are serialised here: ``interrupt()`` names no
+        call, so only the decision whose deadline passed may be running when
+        the watchdog interrupts. A call still waiting for its turn at the
+        deadline gives up without interrupting anyone.
+        """
         backend = self.get(name)
-        alarm = self._watchdog.arm(time.monotonic() + self.timeout, backend.interrupt)
-        try:
-            decision = backend.decide(observation)
-        except DecisionTimeout:
-            self._watchdog.disarm(alarm)
-            raise self._timeout(name) from None
-        if self._watchdog.disarm(alarm):
+        if deadline is None:
+            deadline = time.monotonic() + self.timeout
+        turn = self._turns[name]
+        if not turn.acquire(timeout=max(0.0, deadline - time.monotonic())):
             raise self._timeout(name)
-        return decision
+        try:
+            alarm = self._watchdog.arm(deadline, backend.interrupt)
+            try:
+                decision = backend.decide(observation)
+            except DecisionTimeout:
+                self._watchdog.disarm(alarm)
+                raise self._timeout(name) from None
+            if self._watchdog.disarm(alarm):
+                raise self._timeout(name)
+            return decision
+        finally:
+            turn.release()
 
     def _timeout(self, name: str) -> DecisionTimeout:
-        logger.warning("backend %s missed the %.3g s deadline; interrupted", name, self.timeout)
+        logger.warning("backend %s missed the %.3g s deadline", name, self.timeout)
         return DecisionTimeout(f"backend {name} did not decide within {self.timeout:g} s")
 
-    def submit(self, name: str, observation: Observation) -> Future:
-        """Start a decision of ``name`` on ``observation``; the future holds the Decision."""
-        backend = self.get(name)
+    def submit(self, name: str, observation: Observation, deadline: float) -> Future:
+        """``decide`` on the worker pool; the future holds the Decision."""
+        self.get(name)
         if self._executor is None:
             raise BackendUnavailable("the service is shutting down")
-        return self._executor.submit(backend.decide, observation)
+        return self._executor.submit(self.decide, name, observation, deadline)
 
     def wait(self, name: str, future: Future, deadline: float) -> Decision:
-        """The decision of ``future`` by ``deadline`` (``time.monotonic()``), else interrupt."""
+        """The result of ``submit``; a backend ignoring ``interrupt()`` times out too."""
         try:
-            return future.result(timeout=max(0.0, deadline - time.monotonic()))
+            return future.result(timeout=max(0.0, deadline - time.monotonic()) + _GRACE)
         except FutureTimeout:
-            if not future.cancel():
-                self._backends[name].interrupt()
             raise self._timeout(name) from None
 
     def describe(self) -> list[dict]:
