@@ -39,6 +39,9 @@ EE_AT_START_TOLERANCE = 0.01
 MOVE_MIN_DISTANCE = 0.06
 """A moved ring lands at least this far (metres) from where it was."""
 
+OCCLUSION_MEMORY = 10.0
+"""Simulated seconds a ring hidden from the camera is still believed at its last seen pose."""
+
 SETTLE_AFTER_END = 1.0
 """Simulated seconds the scene runs on after the last decision, before the ground truth is read."""
 
@@ -184,6 +187,8 @@ class SimPlant:
         self.frames: list[np.ndarray] = []
         self.last_frame: Any = None
         self.last_perception: Any = None
+        self.remembered: list[dict] = []
+        self._last_seen: dict[str, tuple[float, dict]] = {}
         self._observation: dict | None = None
 
     @property
@@ -205,8 +210,10 @@ class SimPlant:
     def observe(self, last_action: dict | None) -> dict:
         frame = self.scene.render()
         robot = self.robot_state()
-        perception = self.perceiver.perceive(frame, robot, carried=carried_ring(robot, last_action))
+        carried = carried_ring(robot, last_action)
+        perception = self.perceiver.perceive(frame, robot, carried=carried)
         observation = dict(perception.observation)
+        observation["rings"] = self._with_remembered(observation["rings"], carried)
         observation["last_action"] = last_action
         self.last_frame = frame
         self.last_perception = perception
@@ -216,6 +223,28 @@ class SimPlant:
             self.frames.append(frame.rgb[::2, ::2].copy())
         return observation
 
+    def _with_remembered(self, rings: list[dict], carried: str | None) -> list[dict]:
+        """Rings seen now, plus rings hidden (by the arm) for less than ``OCCLUSION_MEMORY``.
+
+        Perception reports one frame; the worker's belief keeps a ring that was seen
+        a moment ago and cannot have moved by itself at its last seen pose, so that a
+        hand hiding a ring on its peg does not make the observation incomplete. The
+        carried ring is never filled in (it moves with the hand).
+        """
+        now = self.scene.time
+        seen = {ring["color"] for ring in rings}
+        for ring in rings:
+            self._last_seen[ring["color"]] = (now, ring)
+        if carried is not None:  # its old pose means nothing once the robot moves it
+            self._last_seen.pop(carried, None)
+        kept = list(rings)
+        for color, (when, ring) in sorted(self._last_seen.items()):
+            if color in seen or color == carried or now - when > OCCLUSION_MEMORY:
+                continue
+            kept.append(ring)
+            self.remembered.append({"time": round(now, 6), "ring": color, "age": now - when})
+        return kept
+
     def execute(self, decision: Any) -> Any:
         return self.executor.execute(decision, self._observation)
 
@@ -223,19 +252,15 @@ class SimPlant:
         return self.executor.hold()
 
     def snapshot(self, record: DecisionRecord, observation: dict) -> dict:
-        """The camera frame and what perception made of it, at a decision change."""
+        """The camera frame annotated with what perception made of it, at a decision change."""
+        from perception.drawing import annotate
+
         return {
             "time": record.time,
             "decision": record.decision,
-            "rgb": self.last_frame.rgb.copy(),
-            "K": np.asarray(self.last_frame.K).tolist(),
-            "T_base_camera": np.asarray(self.last_frame.T_base_camera).tolist(),
+            "image": annotate(self.last_frame, self.last_perception),
             "observation": observation,
             "diagnostics": list(self.last_perception.diagnostics),
-            "clusters": [
-                {"kind": c.kind, "color": c.color, "pixels": np.asarray(c.pixels)}
-                for c in self.last_perception.clusters
-            ],
         }
 
 
@@ -261,6 +286,7 @@ class EpisodeResult:
     sim_time: float
     wall_time: float
     fault: dict | None
+    remembered: list[dict] = field(default_factory=list)
     snapshots: list[dict] = field(default_factory=list)
     trajectories: list[dict] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
@@ -296,6 +322,8 @@ class EpisodeResult:
             "fault_injected": bool(self.fault and not self.fault.get("skipped")),
             "recoveries": self.recoveries,
             "retargets": self.log.retargets,
+            "rejected_observations": self.log.rejected,
+            "remembered_rings": self.remembered,
             "decisions": len(records),
             "actions": [
                 {
@@ -432,6 +460,7 @@ def run_episode(
             sim_time=scene.time,
             wall_time=time.perf_counter() - started,
             fault=injector.injected,
+            remembered=plant.remembered,
             snapshots=snapshots,
             trajectories=executor.trajectories if keep_trajectories else [],
             frames=plant.frames,

@@ -28,8 +28,10 @@ logger = logging.getLogger(__name__)
 
 BACKEND_NAMES = ("asp", "owl")
 
-# Fields of an episode result that depend on the wall clock, not on the seed.
-WALL_CLOCK_FIELDS = frozenset({"wall_time", "latency_ms", "reasoner_ms", "real_time_factor"})
+# Fields of an episode result that depend on the wall clock or the service, not on the seed.
+NONDETERMINISTIC_FIELDS = frozenset(
+    {"wall_time", "latency_ms", "reasoner_ms", "real_time_factor", "session", "service_retries"}
+)
 
 
 @dataclass(frozen=True)
@@ -45,8 +47,8 @@ def _run_task(task: EvalTask) -> dict:
 
 
 def deterministic_part(result: dict) -> dict:
-    """An episode result without the fields that depend on the wall clock."""
-    return {k: v for k, v in result.items() if k not in WALL_CLOCK_FIELDS}
+    """An episode result without the fields that depend on the wall clock or the service."""
+    return {k: v for k, v in result.items() if k not in NONDETERMINISTIC_FIELDS}
 
 
 def make_tasks(

@@ -28,7 +28,6 @@ MAX_SNAPSHOTS = 24
 
 ACTION_ROWS = ("move_to_start", "move_and_grasp", "carry_and_leave", "drop", "hold", "end")
 _COLOR = {"red": "tab:red", "green": "tab:green", "blue": "tab:blue"}
-_TINT = {"red": (255, 80, 80), "green": (80, 255, 80), "blue": (80, 160, 255)}
 
 
 def _pyplot():
@@ -122,33 +121,15 @@ def trajectories_figure(trajectories: list[dict], gesture: str) -> str | None:
 
 
 def snapshot_figure(snapshot: dict) -> str:
-    """A camera frame with the perceived rings, grasp points and pegs drawn on it (PNG base64)."""
-    from perception.pointcloud import project_points
-
+    """An annotated camera frame (perception's segmentation, colorIDs, grasp points), PNG base64."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(4.8, 3.6))
-    image = snapshot["rgb"].copy()
-    for cluster in snapshot.get("clusters", []):
-        # Tint each segmented cluster: its points' pixels, in the cluster's color.
-        rows, cols = np.asarray(cluster["pixels"]).T.reshape(2, -1)
-        tint = _TINT.get(cluster["color"] if cluster["kind"] != "unknown" else "", (255, 255, 0))
-        image[rows, cols] = (0.4 * image[rows, cols] + 0.6 * np.array(tint)).astype(np.uint8)
+    image = snapshot["image"]
+    fig, ax = plt.subplots(figsize=(6.4, 6.4 * image.shape[0] / image.shape[1]))
     ax.imshow(image)
-    K, T = np.asarray(snapshot["K"]), np.asarray(snapshot["T_base_camera"])
-    observation = snapshot["observation"]
-    for ring in observation.get("rings", []):
-        color = _COLOR.get(ring["color"], "w")
-        uv, _ = project_points(np.array([ring["position"], ring["grasp_point"]]), K, T)
-        ax.plot(*uv[0], "o", mfc="none", mec="w", ms=12, mew=1.5)
-        ax.plot(*uv[1], "+", color="yellow", ms=10, mew=2)
-        ax.text(uv[0][0] + 8, uv[0][1] - 8, ring["color"], color=color, fontsize=7, weight="bold")
-    for peg in observation.get("pegs", []):
-        top = np.asarray(peg["position"]) + np.array([0.0, 0.0, peg.get("height") or 0.10])
-        uv, _ = project_points(np.array([peg["position"], top]), K, T)
-        ax.plot(uv[:, 0], uv[:, 1], "-", color="w", lw=1)
     decision = snapshot["decision"]
     ax.set_title(
-        f"t = {snapshot['time']:.1f} s: {decision['action']}({decision['ring'] or ''})",
+        f"t = {snapshot['time']:.1f} s: {decision['action']}({decision['ring'] or ''})"
+        f"  [{decision['rule'] or ''}]",
         fontsize=9,
     )
     ax.axis("off")
@@ -253,7 +234,7 @@ def write_report(result: Any, out: Path, video: bool = False) -> dict:
 <html><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>body{{font-family:sans-serif;margin:2em;max-width:1200px}}
 table{{border-collapse:collapse;margin:0.5em 0}}td,th{{border:1px solid #ccc;padding:2px 6px;
-font-size:0.85em;text-align:left}}img{{max-width:100%}}.snap img{{width:32%}}</style></head>
+font-size:0.85em;text-align:left}}img{{max-width:100%}}.snap img{{width:49%}}</style></head>
 <body><h1>{html.escape(title)}</h1>
 <h2>Numbers</h2>{_numbers_table(summary)}
 <h2>Decision timeline</h2>
@@ -261,8 +242,8 @@ font-size:0.85em;text-align:left}}img{{max-width:100%}}.snap img{{width:32%}}</s
 {_changes_table(summary)}
 <h2>Executed trajectories (grasp frame)</h2>{"".join(images)}
 <h2>Camera at each change of decision</h2>
-<p>Tinted: the point-cloud clusters perception segmented (in their colorID); white circles:
-perceived ring centres; yellow crosses: grasp points; white lines: pegs.</p>
+<p>Perception's view of the frame the decision was taken on: segmented clusters tinted in
+their colorID, ring centres and rim grasp points, and (right) the clusters from above.</p>
 <div class="snap">{"".join(f'<img src="data:image/png;base64,{s}">' for s in snapshots)}</div>
 {f"<p>{more} more changes not shown.</p>" if more > 0 else ""}
 {'<h2>Camera video</h2><img src="camera.gif">' if video_path else ""}
