@@ -39,9 +39,6 @@ EE_AT_START_TOLERANCE = 0.01
 MOVE_MIN_DISTANCE = 0.06
 """A moved ring lands at least this far (metres) from where it was."""
 
-OCCLUSION_MEMORY = 10.0
-"""Simulated seconds a ring hidden from the camera is still believed at its last seen pose."""
-
 SETTLE_AFTER_END = 1.0
 """Simulated seconds the scene runs on after the last decision, before the ground truth is read."""
 
@@ -187,8 +184,6 @@ class SimPlant:
         self.frames: list[np.ndarray] = []
         self.last_frame: Any = None
         self.last_perception: Any = None
-        self.remembered: list[dict] = []
-        self._last_seen: dict[str, tuple[float, dict]] = {}
         self._observation: dict | None = None
 
     @property
@@ -213,7 +208,6 @@ class SimPlant:
         carried = carried_ring(robot, last_action)
         perception = self.perceiver.perceive(frame, robot, carried=carried)
         observation = dict(perception.observation)
-        observation["rings"] = self._with_remembered(observation["rings"], carried)
         observation["last_action"] = last_action
         self.last_frame = frame
         self.last_perception = perception
@@ -222,28 +216,6 @@ class SimPlant:
         if self.keep_frames:
             self.frames.append(frame.rgb[::2, ::2].copy())
         return observation
-
-    def _with_remembered(self, rings: list[dict], carried: str | None) -> list[dict]:
-        """Rings seen now, plus rings hidden (by the arm) for less than ``OCCLUSION_MEMORY``.
-
-        Perception reports one frame; the worker's belief keeps a ring that was seen
-        a moment ago and cannot have moved by itself at its last seen pose, so that a
-        hand hiding a ring on its peg does not make the observation incomplete. The
-        carried ring is never filled in (it moves with the hand).
-        """
-        now = self.scene.time
-        seen = {ring["color"] for ring in rings}
-        for ring in rings:
-            self._last_seen[ring["color"]] = (now, ring)
-        if carried is not None:  # its old pose means nothing once the robot moves it
-            self._last_seen.pop(carried, None)
-        kept = list(rings)
-        for color, (when, ring) in sorted(self._last_seen.items()):
-            if color in seen or color == carried or now - when > OCCLUSION_MEMORY:
-                continue
-            kept.append(ring)
-            self.remembered.append({"time": round(now, 6), "ring": color, "age": now - when})
-        return kept
 
     def execute(self, decision: Any) -> Any:
         return self.executor.execute(decision, self._observation)
@@ -286,7 +258,6 @@ class EpisodeResult:
     sim_time: float
     wall_time: float
     fault: dict | None
-    remembered: list[dict] = field(default_factory=list)
     snapshots: list[dict] = field(default_factory=list)
     trajectories: list[dict] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
@@ -323,7 +294,6 @@ class EpisodeResult:
             "recoveries": self.recoveries,
             "retargets": self.log.retargets,
             "rejected_observations": self.log.rejected,
-            "remembered_rings": self.remembered,
             "decisions": len(records),
             "actions": [
                 {
@@ -460,7 +430,6 @@ def run_episode(
             sim_time=scene.time,
             wall_time=time.perf_counter() - started,
             fault=injector.injected,
-            remembered=plant.remembered,
             snapshots=snapshots,
             trajectories=executor.trajectories if keep_trajectories else [],
             frames=plant.frames,

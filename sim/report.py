@@ -111,6 +111,10 @@ def trajectories_figure(trajectories: list[dict], gesture: str) -> str | None:
         ax.scatter(*goals.T, color=color, marker="x", s=40)
         if len(goals) > 1:
             ax.scatter(*goals[0], color=color, marker="o", facecolors="none", s=50)
+    every = np.concatenate([np.asarray(p["executed"]) for p in paths])
+    every = np.vstack([every, [p["position"] for p in first["pegs"]]])
+    span = np.maximum(every.max(axis=0) - every.min(axis=0), 0.05)
+    ax.set_box_aspect(span)  # metres look like metres
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
@@ -124,7 +128,7 @@ def snapshot_figure(snapshot: dict) -> str:
     """An annotated camera frame (perception's segmentation, colorIDs, grasp points), PNG base64."""
     plt = _pyplot()
     image = snapshot["image"]
-    fig, ax = plt.subplots(figsize=(6.4, 6.4 * image.shape[0] / image.shape[1]))
+    fig, ax = plt.subplots(figsize=(9.0, 9.0 * image.shape[0] / image.shape[1]))
     ax.imshow(image)
     decision = snapshot["decision"]
     ax.set_title(

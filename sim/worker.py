@@ -17,6 +17,7 @@ waits for an answer, so the service's latency never changes a trajectory.
 from __future__ import annotations
 
 import logging
+import os
 import time
 import uuid
 from collections.abc import Callable, Mapping
@@ -72,7 +73,8 @@ class ServiceClient:
         First wait in seconds; doubled after every failure, capped at ``max_backoff``.
         A ``Retry-After`` header from the service is honoured within the same cap.
     token : str or None
-        Bearer token when the service requires one (``SURGKB_TOKEN``).
+        Bearer token when the service requires one; default: the environment's
+        ``SURGKB_TOKEN`` (empty or unset: none).
     """
 
     def __init__(
@@ -90,6 +92,7 @@ class ServiceClient:
             raise ValueError(f"max_retries must be >= 0, got {max_retries}")
         if backoff <= 0 or max_backoff < backoff:
             raise ValueError(f"backoff must be in (0, max_backoff], got {backoff}, {max_backoff}")
+        token = os.environ.get("SURGKB_TOKEN") if token is None else token
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self.base_url = base_url.rstrip("/")
         self.max_retries = max_retries
