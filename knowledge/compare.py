@@ -49,6 +49,8 @@ PAPER_OWL_SIZE = {
     "data_properties": 17,
 }
 DEFAULT_RINGS = (3, 5, 10, 20, 50)
+#: --quick compares every QUICK_STRIDE-th state of the exhaustive 3-ring space.
+QUICK_STRIDE = 25
 
 
 def outcome(backend, observation: Observation) -> Decision | tuple[str, ...]:
@@ -224,7 +226,7 @@ def run(
     traces : path or None
         folder of ``*.jsonl`` observation traces to include in the agreement.
     quick : bool
-        every 5th exhaustive state, fewer random observations and repetitions.
+        every ``QUICK_STRIDE``-th exhaustive state, fewer random observations and samples.
     seed : int
         seed of the random observations.
     """
@@ -239,7 +241,7 @@ def run(
     warm = {k: v for k, v in warm.items() if v is not None}
 
     exhaustive = list(exhaustive_observations())
-    sets = {"exhaustive_3_rings": exhaustive[::5] if quick else exhaustive}
+    sets = {"exhaustive_3_rings": exhaustive[::QUICK_STRIDE] if quick else exhaustive}
     if traces is not None:
         sets["traces"] = trace_observations(Path(traces))
     per_n = 5 if quick else 40
@@ -262,11 +264,10 @@ def run(
         backend = warm.get(name) if mode == "warm" else _make(name, mode, notes)
         if backend is None:
             continue
-        sample = (
-            trace
-            if mode == "warm" or name == "asp"
-            else trace[:: len(trace) // (2 if quick else 10)]
-        )
+        if (name, mode) == ("owl", "cold"):  # a JVM per decision: a few samples
+            sample = trace[:: len(trace) // (2 if quick else 10)]
+        else:
+            sample = trace[::5] if quick else trace
         outcome(backend, sample[0])
         latency_ms[f"{name}/{mode}"] = latency(backend, sample)
         if mode == "cold":

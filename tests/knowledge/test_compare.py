@@ -26,7 +26,7 @@ def test_compare_quick_writes_a_report_with_full_agreement(tmp_path, owl_backend
     }
     assert report["sets"]["exhaustive_3_rings"]["disagreements"] == 0
     assert report["agreement"] == 1.0 and report["disagreements"] == 0
-    assert report["states"] == sum(s["states"] for s in report["sets"].values()) > 1000
+    assert report["states"] == sum(s["states"] for s in report["sets"].values()) > 250
     for key in ("asp/warm", "asp/cold", "owl/warm", "owl/cold"):
         assert set(report["latency_ms"][key]) == {"p50_ms", "p95_ms", "max_ms", "decisions"}
     assert {(r["backend"], r["rings"]) for r in report["scaling"]} == {
