@@ -215,6 +215,7 @@ def annotate(frame: object, perception: Perception, spacing: int = 2) -> np.ndar
             continue
         _grasp_marker(image, center, grasp, _color_bgr(ring.color))
         text = f"{ring.color} ring" + (", on peg" if ring.on_peg else "")
+        text += " (hidden: last seen here)" if ring.hidden else ""
         labels.add(text, (center[0], center[1] + 38), _color_bgr(ring.color))
 
     tracking = perception.tracking

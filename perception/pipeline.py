@@ -39,6 +39,7 @@ from perception.pointcloud import (
     check_pose,
     crop_box,
     depth_to_points,
+    occluded,
     voxel_downsample,
 )
 from perception.segmentation import cluster_euclidean, plane_distances, segment_plane
@@ -100,6 +101,8 @@ class PerceptionConfig:
     tracking_gate: float = 0.08
     """The carried ring's blob: its color pixels within this of the end-effector in 3-D."""
     tracking_min_pixels: int = 10
+    occlusion_margin: float = 0.01
+    """A ring not seen is hidden where the depth image holds a surface this much nearer."""
 
     def __post_init__(self) -> None:
         positive = (
@@ -112,6 +115,7 @@ class PerceptionConfig:
             "peg_max_diameter",
             "tracking_radius_px",
             "tracking_gate",
+            "occlusion_margin",
         )
         for name in positive:
             if not getattr(self, name) > 0:
@@ -146,16 +150,39 @@ class Cluster:
 
 @dataclasses.dataclass(frozen=True)
 class RingDetection:
+    """A ring seen in this frame.
+
+    Attributes
+    ----------
+    color : str
+    pose : RingPose
+        Centre, axis, centreline and tube radii from the torus fit.
+    grasp_point : ndarray, shape (3,)
+        The rim point nearest to the base's x-axis.
+    on_peg : bool
+        Around the peg of its own color.
+    around_peg : str or None
+        The color of the peg it is around, if any.
+    cluster : Cluster
+        The cluster it was fitted to (of an earlier frame when ``hidden``).
+    hidden : bool
+        Not seen in this frame but hidden behind something nearer to the camera (the arm)
+        where it was last seen: reported there, with a diagnostic.
+    """
+
     color: str
     pose: RingPose
     grasp_point: np.ndarray
     on_peg: bool
     around_peg: str | None
     cluster: Cluster
+    hidden: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
 class PegDetection:
+    """A peg located (once) and cached: its pose and the cluster it was found in."""
+
     color: str
     pose: PegPose
     cluster: Cluster
@@ -250,10 +277,12 @@ class Perceiver:
     def __init__(self, config: PerceptionConfig | None = None) -> None:
         self.config = config or PerceptionConfig()
         self._pegs: dict[str, PegDetection] = {}
+        self._last_seen: dict[str, RingDetection] = {}
 
     def reset(self) -> None:
-        """Forget the cached pegs (a new scene)."""
+        """Forget the cached pegs and the rings last seen (a new scene)."""
         self._pegs = {}
+        self._last_seen = {}
 
     @property
     def pegs(self) -> tuple[PegDetection, ...]:
@@ -295,6 +324,9 @@ class Perceiver:
 
         diagnostics: list[str] = []
         result = _Result(self, robot_fact, carried, diagnostics, watch)
+        if depth.size == 0:
+            diagnostics.append("depth: no valid pixel (the depth image is empty)")
+            return result.finish(perceived=False)
 
         stride = config.pixel_stride
         labels = config.colors.labels(np.ascontiguousarray(rgb[::stride, ::stride]))
@@ -323,8 +355,9 @@ class Perceiver:
         watch.lap("clusters")
 
         rings, others = self._rings(clusters, plane, ee_position, diagnostics)
+        rings = self._with_hidden(rings, (depth, K, T), carried, diagnostics)
         result.rings = rings
-        result.clusters += others + tuple(r.cluster for r in rings)
+        result.clusters += others + tuple(r.cluster for r in rings if not r.hidden)
         watch.lap("rings")
 
         if carried is not None:
@@ -482,7 +515,6 @@ class Perceiver:
         for color in config.colors.names:
             candidate = self._ring_candidate(color, by_color.get(color, []), others, diagnostics)
             if candidate is None:
-                diagnostics.append(f"ring: no {color} ring seen")
                 continue
             pose = fit_ring(candidate.points)
             grasp = rim_grasp_point(pose.center, pose.axis, pose.radius)
@@ -497,6 +529,44 @@ class Perceiver:
             if color not in self._pegs:
                 diagnostics.append(f"peg: no {color} peg located")
         return tuple(rings), tuple(others)
+
+    def _with_hidden(
+        self,
+        seen: tuple[RingDetection, ...],
+        view: tuple[np.ndarray, np.ndarray, np.ndarray],
+        carried: str | None,
+        diagnostics: list[str],
+    ) -> tuple[RingDetection, ...]:
+        """The rings seen, and those hidden where they were last seen; remember the seen ones.
+
+        A ring not seen is kept at its last pose only when most of its last cluster's points
+        are now behind something nearer to the camera (the arm passing in front): that is
+        evidence it is still there. Where the board shows through instead, it is gone. The
+        carried ring moves with the hand, so its last pose is never kept.
+        """
+        by_color = {ring.color: ring for ring in seen}
+        self._last_seen.update(by_color)
+        rings = []
+        for color in self.config.colors.names:
+            if color in by_color:
+                rings.append(by_color[color])
+                continue
+            last = self._last_seen.get(color)
+            hidden = (
+                last is not None
+                and color != carried
+                and occluded(last.cluster.points, *view, margin=self.config.occlusion_margin).mean()
+                >= 0.5
+            )
+            if hidden:
+                rings.append(dataclasses.replace(last, hidden=True))
+                diagnostics.append(
+                    f"ring: the {color} ring is hidden (something is in front of it); "
+                    f"kept where it was last seen, {_round(last.pose.center)}"
+                )
+            else:
+                diagnostics.append(f"ring: no {color} ring seen")
+        return tuple(rings)
 
     def _ring_candidate(
         self, color: str, clusters: list[Cluster], others: list[Cluster], diagnostics: list[str]

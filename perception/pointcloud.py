@@ -14,6 +14,7 @@ __all__ = [
     "check_pose",
     "crop_box",
     "depth_to_points",
+    "occluded",
     "project_points",
     "transform_points",
     "voxel_downsample",
@@ -125,6 +126,35 @@ def project_points(
         )
     uv[z <= 0] = np.nan
     return uv, z
+
+
+def occluded(
+    points: np.ndarray,
+    depth: np.ndarray,
+    K: np.ndarray,
+    T_base_camera: np.ndarray,
+    margin: float,
+) -> np.ndarray:
+    """Which base-frame ``points`` (n, 3) something nearer to the camera hides in ``depth``.
+
+    A point is occluded when the depth image, at the pixel it projects to, holds a surface
+    more than ``margin`` in front of it. Points outside the image or behind the camera, and
+    pixels where nothing was seen (NaN), do not count as occluded.
+
+    Returns
+    -------
+    ndarray, shape (n,), bool
+    """
+    depth = np.asarray(depth, dtype=float)
+    uv, z = project_points(points, K, T_base_camera)
+    columns = np.rint(np.nan_to_num(uv[:, 0], nan=-1.0)).astype(int)
+    rows = np.rint(np.nan_to_num(uv[:, 1], nan=-1.0)).astype(int)
+    inside = (rows >= 0) & (rows < depth.shape[0]) & (columns >= 0) & (columns < depth.shape[1])
+    hidden = np.zeros(len(z), dtype=bool)
+    seen = depth[rows[inside], columns[inside]]
+    with np.errstate(invalid="ignore"):
+        hidden[inside] = seen < z[inside] - margin
+    return hidden
 
 
 def crop_box(points: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:

@@ -146,6 +146,40 @@ def test_two_clusters_of_one_color_keep_one_ring_and_say_so(perceived):
     assert "ring: no green ring seen" in perception.diagnostics
 
 
+def test_a_ring_hidden_behind_the_arm_stays_where_it_was_seen(perceived):
+    _, frame, first = perceived[0]
+    robot = {**IDLE, "ee_position": S.START_EE_POSITION}
+    perceiver = Perceiver()
+    perceiver.perceive(frame, robot)
+    red = next(r for r in first.rings if r.color == "red")
+    mask = np.zeros(frame.depth.shape, dtype=np.uint8)
+    mask[red.cluster.pixels[:, 0], red.cluster.pixels[:, 1]] = 1
+    mask = cv2.dilate(mask, np.ones((15, 15), np.uint8)).astype(bool)
+    depth, rgb = frame.depth.copy(), frame.rgb.copy()
+    depth[mask], rgb[mask] = 0.3, 200  # a grey arm 30 cm in front of the camera
+    covered = perceiver.perceive(dataclasses.replace(frame, depth=depth, rgb=rgb), robot)
+    rings = _by_color(covered.observation["rings"])
+    assert rings["red"] == _by_color(first.observation["rings"])["red"]
+    assert [r.color for r in covered.rings if r.hidden] == ["red"]
+    assert any("red ring is hidden" in d for d in covered.diagnostics)
+    # carried, it would have moved with the hand: not kept
+    lost = perceiver.perceive(dataclasses.replace(frame, depth=depth, rgb=rgb), robot, "red")
+    assert "red" not in _by_color(lost.observation["rings"])
+
+
+def test_a_ring_gone_from_a_visible_place_is_not_reported():
+    with PegRingScene(2) as scene:
+        perceiver = Perceiver()
+        robot = {**IDLE, "ee_position": scene.ee_pose()[0]}
+        before = _by_color(perceiver.perceive(scene.render(), robot).observation["rings"])
+        scene.client.resetBasePositionAndOrientation(
+            scene.rings["blue"], (2.0, 2.0, 0.01), (0, 0, 0, 1)
+        )
+        after = perceiver.perceive(scene.render(), robot)
+        assert "blue" in before and "blue" not in _by_color(after.observation["rings"])
+        assert "ring: no blue ring seen" in after.diagnostics
+
+
 def test_empty_nan_or_planeless_depth_is_not_perceived(perceived):
     _, frame, _ = perceived[0]
     robot = {**IDLE, "ee_position": S.START_EE_POSITION}
@@ -161,6 +195,9 @@ def test_empty_nan_or_planeless_depth_is_not_perceived(perceived):
         assert perception.observation["rings"] == [] and perception.observation["pegs"] == []
         expected = "plane" if name == "noise" else "depth"
         assert perception.diagnostics and perception.diagnostics[0].startswith(expected), name
+    empty = dataclasses.replace(frame, rgb=frame.rgb[:0, :0], depth=frame.depth[:0, :0])
+    perception = Perceiver().perceive(empty, robot)
+    assert not perception.perceived and perception.diagnostics[0].startswith("depth")
     with pytest.raises(ValueError, match="agree"):
         Perceiver().perceive(dataclasses.replace(frame, depth=frame.depth[:10]), robot)
     with pytest.raises(ValueError, match="gripper"):

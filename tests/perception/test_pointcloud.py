@@ -9,6 +9,7 @@ from perception.pointcloud import (
     check_pose,
     crop_box,
     depth_to_points,
+    occluded,
     project_points,
     voxel_downsample,
 )
@@ -98,3 +99,21 @@ def test_crop_box_and_bad_input():
     skewed[0, 1] = 0.5
     with pytest.raises(ValueError, match="orthonormal"):
         check_pose(skewed)
+
+
+def test_occluded_points_have_something_nearer_at_their_pixel():
+    depth = np.full((48, 64), 1.0)
+    depth[:, :32] = 0.5  # something in front on the left half
+    depth[0:5, 40:45] = np.nan  # nothing seen there
+    points = np.array(
+        [
+            [-0.02, 0.0, 1.0],  # left: behind the near surface
+            [0.02, 0.0, 1.0],  # right: it is the surface itself
+            [0.0, 0.0, 0.45],  # left but in front of the near surface
+            [10.0, 0.0, 1.0],  # outside the image
+            [0.02, -0.04, 1.0],  # projects where nothing was seen
+        ]
+    )
+    np.testing.assert_array_equal(
+        occluded(points, depth, K, np.eye(4), margin=0.01), [True, False, False, False, False]
+    )
