@@ -25,6 +25,8 @@ from service.process import ServerProcess
 logger = logging.getLogger(__name__)
 
 CONCURRENCY = (1, 8, 32)
+#: Requests per row (quick, full): a Pellet decision takes ~100x a clingo one.
+REQUESTS = {"asp": (300, 3000), "owl": (40, 300)}
 
 
 def _requests(host: str, backend: str) -> list[bytes]:
@@ -42,7 +44,13 @@ def _requests(host: str, backend: str) -> list[bytes]:
 
 
 async def _client(
-    host: str, port: int, requests: list[bytes], count: int, offset: int, latencies: list[float]
+    host: str,
+    port: int,
+    requests: list[bytes],
+    count: int,
+    offset: int,
+    latencies: list[float],
+    failures: list[int],
 ) -> None:
     reader, writer = await asyncio.open_connection(host, port)
     try:
@@ -59,9 +67,10 @@ async def _client(
                 if name.strip().lower() == b"content-length":
                     length = int(value)
             await reader.readexactly(length)
-            latencies.append(time.perf_counter() - started)
-            if status != 200:
-                raise RuntimeError(f"POST /v1/decide answered {status}")
+            if status == 200:
+                latencies.append(time.perf_counter() - started)
+            else:  # e.g. 503 past the decision deadline when the backend is saturated
+                failures.append(status)
     finally:
         writer.close()
         await writer.wait_closed()
@@ -69,28 +78,38 @@ async def _client(
 
 async def _load(
     host: str, port: int, requests: list[bytes], clients: int, per_client: int
-) -> tuple[float, list[float]]:
+) -> tuple[float, list[float], list[int]]:
     latencies: list[float] = []
+    failures: list[int] = []
     started = time.perf_counter()
     await asyncio.gather(
-        *(_client(host, port, requests, per_client, 7 * c, latencies) for c in range(clients))
+        *(
+            _client(host, port, requests, per_client, 7 * c, latencies, failures)
+            for c in range(clients)
+        )
     )
-    return time.perf_counter() - started, latencies
+    return time.perf_counter() - started, latencies, failures
 
 
 def measure(url: str, backend: str, clients: int, total: int) -> dict:
-    """Requests/s and client p50/p99 (ms) of ``total`` decisions over ``clients`` connections."""
+    """Decisions/s and client p50/p99 (ms) of ``total`` requests over ``clients`` connections.
+
+    Only answered decisions (200) count; ``failed`` counts the other answers.
+    """
     host, port = url.removeprefix("http://").split(":")
     requests = _requests(host, backend)
     per_client = max(1, total // clients)
     asyncio.run(_load(host, int(port), requests, clients, min(per_client, 20)))  # warm up
-    seconds, latencies = asyncio.run(_load(host, int(port), requests, clients, per_client))
-    ms = 1e3 * np.asarray(latencies)
+    seconds, latencies, failures = asyncio.run(
+        _load(host, int(port), requests, clients, per_client)
+    )
+    ms = 1e3 * np.asarray(latencies) if latencies else np.full(1, np.nan)
     return {
         "backend": backend,
         "clients": clients,
-        "requests": len(latencies),
-        "req_per_s": len(latencies) / seconds,
+        "requests": len(latencies) + len(failures),
+        "failed": len(failures),
+        "decisions_per_s": len(latencies) / seconds,
         "p50_ms": float(np.percentile(ms, 50)),
         "p99_ms": float(np.percentile(ms, 99)),
     }
@@ -98,13 +117,14 @@ def measure(url: str, backend: str, clients: int, total: int) -> dict:
 
 def run(quick: bool) -> dict:
     """The benchmark table (see the module docstring)."""
-    total = 300 if quick else 3000
     rows: list[dict] = []
     notes = [
         "Client-side latency of `POST /v1/decide` (JSON in, Decision out) against one "
-        "`surgkb serve` (uvicorn, 1 process) on loopback; the clients share the machine's "
-        f"cores with the server. {total} requests per row cycling through the "
-        "observations of the scripted full task; keep-alive connections.",
+        "`surgkb serve` (uvicorn, 1 process, default settings: 2 s decision deadline) on "
+        "loopback; the clients share the machine's cores with the server. Requests cycle "
+        "through the observations of the scripted full task over keep-alive connections; "
+        "`failed` counts answers other than 200 (503: deadline missed while queued behind "
+        "a saturated backend), excluded from the latencies.",
     ]
     with tempfile.TemporaryDirectory(prefix="surgkb-bench-") as tmp:
         server = ServerProcess(Path(tmp) / "bench.sqlite3")
@@ -115,6 +135,7 @@ def run(quick: bool) -> dict:
                     notes.append(f"backend {info['name']} skipped: {info.get('detail')}")
                     continue
                 mode = info.get("mode")
+                total = REQUESTS.get(info["name"], (100, 1000))[0 if quick else 1]
                 for clients in CONCURRENCY:
                     row = measure(server.url, info["name"], clients, total)
                     rows.append({"backend": info["name"], "mode": mode, **row})
