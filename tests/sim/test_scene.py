@@ -30,23 +30,21 @@ _GRASPTARGET = 11
 def _down(yaw: float) -> tuple:
     """Gripper pointing down, fingers closing along +-(cos(yaw - pi/2), sin(yaw - pi/2)).
 
-    A pinch is the same grasp turned by pi, so the yaw is wrapped into [-pi/2, pi/2): the
-    wrist then stays near START_Q's and clear of joint 7's limits.
+    A pinch turned by pi is the same grasp, so the yaw is wrapped into [-pi/4, 3pi/4): joint 7
+    (about pi/4 - yaw + q1) then stays within pi/2 of the middle of its range.
     """
-    yaw = (yaw + math.pi / 2) % math.pi - math.pi / 2
+    yaw = (yaw + math.pi / 4) % math.pi - math.pi / 4
     return pybullet.getQuaternionFromEuler((math.pi, 0.0, yaw))
 
 
 def _ik(client, robot: int, position, quaternion, iterations: int = 30) -> np.ndarray:
+    """pybullet's damped least squares IK from the arm's current joints (no null-space task:
+    with one, pybullet trades millimetres of position for the rest pose)."""
     q = client.calculateInverseKinematics(
         robot,
         _GRASPTARGET,
         list(position),
         list(quaternion),
-        lowerLimits=[*_LOWER, 0.0, 0.0],
-        upperLimits=[*_UPPER, 0.04, 0.04],
-        jointRanges=[u - lo for lo, u in zip(_LOWER, _UPPER, strict=True)] + [0.04, 0.04],
-        restPoses=[*S.START_Q, 0.04, 0.04],
         maxNumIterations=iterations,
         residualThreshold=1e-7,
     )
@@ -227,22 +225,27 @@ def test_layouts_are_valid_and_reachable_over_many_seeds():
             for centre in rings:  # the hand grasping by the paper's rule stands on no peg
                 grasp = S.paper_grasp_point(centre)
                 assert abs(grasp[1]) < abs(centre[1]) and abs(centre[1]) > S.RING_RADIUS
-                gap = np.maximum(np.abs(pegs - grasp) - [0.032, 0.104], 0.0)
+                gap = np.maximum(np.abs(pegs - grasp) - S._HAND_HALF_EXTENTS, 0.0)
                 assert np.linalg.norm(gap, axis=1).min() > S.PEG_RADIUS
             orders_differ += S._distance_order(layout.peg_xy) != S._distance_order(layout.ring_xy)
             if seed >= 12:
                 continue  # IK on the first seeds only: the layouts above are the same kind
-            for centre in rings:
-                # every rim point, gripper down, fingers across the tube
-                for angle in np.linspace(0.0, 2 * np.pi, 6, endpoint=False):
-                    radial = np.array([math.cos(angle), math.sin(angle)])
-                    rim = [*(centre + S.RING_RADIUS * radial), S.RIM_GRASP_HEIGHT]
-                    error, pointing = _reach_error(client, robot, rim, _down(angle + math.pi / 2))
-                    assert error < 5e-3 and pointing < math.radians(3), (seed, rim, error)
-            for peg in pegs:
-                above = [peg[0] + S.RING_RADIUS, peg[1], S.PEG_HEIGHT + 0.05]
-                error, pointing = _reach_error(client, robot, above, _down(math.pi / 2))
-                assert error < 5e-3 and pointing < math.radians(3), (seed, above, error)
+            # every rim point of every ring at grasp height, and the grasp frame over every peg
+            # as it is when a ring held there is released, gripper down, fingers radial
+            angles = np.linspace(0.0, 2 * np.pi, 8, endpoint=False)
+            radials = S.RING_RADIUS * np.c_[np.cos(angles), np.sin(angles)]
+            poses = [
+                ([*(centre + radial), S.RIM_GRASP_HEIGHT], angle)
+                for centre in rings
+                for radial, angle in zip(radials, angles, strict=True)
+            ] + [
+                ([*(peg + radial), S.PEG_HEIGHT], angle)
+                for peg in pegs
+                for radial, angle in zip(radials[::2], angles[::2], strict=True)
+            ]
+            for position, angle in poses:
+                error, pointing = _reach_error(client, robot, position, _down(angle + math.pi / 2))
+                assert error < 5e-3 and pointing < math.radians(3), (seed, position, error)
     finally:
         client.disconnect()
     assert orders_differ == 40
