@@ -102,7 +102,7 @@ class Watchdog:
 
 
 class Reasoners:
-    """The served backends and the pool their decisions run on.
+    """The served backends, their deadline and the pool for parallel decisions.
 
     Parameters
     ----------
@@ -115,7 +115,7 @@ class Reasoners:
     factory : callable, optional
         ``factory(name, **options) -> ReasoningBackend``; default ``create_backend``.
     workers : int
-        Threads running decisions (a stuck decision holds one until interrupted).
+        Threads of the pool behind ``submit`` (``/v1/compare``'s parallel decisions).
     """
 
     def __init__(

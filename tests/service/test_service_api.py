@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import io
 import json
+import logging
 
 import pytest
 from fastapi.testclient import TestClient
@@ -10,6 +12,7 @@ from servicekit import make_app, observation, start_observation
 
 from knowledge.scenarios import full_task
 from knowledge.types import MAX_RINGS, BackendUnavailable, Decision
+from service.logs import JsonFormatter
 from service.problems import PROBLEM_MEDIA_TYPE
 from service.reasoning import Reasoners
 
@@ -207,3 +210,28 @@ def test_openapi_documents_every_status_with_problem_examples(client):
     assert set(decide) == {"200", "400", "413", "422", "503"}
     assert document["components"]["schemas"]["BackendName"]["enum"] == ["asp"]
     assert "HTTPValidationError" not in document["components"]["schemas"]
+
+
+def test_each_request_logs_one_json_line_with_its_request_id(client):
+    stream = io.StringIO()
+    handler = logging.StreamHandler(stream)
+    handler.setFormatter(JsonFormatter())
+    access = logging.getLogger("service.access")
+    access.addHandler(handler)
+    previous = access.level
+    access.setLevel(logging.INFO)
+    try:
+        response = client.post("/v1/decide", json={"backend": "asp", "observation": observation()})
+    finally:
+        access.removeHandler(handler)
+        access.setLevel(previous)
+    (line,) = stream.getvalue().splitlines()
+    entry = json.loads(line)
+    assert entry["request_id"] == response.headers["x-request-id"]
+    assert (entry["msg"], entry["method"], entry["route"], entry["status"]) == (
+        "request",
+        "POST",
+        "/v1/decide",
+        200,
+    )
+    assert entry["duration_ms"] > 0
