@@ -180,7 +180,7 @@ def conflict_rules() -> list[str]:
         "namesNoRingUpTo",
         "hasLastAction(?s, ?u), namesRingColor(?u, ?cu)",
         "hasRing(?s, ?y)",
-        ["hasColorID(?y, ?cy), notEqual(?cu, ?cy)"],
+        ["namesRingColor(?u, ?cu), hasColorID(?y, ?cy), notEqual(?cu, ?cy)"],
         head("conflict_unknown_last_ring", "?cu"),
         "hasNumberOfRings",
         probe_in_list=False,

@@ -17,7 +17,8 @@ read off the observation without reasoning about it:
   square millimetres, from ``knowledge.types.to_millimetres`` (the scaling both
   backends and the checker share), and one ``Position`` individual per point the
   rules may pick as a target (a ring's grasp point, a peg's release point); Python
-  keeps the coordinates of each ``Position`` to fill the Decision's target.
+  keeps the coordinates of each ``Position`` to fill the Decision's target. Other
+  coordinates are not stated: no rule reads them, and every fact costs Pellet time.
 
 Individual names never contain observation text: colors only appear as string
 literals, so no identifier can become part of an IRI or of a rule.
@@ -117,7 +118,6 @@ def translate(observation: Observation) -> Translation:
         t.value(name, "hasListIndex", i)
         x, y, _ = to_millimetres(ring.position)
         t.value(name, "hasSquaredDistanceToBase", x * x + y * y)
-        t.point(name, "hasPosition", f"{name}_position", ring.position)
         t.point(name, "hasGraspPoint", f"{name}_grasp_point", ring.grasp_point)
 
     t.listing(list(t.rings))
@@ -128,7 +128,6 @@ def translate(observation: Observation) -> Translation:
         t.link(state, "hasPeg", name)
         t.value(name, "hasColorID", peg.color)
         t.value(name, "hasListIndex", j)
-        t.point(name, "hasPosition", f"{name}_position", peg.position)
         t.point(name, "hasReleasePoint", f"{name}_release_point", peg.release_point())
 
     t.listing(list(t.pegs))
