@@ -6,9 +6,10 @@ opens a session on the reasoning service and runs the :class:`~sim.worker.Worker
 loop until ``end`` (or a hold / time budget). Faults are injected at a seeded
 moment:
 
-- ``drop``: during the carry phase of a seeded ``carry_and_leave`` the ring
-  falls out of the hand (``scene.inject_drop()``); the reasoner must answer
-  ``drop`` and then re-grasp that ring.
+- ``drop``: during the carry phase of a seeded ``carry_and_leave``, once the
+  hand is away from every peg, the ring slips out of the hand
+  (``scene.inject_drop()``); the reasoner must answer ``drop`` and then
+  re-grasp that ring.
 - ``move``: during the approach of a seeded ``move_and_grasp`` the approached
   ring is moved to another free place on the board (``scene.move_ring``, the
   only time a ring is placed by hand: an external agent moving it); the
@@ -36,11 +37,21 @@ INJECTIONS = ("none", "drop", "move")
 EE_AT_START_TOLERANCE = 0.01
 """Metres between the grasp frame and its start position that still count as 'at start'."""
 
+DROP_PEG_DISTANCE = 0.09
+"""A drop is injected only while the hand is this far (metres, in the plane) from every peg."""
+
 MOVE_MIN_DISTANCE = 0.06
 """A moved ring lands at least this far (metres) from where it was."""
 
 SETTLE_AFTER_END = 1.0
 """Simulated seconds the scene runs on after the last decision, before the ground truth is read."""
+
+
+# Phases of an action after the one a fault hits (see sim.executor).
+_PHASES_AFTER = {
+    "carry": ("lower", "release", "retreat"),
+    "approach": ("descend", "close", "back_off"),
+}
 
 
 @dataclass(frozen=True)
@@ -97,7 +108,9 @@ class FaultInjector:
         The fault's own generator (independent of the scene's).
     n_rings : int
         Rings in the scene: the fault hits the ``k``-th carry or approach,
-        ``k`` uniform in ``[0, n_rings)``.
+        ``k`` uniform in ``[0, n_rings)``, once its phase is ``fraction`` done
+        (uniform in [0.3, 0.6]); a drop waits until the hand is away from the
+        pegs, and passes to the next carry if that never happens.
     """
 
     def __init__(self, kind: str, scene: Any, rng: np.random.Generator, n_rings: int) -> None:
@@ -115,11 +128,16 @@ class FaultInjector:
     def __call__(self, run: Any) -> None:
         if self._action is None or self.injected is not None:
             return
-        if run.name != self._action or run.index != self.occurrence or run.status != "running":
+        if run.name != self._action or run.index != self.occurrence:
+            return
+        if run.status != "running" or run.phase in _PHASES_AFTER[self._phase]:
+            self.occurrence += 1  # its moment passed without a fault: disturb the next one
             return
         if run.phase != self._phase or run.progress < self.fraction:
             return
         if self.kind == "drop":
+            if self._near_a_peg():
+                return  # a ring let go above a peg could fall onto it: no recovery to test
             self.scene.inject_drop()
             self.injected = {"kind": "drop", "ring": run.ring, "time": self.scene.time}
         else:
@@ -137,6 +155,13 @@ class FaultInjector:
                 "to": [float(v) for v in xy],
             }
         logger.info("injected %s", self.injected)
+
+    def _near_a_peg(self) -> bool:
+        hand = np.asarray(self.scene.ee_pose()[0][:2], dtype=float)
+        return any(
+            np.linalg.norm(hand - np.asarray(peg["position"][:2], dtype=float)) < DROP_PEG_DISTANCE
+            for peg in self.scene.ground_truth()["pegs"]
+        )
 
     def _ring(self, color: str) -> dict:
         return next(r for r in self.scene.ground_truth()["rings"] if r["color"] == color)

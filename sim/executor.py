@@ -173,7 +173,8 @@ class ActionRun:
     phase : str
         The current phase (e.g. ``"approach"``, ``"descend"``, ``"carry"``).
     progress : float
-        Fraction of the current phase done, in [0, 1].
+        Fraction of the current phase done, in [0, 1] (for a DMP: of the distance
+        from its start to its goal).
     target : tuple or None
         The decision target the action pursues.
     atomic : bool
@@ -413,7 +414,10 @@ class Executor:
             fraction = min(1.0, dmp_run.state.t / dmp_run.tau)
             yaw = start_yaw + minimum_jerk(fraction) * (yaw_of_goal() - start_yaw)
             self._command_cartesian(x, yaw)
-            run.progress = fraction
+            # Progress is the share of the way covered (the DMP reaches most of its
+            # goal early and then converges slowly), so "mid-carry" is mid-way.
+            covered = 1.0 - np.linalg.norm(goal - x) / max(np.linalg.norm(goal - start), 1e-6)
+            run.progress = float(np.clip(covered, 0.0, 1.0))
             yield
             self._record(trajectory)
 

@@ -162,6 +162,7 @@ def _numbers_table(summary: dict) -> str:
         ("recoveries (re-grasp after a drop)", summary["recoveries"]),
         ("DMP goal changes online", summary["retargets"]),
         ("decisions", summary["decisions"]),
+        ("observations the service rejected", summary["rejected_observations"]),
         ("simulated time [s]", f"{summary['sim_time']:.2f}"),
         ("wall time [s]", f"{summary['wall_time']:.2f}"),
         ("simulated / wall", f"{summary['real_time_factor']:.2f}"),
