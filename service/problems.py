@@ -151,7 +151,7 @@ def problem_from_knowledge(exc: Exception, *, timeout: float = 1.0) -> ProblemEr
             type_=BACKEND_UNAVAILABLE,
             title="Backend unavailable",
             headers=retry_after(30),
-            hint=getattr(exc, "hint", None),
+            hint=exc.hint or None,
         )
     raise TypeError(f"exc must be a knowledge-layer error, got {type(exc).__name__}")
 

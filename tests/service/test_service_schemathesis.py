@@ -6,13 +6,16 @@ import tempfile
 
 import schemathesis
 from hypothesis import HealthCheck, settings
+from servicekit import shared_reasoners
 
 from service.app import create_app
 from service.settings import Settings
 
 
 def _app(tmp_dir: str):
-    return create_app(Settings(db=f"{tmp_dir}/schemathesis.sqlite3", backends=("asp",)))
+    # Shared backends: schemathesis starts and stops the app's lifespan around each call.
+    settings = Settings(db=f"{tmp_dir}/schemathesis.sqlite3", backends=("asp",))
+    return create_app(settings, reasoners=shared_reasoners(("asp",)))
 
 
 def _make_consistent(observation: dict) -> None:
