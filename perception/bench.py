@@ -9,6 +9,7 @@ run on the same downsampled clouds in the same process, for time and agreement.
 from __future__ import annotations
 
 import logging
+import os
 import time
 
 import numpy as np
@@ -143,6 +144,7 @@ def run(quick: bool) -> dict:
     """Perceive rendered frames of seeded scenes; time each stage, rendering apart."""
     from sim.scene import START_EE_POSITION, PegRingScene
 
+    load_before = os.getloadavg()[0]
     seeds = range(2) if quick else range(5)
     frames_per_seed = 4 if quick else 20
     config = Perceiver().config
@@ -182,6 +184,7 @@ def run(quick: bool) -> dict:
     )
     rows.append(_row("first frame (also locates the pegs)", first_wall, first_cpu))
     rows.append(_row("render (sim, TinyRenderer; not perception)", render_wall, render_cpu))
+    load_after = os.getloadavg()[0]
     open3d_rows, open3d_notes = _open3d_rows(clouds, config)
     notes = [
         f"Frames: {len(seeds)} seeds x {frames_per_seed} frames of the scene at its start pose, "
@@ -194,7 +197,9 @@ def run(quick: bool) -> dict:
         "removal and Euclidean clustering per colorID; rings = torus fits, grasp points, "
         "on_peg (tracking: nothing is carried here). Pegs are located in the first frame only. "
         "wall = elapsed time; cpu = CPU time of this process: on a shared machine wall "
-        "exceeds cpu by the time other processes held the cores.",
+        "exceeds cpu by the time other processes held the cores (1-minute load average "
+        f"{load_before:.1f} before and {load_after:.1f} after the frames, on "
+        f"{os.cpu_count()} cores).",
         *open3d_notes,
     ]
     return {

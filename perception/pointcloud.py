@@ -95,7 +95,8 @@ def depth_to_points(
 
 def transform_points(points: np.ndarray, T: np.ndarray) -> np.ndarray:
     """Apply the rigid transform ``T`` (4, 4) to ``points`` (n, 3)."""
-    return points @ T[:3, :3].T + T[:3, 3]
+    # einsum, not matmul: BLAS would spread this small product over threads that then spin
+    return np.einsum("ij,kj->ik", points, T[:3, :3]) + T[:3, 3]
 
 
 def camera_center(T_base_camera: np.ndarray) -> np.ndarray:
@@ -118,7 +119,7 @@ def project_points(
     points = np.atleast_2d(np.asarray(points, dtype=float))
     T = check_pose(T_base_camera)
     K = check_intrinsics(K)
-    camera = (points - T[:3, 3]) @ T[:3, :3]  # inverse rigid transform, row-wise
+    camera = np.einsum("ij,jk->ik", points - T[:3, 3], T[:3, :3])  # the inverse transform
     z = camera[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = np.column_stack(

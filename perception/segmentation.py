@@ -73,8 +73,9 @@ def fit_plane(points: np.ndarray) -> np.ndarray:
 
 
 def plane_distances(points: np.ndarray, plane: np.ndarray) -> np.ndarray:
-    """Signed distances (n,) of ``points`` (n, 3) to ``plane`` (4,) with a unit normal."""
-    return points @ plane[:3] + plane[3]
+    """Signed distances (n,) of ``points`` (n, 3) (or one point (3,)) to a unit-normal ``plane`` (4,)."""
+    # einsum, not matmul: BLAS would spread this small product over threads that then spin
+    return np.einsum("...j,j->...", points, plane[:3]) + plane[3]
 
 
 def segment_plane(
@@ -137,7 +138,8 @@ def segment_plane(
         batch = min(_BATCH, num_iterations - tried)
         samples = rng.integers(0, n, size=(batch, ransac_n))
         planes = _fit_planes(points[samples])
-        counts = (np.abs(scoring @ planes[:, :3].T + planes[:, 3]) <= distance_threshold).sum(0)
+        distances = np.einsum("ij,kj->ik", scoring, planes[:, :3]) + planes[:, 3]
+        counts = (np.abs(distances) <= distance_threshold).sum(axis=0)
         best = int(np.argmax(counts))  # NaN planes count zero inliers
         if counts[best] > best_count:
             best_plane, best_count = planes[best], int(counts[best])
