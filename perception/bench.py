@@ -161,7 +161,8 @@ def run(quick: bool) -> dict:
                 frame, wall_ms, cpu_ms = _timed(scene.render)
                 render_wall.append(wall_ms)
                 render_cpu.append(cpu_ms)
-                perception = perceiver.perceive(frame, robot)
+                # tracking runs as if the red ring were carried (it is not: same cost)
+                perception = perceiver.perceive(frame, robot, carried="red")
                 if index == 0:  # this frame also located the pegs
                     first_wall.append(perception.timings_ms["total"])
                     first_cpu.append(perception.cpu_ms["total"])
@@ -173,7 +174,7 @@ def run(quick: bool) -> dict:
                     wall[stage].append(perception.timings_ms[stage])
                     cpu[stage].append(perception.cpu_ms[stage])
     height, width = frame.depth.shape
-    rows = [_row(f"stage: {s}", wall[s], cpu[s]) for s in STAGES if s not in ("pegs", "tracking")]
+    rows = [_row(f"stage: {s}", wall[s], cpu[s]) for s in STAGES if s != "pegs"]
     rows.append(
         _row(
             "pipeline per frame (pegs cached)",
@@ -195,7 +196,8 @@ def run(quick: bool) -> dict:
         "Stages: color = HSV colorIDs (at the stride); cloud = back-projection and crop; "
         "plane = RANSAC; voxels = points above the board to the voxel grid; clusters = peg "
         "removal and Euclidean clustering per colorID; rings = torus fits, grasp points, "
-        "on_peg (tracking: nothing is carried here). Pegs are located in the first frame only. "
+        "on_peg; tracking = the red ring's blob against the projected hand (checked as if it "
+        "were carried: the same work). Pegs are located in the first frame only. "
         "wall = elapsed time; cpu = CPU time of this process: on a shared machine wall "
         "exceeds cpu by the time other processes held the cores (1-minute load average "
         f"{load_before:.1f} before and {load_after:.1f} after the frames, on "

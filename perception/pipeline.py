@@ -641,12 +641,13 @@ class Perceiver:
         T: np.ndarray,
     ) -> TrackingResult:
         config = self.config
-        colored = scan.labels == config.colors.names.index(color)
-        near = colored & (np.linalg.norm(scan.points - ee_position, axis=1) <= config.tracking_gate)
-        near[near] = ~self._inside_pegs(scan.points[near])
+        blob = np.flatnonzero(scan.labels == config.colors.names.index(color))
+        gap = np.linalg.norm(scan.points[blob] - ee_position, axis=1)
+        blob = blob[gap <= config.tracking_gate]
+        blob = blob[~self._inside_pegs(scan.points[blob])]
         return track_blob(
             color,
-            scan.pixels[near],
+            scan.pixels[blob],
             ee_position,
             K,
             T,
