@@ -122,6 +122,7 @@ class FaultInjector:
         self.occurrence = int(rng.integers(0, n_rings))
         self.fraction = float(rng.uniform(0.3, 0.6))
         self.injected: dict | None = None
+        self._pegs_xy = np.array([p["position"][:2] for p in scene.ground_truth()["pegs"]])
         self._action = {"drop": "carry_and_leave", "move": "move_and_grasp"}.get(kind)
         self._phase = {"drop": "carry", "move": "approach"}.get(kind)
 
@@ -158,10 +159,7 @@ class FaultInjector:
 
     def _near_a_peg(self) -> bool:
         hand = np.asarray(self.scene.ee_pose()[0][:2], dtype=float)
-        return any(
-            np.linalg.norm(hand - np.asarray(peg["position"][:2], dtype=float)) < DROP_PEG_DISTANCE
-            for peg in self.scene.ground_truth()["pegs"]
-        )
+        return bool(np.min(np.linalg.norm(self._pegs_xy - hand, axis=1)) < DROP_PEG_DISTANCE)
 
     def _ring(self, color: str) -> dict:
         return next(r for r in self.scene.ground_truth()["rings"] if r["color"] == color)
@@ -407,16 +405,15 @@ def run_episode(
     own_client = client is None
     client = client or ServiceClient(service_url)
     try:
-        executor = Executor(scene)
-        plant = SimPlant(scene, Perceiver(), executor, keep_frames=keep_frames)
         n_rings = len(scene.ground_truth()["rings"])
         injector = FaultInjector(
             config.inject, scene, np.random.default_rng([config.seed, 7]), n_rings
         )
+        executor = Executor(scene, on_step=injector)
+        plant = SimPlant(scene, Perceiver(), executor, keep_frames=keep_frames)
         snapshots: list[dict] = []
 
         def tick(run: Any) -> None:
-            injector(run)
             if on_tick is not None:
                 on_tick(run, scene)
 

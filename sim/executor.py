@@ -190,8 +190,10 @@ class ActionRun:
         decision: Decision,
         index: int,
         body: Callable[[ActionRun], ActionGenerator],
+        on_step: Callable[[ActionRun], None] | None = None,
     ) -> None:
         self.scene = scene
+        self.on_step = on_step
         self.name = decision.action
         self.ring = decision.ring
         self.peg = decision.peg
@@ -218,6 +220,8 @@ class ActionRun:
                         "%s(%s) %s at %.2f s", self.name, self.ring, self.status, self.scene.time
                     )
             self.scene.step()
+            if self.on_step is not None:
+                self.on_step(self)
         return self.status
 
     def retarget(self, target: tuple[float, float, float]) -> bool:
@@ -240,6 +244,9 @@ class Executor:
     gestures : dict or None
         ``{"move_and_grasp": DMP, "carry_and_leave": DMP}`` (default: fitted on
         the shipped demonstrations).
+    on_step : callable or None
+        Called with the running action after every physics step (fault injection
+        at an exact moment).
 
     Attributes
     ----------
@@ -247,7 +254,13 @@ class Executor:
         Every executed gesture (:meth:`Trajectory.to_json`).
     """
 
-    def __init__(self, scene: object, kinematics: object = None, gestures: dict | None = None):
+    def __init__(
+        self,
+        scene: object,
+        kinematics: object = None,
+        gestures: dict | None = None,
+        on_step: Callable[[ActionRun], None] | None = None,
+    ):
         if kinematics is None:
             from motion.kinematics import PandaKinematics
 
@@ -255,6 +268,7 @@ class Executor:
         self.scene = scene
         self.kinematics = kinematics
         self.gestures = gestures or load_gestures()
+        self.on_step = on_step
         self.trajectories: list[dict] = []
         self.observation: dict | None = None
         self._counts: Counter[str] = Counter()
@@ -282,7 +296,7 @@ class Executor:
         index = self._counts[decision.action]
         self._counts[decision.action] += 1
         self._q = np.asarray(self.scene.arm_positions(), dtype=float)
-        return ActionRun(self.scene, decision, index, bodies[decision.action])
+        return ActionRun(self.scene, decision, index, bodies[decision.action], self.on_step)
 
     def hold(self) -> ActionRun:
         return self.execute(Decision(action="hold"))
