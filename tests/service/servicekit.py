@@ -54,11 +54,13 @@ class SlowBackend:
     """Wraps a backend; while ``slow`` is set, ``decide`` blocks until interrupted.
 
     Counts the interrupts it received, to show the service interrupts a stuck
-    decision instead of waiting for it.
+    decision instead of waiting for it. A ``stubborn`` one ignores interrupts
+    and takes ``stubborn`` seconds.
     """
 
-    def __init__(self, inner) -> None:
+    def __init__(self, inner, stubborn: float | None = None) -> None:
         self.inner = inner
+        self.stubborn = stubborn
         self.name = inner.name
         self.mode = "slow"
         self.slow = threading.Event()
@@ -67,7 +69,9 @@ class SlowBackend:
         self._wake = threading.Event()
 
     def decide(self, observation: Observation) -> Decision:
-        if self.slow.is_set():
+        if self.slow.is_set() and self.stubborn is not None:
+            threading.Event().wait(self.stubborn)
+        elif self.slow.is_set():
             self._wake.clear()
             if self._wake.wait(timeout=30.0):
                 raise DecisionTimeout("interrupted")
@@ -87,9 +91,9 @@ class SlowBackend:
         self.inner.close()
 
 
-def slow_reasoners(timeout: float) -> tuple[Reasoners, SlowBackend]:
+def slow_reasoners(timeout: float, stubborn: float | None = None) -> tuple[Reasoners, SlowBackend]:
     """``Reasoners`` serving a slow ``asp``, and that backend."""
-    slow = SlowBackend(create_backend("asp"))
+    slow = SlowBackend(create_backend("asp"), stubborn)
     reasoners = Reasoners(("asp",), timeout, factory=lambda name, **options: slow)
     reasoners.start()
     return reasoners, slow

@@ -45,3 +45,22 @@ def test_ready_reports_a_backend_that_misses_the_deadline(tmp_path):
         assert response.status_code == 503
         assert "did not decide within" in response.json()["backends"]["asp"]
     reasoners.close()
+
+
+def test_compare_meets_the_deadline_too(tmp_path):
+    reasoners, slow = slow_reasoners(timeout=0.3)
+    with TestClient(make_app(tmp_path, reasoners=reasoners, decision_timeout=0.3)) as client:
+        response = client.post("/v1/compare", json={"observation": observation()})
+        assert response.status_code == 503 and response.headers["retry-after"] == "1"
+        assert slow.interrupts == 1
+    reasoners.close()
+
+
+def test_a_decision_that_ignores_the_interrupt_and_finishes_late_is_still_a_503(tmp_path):
+    reasoners, slow = slow_reasoners(timeout=0.2, stubborn=0.6)
+    with TestClient(make_app(tmp_path, reasoners=reasoners, decision_timeout=0.2)) as client:
+        body = {"backend": "asp", "observation": observation()}
+        assert client.post("/v1/decide", json=body).status_code == 503
+        assert client.post("/v1/compare", json={"observation": observation()}).status_code == 503
+        assert slow.interrupts == 2
+    reasoners.close()
