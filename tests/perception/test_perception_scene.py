@@ -167,6 +167,22 @@ def test_a_ring_hidden_behind_the_arm_stays_where_it_was_seen(perceived):
     assert "red" not in _by_color(lost.observation["rings"])
 
 
+def test_a_ring_cut_in_two_by_the_fingers_is_one_ring(perceived):
+    truth, frame, first = perceived[0]
+    red = next(r for r in first.rings if r.color == "red")
+    columns = red.cluster.pixels[:, 1]
+    middle = int(np.median(columns))
+    depth, rgb = frame.depth.copy(), frame.rgb.copy()
+    finger = (slice(0, None), slice(middle - 4, middle + 5))  # a grey bar 9 px wide, in front
+    depth[finger], rgb[finger] = 0.5, 90
+    robot = {**IDLE, "ee_position": S.START_EE_POSITION}
+    cut = Perceiver().perceive(dataclasses.replace(frame, depth=depth, rgb=rgb), robot)
+    assert not any("separate" in d for d in cut.diagnostics)
+    ring = _by_color(cut.observation["rings"])["red"]
+    seen = np.array(ring["position"][:2])
+    assert np.linalg.norm(seen - _by_color(truth["rings"])["red"]["position"][:2]) < 0.005
+
+
 def test_a_ring_gone_from_a_visible_place_is_not_reported():
     with PegRingScene(2) as scene:
         perceiver = Perceiver()
