@@ -135,8 +135,10 @@ def _open3d_rows(clouds: list[np.ndarray], config) -> tuple[list[dict], list[str
     ]
     return rows, [
         f"Open3D {open3d.__version__} imported here (with Debian's libusb-1.0-0 installed) and "
-        "ran on the same downsampled clouds in this process; Open3D may use both cores, "
-        "ours runs on one."
+        "ran in this process on the same clouds as ours, one per scene: the strided, cropped "
+        "cloud for the plane; the points off that plane on the voxel grid, all colors at once, "
+        "for the clusters (DBSCAN with min_points=1 is Euclidean clustering). cpu counts all "
+        "threads, so a library that used both cores would show cpu > wall."
     ]
 
 
@@ -189,7 +191,7 @@ def run(quick: bool) -> dict:
     open3d_rows, open3d_notes = _open3d_rows(clouds, config)
     notes = [
         f"Frames: {len(seeds)} seeds x {frames_per_seed} frames of the scene at its start pose, "
-        f"{width}x{height}; every {config.pixel_stride}nd pixel and the workspace crop leave "
+        f"{width}x{height}; a pixel stride of {config.pixel_stride} and the workspace crop leave "
         f"{min(sizes)}..{max(sizes)} points for RANSAC; the points above the board go on a "
         f"{config.voxel_size * 1000:.0f} mm voxel grid; {min(seen)}..{max(seen)} of 6 objects "
         "found per scene.",
