@@ -11,7 +11,8 @@ subset anyway, and only what stands on the board needs an even density.
 Observation (a JSON-ready dict), with ``sequence`` absent and ``last_action`` None: the
 worker, which knows what it is running, fills ``last_action`` (and ``sequence`` if it fixes
 one). What could not be seen is in ``.diagnostics``, kept out of the observation; perception
-never invents a ring to fill a gap.
+never invents a ring to fill a gap. The one ring reported without being seen is a ring hidden
+behind the arm: the depth image holds something nearer exactly where it was last seen.
 """
 
 from __future__ import annotations
