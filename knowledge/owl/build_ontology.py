@@ -20,6 +20,7 @@ as DL-safe SWRL rules. Pellet derives from an observation's individuals:
   ``hold`` the first failed precondition of every rule (``hasFailedPrecondition``),
   all from positive conditions over the closed vocabularies (gripper open/closed,
   status running/done/failed, explicit booleans);
+- the decided action's exit condition follows from its class (``hasValue``);
 - Allen relations between the last action and the decided one.
 
 Run ``python -m knowledge.owl.build_ontology`` to rewrite the file; ``--check``
@@ -74,7 +75,15 @@ def last_other_than(*kinds: str) -> list[str]:
     return [NOTHING_RAN] + [last(k) for k in KINDS if k not in kinds]
 
 
-def last_in(kind: str, statuses: Iterable[str]) -> list[str]:
+#: Status classes grouping the ExecutionStatus individuals (one rule instead of two).
+STATUS_GROUPS = {("running", "failed"): "UnfinishedStatus", ("done", "failed"): "StoppedStatus"}
+
+
+def last_in(kind: str, statuses: Sequence[str]) -> list[str]:
+    """Alternatives: the last action is a ``kind`` with one of ``statuses``."""
+    group = STATUS_GROUPS.get(tuple(statuses))
+    if group is not None:
+        return [f"{last(kind)}, hasExecutionStatus(?a, ?st), {group}(?st)"]
     return [last(kind, s) for s in statuses]
 
 
@@ -241,17 +250,6 @@ def order_rules() -> list[str]:
         probe_in_list=False,
         u="?s",
     )
-    # for hold's explanation: the alphabetically first ring not on its peg.
-    rules += chain(
-        "isAlphabeticallyFirstUnplacedUpTo",
-        "hasRing(?s, ?u), isOnPeg(?u, false)",
-        "hasRing(?s, ?y)",
-        ["isOnPeg(?y, true)", "hasColorID(?u, ?cu), hasColorID(?y, ?cy), lessThan(?cu, ?cy)"],
-        "hasFirstUnplacedColor(?s, ?cu)",
-        None,
-        probe_in_list=True,
-        done_body="hasColorID(?u, ?cu)",
-    )
     return rules
 
 
@@ -297,11 +295,8 @@ def phase_rules() -> list[str]:
             [],
             "NoCarryTrigger(?s)",
         ),
-        *[
-            rule([last("CarryAndLeave", status), tracking], "NotTracked(?s)")
-            for status in UNFINISHED
-            for tracking in (LOST, NO_TRACKING)
-        ],
+        *alternatives(last_in("CarryAndLeave", UNFINISHED), LOST, "NotTracked(?s)"),
+        *alternatives(last_in("CarryAndLeave", UNFINISHED), NO_TRACKING, "NotTracked(?s)"),
     ]
 
 
@@ -427,7 +422,7 @@ def failure_rules() -> list[str]:
             last_other_than("CarryAndLeave") + last_in("CarryAndLeave", UNFINISHED),
         ),
         *fail("r4_gripper_closed", [cal_done], CLOSED),
-        *fail("r4_ring_not_on_peg", [cal_done], [OPEN, "hasFirstUnplacedColor(?s, ?c)"]),
+        *fail("r4_ring_not_on_peg", [cal_done], [OPEN, "hasNextRing(?s, ?r)"]),
         *fail(
             "r5_not_carrying",
             last_other_than("CarryAndLeave") + last_in("CarryAndLeave", ("done", "failed")),
@@ -467,19 +462,10 @@ def all_rules() -> list[tuple[str, list[str]]]:
         ("decision", decision_rules()),
         ("hold", failure_rules()),
         ("temporal", temporal_rules()),
-        ("exit conditions", exit_condition_rules()),
     ]
 
 
-def exit_condition_rules() -> list[str]:
-    """The exit condition of the decided action (when the worker may post the next state)."""
-    return [
-        rule([NEXT, f"{ACTION_CLASSES[action]}(?d)"], f"hasExitCondition(?d, {condition})")
-        for action, condition in EXIT_CONDITIONS.items()
-    ]
-
-
-#: Exit condition individual of each executed action.
+#: Exit condition individual of each executed action (a hasValue restriction on its class).
 EXIT_CONDITIONS = {
     "move_to_start": "end_effector_at_start",
     "move_and_grasp": "ring_in_gripper",
@@ -526,6 +512,8 @@ CLASSES: dict[str, tuple[str | None, str]] = {
     "End": ("TaskAction", "The task is complete (R4)."),
     "Hold": ("Action", "No rule applies: stay still."),
     "ExecutionStatus": ("MathematicalOrComputationalThing", "running, done or failed."),
+    "UnfinishedStatus": ("ExecutionStatus", "running or failed: the action did not complete."),
+    "StoppedStatus": ("ExecutionStatus", "done or failed: the action is not running."),
     "GripperState": ("MathematicalOrComputationalThing", "open or closed."),
     "Rule": ("MathematicalOrComputationalThing", "A rule of the task model (R0-R5)."),
     "RuleBranch": ("MathematicalOrComputationalThing", "One disjunct of a rule's conditions."),
@@ -595,7 +583,6 @@ OBJECT_PROPERTIES: dict[str, tuple[str | None, str | None, tuple[str, ...], str 
     "hasTargetPeg": ("Action", "Peg", (), None),
     "hasTarget": ("Action", "Position", (), None),
     "firedBranch": ("Action", "RuleBranch", (), None),
-    "ofRule": (None, "Rule", ("Functional",), None),
     "hasExitCondition": ("Action", "ExitCondition", (), None),
     "achievesGoal": ("Action", "Goal", (), None),
     "precedes": ("Ring", "Ring", (), None),
@@ -605,7 +592,6 @@ OBJECT_PROPERTIES: dict[str, tuple[str | None, str | None, tuple[str, ...], str 
     "namesNoRingUpTo": (None, "Ring", (), "isCheckedUpTo"),
     "isOmittedFromSequenceUpTo": ("Ring", "SequenceItem", (), "isCheckedUpTo"),
     "isFirstUnplacedUpTo": ("Ring", "Ring", (), "isCheckedUpTo"),
-    "isAlphabeticallyFirstUnplacedUpTo": ("Ring", "Ring", (), "isCheckedUpTo"),
     "hasEveryRingOnPegUpTo": ("State", "Ring", (), "isCheckedUpTo"),
     "temporalRelation": ("Action", "Action", (), None),
 }
@@ -639,7 +625,6 @@ DATA_PROPERTIES: dict[str, tuple[str | None, type, bool]] = {
     "hasSquaredDistanceToBase": ("Ring", int, True),
     "hasSequenceRank": ("Ring", int, False),
     "hasObstacleRadius": ("Action", float, True),
-    "hasFirstUnplacedColor": ("State", str, False),
     **{prop: ("State", str, False) for prop, _ in CONFLICTS.values()},
 }
 
@@ -702,22 +687,32 @@ def build(path: Path | None = None):
             classes["Robot"].is_a.append(properties["hasPart"].some(classes[robot_part]))
 
         for name in EXECUTION_STATUSES:
-            classes["ExecutionStatus"](name)
+            status = classes["ExecutionStatus"](name)
+            for members, group in STATUS_GROUPS.items():
+                if name in members:
+                    status.is_a.append(classes[group])
         for name in GRIPPER_STATES:
             classes["GripperState"](name)
         owl.AllDifferent([onto[n] for n in EXECUTION_STATUSES])
         owl.AllDifferent([onto[n] for n in GRIPPER_STATES])
+        # which rule a branch or precondition belongs to: documentation for the reader,
+        # an annotation so that it costs the reasoner nothing
+        owl.types.new_class("ofRule", (owl.AnnotationProperty,))
         for name, text in RULE_TEXT.items():
             classes["Rule"](name, label=[text])
         for name, (rule_individual, because) in BRANCHES.items():
-            branch = classes["RuleBranch"](name, ofRule=onto[rule_individual])
+            branch = classes["RuleBranch"](name)
+            branch.ofRule.append(onto[rule_individual])
             branch.comment.append("; ".join(because) or "no rule applies")
         for name, (rule_individual, text) in FAILED_PRECONDITIONS.items():
-            classes["Precondition"](name, ofRule=onto[rule_individual], label=[text])
+            reason = classes["Precondition"](name, label=[text])
+            reason.ofRule.append(onto[rule_individual])
         for name, (_, text) in CONFLICTS.items():
             classes["Conflict"](name, label=[text])
-        for name in EXIT_CONDITIONS.values():
-            classes["ExitCondition"](name)
+        for action, name in EXIT_CONDITIONS.items():
+            condition = classes["ExitCondition"](name)
+            action_class = classes[ACTION_CLASSES[action]]
+            action_class.is_a.append(properties["hasExitCondition"].value(condition))
         classes["Goal"]("every_ring_on_its_peg", label=["every ring is on the peg of its color"])
 
         for group, rules in all_rules():

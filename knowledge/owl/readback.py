@@ -84,7 +84,8 @@ def decision(
     order = ring_order(model, translation) if rule == "R2" else None
 
     if rule == "hold":
-        because = _failed_preconditions(model)
+        unplaced = ", ".join(translation.rings[r] for r in model.objects(STATE, "hasNextRing"))
+        because = _failed_preconditions(model, unplaced)
     else:
         last = observation.last_action
         fields = {
@@ -106,7 +107,7 @@ def decision(
     )
 
 
-def _failed_preconditions(model: Model) -> tuple[str, ...]:
+def _failed_preconditions(model: Model, unplaced: str) -> tuple[str, ...]:
     """For hold: rule by rule, the first precondition that failed."""
     by_rule: dict[str, str] = {}
     for reason in model.objects(STATE, "hasFailedPrecondition"):
@@ -114,7 +115,6 @@ def _failed_preconditions(model: Model) -> tuple[str, ...]:
         if rule_individual in by_rule:
             raise OntologyError(f"rule {rule_individual} has two first failed preconditions")
         by_rule[rule_individual] = text
-    unplaced = ", ".join(model.values(STATE, "hasFirstUnplacedColor"))
     return tuple(
         f"{RULE_NAMES[r]}: {by_rule[r].format(unplaced=unplaced)}" for r in RULES if r in by_rule
     )

@@ -141,7 +141,7 @@ BRANCHES: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 
 #: Failed preconditions (reported for ``hold``, the first one of each rule) -> (rule, text).
-#: Placeholder: {unplaced} the alphabetically first ring not on its peg.
+#: Placeholder: {unplaced} the next ring (the first of the order not on its peg).
 FAILED_PRECONDITIONS: dict[str, tuple[str, str]] = {
     "r0_already_ran": ("R0", "an action other than a running move_to_start has run"),
     "r0_ee_at_start": ("R0", "end-effector is at start"),

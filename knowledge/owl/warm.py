@@ -1,10 +1,10 @@
 """The warm route: Pellet's OWLAPI reasoner in this process's JVM (JPype).
 
 The task ontology is loaded once into an OWLAPI manager with a buffering Pellet
-reasoner. A decision adds the observation's axioms, lets Pellet apply the SWRL
-rules (``flush``), reads the inferred values, and removes exactly the axioms it
-added, so the ontology is back to the bare task model afterwards. Only the
-translation's facts cross into Java, as OWLAPI objects built by the data factory.
+reasoner. A decision replaces the previous observation's axioms by its own (only
+the difference crosses into Java), lets Pellet apply the SWRL rules (``flush``)
+and reads the inferred values. Only the translation's facts cross into Java, as
+OWLAPI objects built by the data factory; the axioms are cached by fact.
 """
 
 from __future__ import annotations
@@ -58,9 +58,11 @@ class PelletSession:
         self._data = self._manager.getOWLDataFactory()
         self.path = Path(path)
         self.ontology = self._manager.loadOntologyFromOntologyDocument(self._j_file(str(path)))
+        self._task_axioms = int(self.ontology.getAxiomCount())
         self._entities: dict[tuple[str, str], object] = {}
         self._literals: dict[tuple[type, object], object] = {}
         self._axioms: dict[Fact, object] = {}
+        self._stated: dict[Fact, None] = {}
         self._reasoner = None
         self._new_reasoner()
 
@@ -97,28 +99,43 @@ class PelletSession:
             reasoner.dispose()
 
     def axiom_count(self) -> int:
-        return int(self.ontology.getAxiomCount())
+        """Axioms of the task model as loaded (without any observation's facts)."""
+        return self._task_axioms
 
     # -- one decision ----------------------------------------------------------
     def run(self, facts: Iterable[Fact], read: Callable[[PelletModel], T]) -> T:
-        """Add ``facts``, reason, return ``read(model)``, and remove the facts again.
+        """State exactly ``facts`` as the ABox, reason, and return ``read(model)``.
+
+        The previous decision's axioms that are not among ``facts`` are removed and
+        the missing ones added (consecutive observations share most facts, and every
+        OWLAPI change costs Pellet work); afterwards the ontology holds the task model
+        plus these facts and nothing else, whatever the previous decision stated.
 
         Raises
         ------
         ReasonerInterrupted
-            when :meth:`interrupt` stopped Pellet; the reasoner is rebuilt.
+            when :meth:`interrupt` stopped Pellet.
         """
-        axioms = self._j_hashset()
-        for fact in facts:
-            axioms.add(self._axiom(fact))
-        self._manager.addAxioms(self.ontology, axioms)
+        wanted = dict.fromkeys(facts)
+        stale = self._j_hashset()
+        for fact in self._stated.keys() - wanted.keys():
+            stale.add(self._axiom(fact))
+        fresh = self._j_hashset()
+        for fact in wanted.keys() - self._stated.keys():
+            fresh.add(self._axiom(fact))
+        self._stated = {}
+        self._manager.removeAxioms(self.ontology, stale)
+        self._manager.addAxioms(self.ontology, fresh)
+        self._stated = wanted
         try:
             self._reasoner.flush()
             return read(PelletModel(self))
         except self._interrupted_errors as exc:
             raise ReasonerInterrupted(str(exc)) from exc
-        finally:
-            self._manager.removeAxioms(self.ontology, axioms)
+
+    def clear(self) -> None:
+        """Remove the last decision's facts: the ontology is the bare task model again."""
+        self.run((), lambda model: None)
 
     # -- building OWLAPI objects -------------------------------------------------
     def entity(self, kind: str, name: str):

@@ -190,8 +190,8 @@ def test_the_decision_comes_from_the_rules(tmp_path):
 
 
 def test_cold_mode_decides_exactly_like_warm_mode(owl_backend):
-    """owlready2's sync_reasoner_pellet (a JVM per call) on a handful of states."""
-    states = [step.observation for step in _steps()[1:3]]
+    """owlready2's sync_reasoner_pellet (a JVM per call, ~10 s here) on two states."""
+    states = [_at_start()]
     inconsistent = next(o for o in exhaustive_observations() if observation_conflicts(o))
     cold = OwlBackend(mode="cold")
     try:

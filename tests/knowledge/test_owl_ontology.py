@@ -9,6 +9,7 @@ import rdflib
 from knowledge.owl import build_ontology
 from knowledge.owl.metrics import PAPER_METRICS, metrics_table, ontology_metrics
 from knowledge.owl.vocabulary import NAMESPACE, ONTOLOGY_IRI, ONTOLOGY_PATH
+from knowledge.owl.warm import PelletSession
 
 UPPER_CLASSES = (
     "State",
@@ -78,13 +79,17 @@ def test_every_rule_is_dl_safe_and_binds_its_builtins(world):
         assert _variables(builtins) <= bound, str(imp)
 
 
-def test_metrics_are_counted_from_the_graph_and_agree_with_owlapi(owl_backend, capsys):
+def test_metrics_are_counted_from_the_graph_and_agree_with_owlapi(capsys):
     metrics = ontology_metrics()
     with capsys.disabled():
         print("\ntask ontology metrics (surgkb | paper):\n" + metrics_table())
     assert set(PAPER_METRICS) <= set(metrics)
-    # OWLAPI's own count of the same file (the warm backend's loaded ontology).
-    ontology = owl_backend._session.ontology
-    assert metrics["logical_axioms"] == ontology.getLogicalAxiomCount()
-    assert metrics["object_properties"] == ontology.getObjectPropertiesInSignature().size()
-    assert metrics["data_properties"] == ontology.getDataPropertiesInSignature().size()
+    # OWLAPI's own count of the same file, loaded in the warm route's JVM.
+    session = PelletSession()
+    try:
+        ontology = session.ontology
+        assert metrics["logical_axioms"] == ontology.getLogicalAxiomCount()
+        assert metrics["object_properties"] == ontology.getObjectPropertiesInSignature().size()
+        assert metrics["data_properties"] == ontology.getDataPropertiesInSignature().size()
+    finally:
+        session.close()
