@@ -98,7 +98,8 @@ class OwlBackend:
 
     # -- the protocol --------------------------------------------------------
     def decide(self, observation: Observation) -> Decision:
-        """The next action derived by the rules; raises ``InconsistentObservation``."""
+        """The next action derived by the rules; raises ``InconsistentObservation``
+        (and ``InvalidObservation`` for an observation built in code with bad values)."""
         start = time.perf_counter()
         translation = self._translation(observation)
         decision = self._reason(translation, observation, decide=True)
@@ -153,7 +154,9 @@ class OwlBackend:
             raise ValueError(
                 f"observation must be an Observation, got {type(observation).__name__}"
             )
-        return translate(observation)
+        # the schema checks of from_json, for observations built in code: no identifier
+        # that is not one reaches the ontology, even as a literal
+        return translate(observation.validated())
 
     def _reason(self, translation: Translation, observation: Observation, decide: bool):
         def read(model):

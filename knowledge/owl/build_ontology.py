@@ -583,6 +583,8 @@ OBJECT_PROPERTIES: dict[str, tuple[str | None, str | None, tuple[str, ...], str 
     "hasTargetPeg": ("Action", "Peg", (), None),
     "hasTarget": ("Action", "Position", (), None),
     "firedBranch": ("Action", "RuleBranch", (), None),
+    # an action and the rule that decided it (used by the service's trace export)
+    "ofRule": ("Action", "Rule", (), None),
     "hasExitCondition": ("Action", "ExitCondition", (), None),
     "achievesGoal": ("Action", "Goal", (), None),
     "precedes": ("Ring", "Ring", (), None),
@@ -697,16 +699,16 @@ def build(path: Path | None = None):
         owl.AllDifferent([onto[n] for n in GRIPPER_STATES])
         # which rule a branch or precondition belongs to: documentation for the reader,
         # an annotation so that it costs the reasoner nothing
-        owl.types.new_class("ofRule", (owl.AnnotationProperty,))
+        owl.types.new_class("belongsToRule", (owl.AnnotationProperty,))
         for name, text in RULE_TEXT.items():
             classes["Rule"](name, label=[text])
         for name, (rule_individual, because) in BRANCHES.items():
             branch = classes["RuleBranch"](name)
-            branch.ofRule.append(onto[rule_individual])
+            branch.belongsToRule.append(onto[rule_individual])
             branch.comment.append("; ".join(because) or "no rule applies")
         for name, (rule_individual, text) in FAILED_PRECONDITIONS.items():
             reason = classes["Precondition"](name, label=[text])
-            reason.ofRule.append(onto[rule_individual])
+            reason.belongsToRule.append(onto[rule_individual])
         for name, (_, text) in CONFLICTS.items():
             classes["Conflict"](name, label=[text])
         for action, name in EXIT_CONDITIONS.items():
