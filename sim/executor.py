@@ -107,6 +107,54 @@ def nearest_equivalent_yaw(yaw: float, reference: float) -> float:
     return min(candidates, key=lambda c: abs(c - reference))
 
 
+HAND_HALF_LENGTH = 0.105
+"""Half the Panda hand's length along the finger axis, metres (the hand is 0.21 m wide)."""
+
+HAND_HALF_WIDTH = 0.035
+"""Half the hand's thickness across the finger axis, metres."""
+
+PEG_MARGIN = 0.015
+"""Clearance kept between the hand's footprint and a peg's surface, metres."""
+
+
+def hand_clearance(grasp_xy: np.ndarray, axis: np.ndarray, pegs_xy: np.ndarray) -> float:
+    """How far (metres, negative: overlap) the hand's footprint stays from the nearest peg.
+
+    The hand, lowered to grasp a ring lying on the board, reaches below the pegs'
+    tops: its footprint is a rectangle centred at ``grasp_xy`` (2,), long along the
+    finger ``axis`` (2,, unit). ``pegs_xy`` (n, 2) are the pegs' axes.
+    """
+    if len(pegs_xy) == 0:
+        return math.inf
+    d = pegs_xy - grasp_xy
+    along = np.abs(d @ axis) - HAND_HALF_LENGTH
+    across = np.abs(d @ np.array([-axis[1], axis[0]])) - HAND_HALF_WIDTH
+    return float(np.min(np.maximum(along, across)) - scene_module.PEG_RADIUS)
+
+
+def clear_rim_direction(
+    centre_xy: np.ndarray, preferred: np.ndarray, pegs_xy: np.ndarray, step_deg: float = 5.0
+) -> np.ndarray:
+    """The grasp direction (2,, unit, from the ring's centre) nearest ``preferred`` that is clear.
+
+    Candidates turn away from ``preferred`` in ``step_deg`` steps both ways; the first
+    whose hand footprint keeps ``PEG_MARGIN`` from every peg wins, else the one with
+    the most clearance.
+    """
+    base = math.atan2(preferred[1], preferred[0])
+    best, best_clearance = None, -math.inf
+    for k in range(int(180 / step_deg) + 1):
+        for sign in (1, -1) if k else (1,):
+            angle = base + sign * math.radians(k * step_deg)
+            axis = np.array([math.cos(angle), math.sin(angle)])
+            clearance = hand_clearance(centre_xy + axis * scene_module.RING_RADIUS, axis, pegs_xy)
+            if clearance >= PEG_MARGIN:
+                return axis
+            if clearance > best_clearance:
+                best, best_clearance = axis, clearance
+    return best
+
+
 def minimum_jerk(fraction: float) -> float:
     """The minimum-jerk profile ``10 t^3 - 15 t^4 + 6 t^5`` on [0, 1]."""
     t = min(max(fraction, 0.0), 1.0)
@@ -330,7 +378,9 @@ class Executor:
         """Grasp-frame position (3,) and wrist yaw for the ring at the run's target.
 
         The fingers must close across the tube, i.e. along the radial direction
-        from the ring's centre to the grasp point.
+        from the ring's centre to the grasp point. When the hand would come down on
+        a peg there (a ring lying against a peg), the nearest rim point where it
+        does not is grasped instead (:func:`clear_rim_direction`).
         """
         target = np.asarray(run.target, dtype=float)
         ring = self._perceived_ring(run.ring)
@@ -339,8 +389,9 @@ class Executor:
         if np.linalg.norm(radial) < 1e-3:  # no usable centre: keep the current wrist
             yaw = yaw_reference
         else:
+            pegs_xy = np.array([p["position"][:2] for p in self._pegs()]).reshape(-1, 2)
+            radial = clear_rim_direction(centre[:2], radial, pegs_xy)
             yaw = nearest_equivalent_yaw(math.atan2(radial[1], radial[0]), yaw_reference)
-            radial = radial / np.linalg.norm(radial)
             self._grasp_offset = -radial * scene_module.RING_RADIUS
             target = np.array([*(centre[:2] + radial * scene_module.RING_RADIUS), target[2]])
         z = max(target[2] + GRASP_OVER_TUBE, scene_module.RIM_GRASP_HEIGHT)
