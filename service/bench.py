@@ -122,7 +122,8 @@ def run(quick: bool) -> dict:
         "Client-side latency of `POST /v1/decide` (JSON in, Decision out) against one "
         "`surgkb serve` (uvicorn, 1 process, default settings: 2 s decision deadline) on "
         "loopback; the clients share the machine's cores with the server. Requests cycle "
-        "through the observations of the scripted full task over keep-alive connections; "
+        "through the observations of the scripted full task over keep-alive connections, "
+        "after a warm-up of half as many requests per backend; "
         "`failed` counts answers other than 200 (503: deadline missed while queued behind "
         "a saturated backend), excluded from the latencies.",
     ]
@@ -136,6 +137,8 @@ def run(quick: bool) -> dict:
                     continue
                 mode = info.get("mode")
                 total = REQUESTS.get(info["name"], (100, 1000))[0 if quick else 1]
+                # Warm up first (the JVM compiles Pellet's hot paths over many calls).
+                measure(server.url, info["name"], 1, total // 2)
                 for clients in CONCURRENCY:
                     row = measure(server.url, info["name"], clients, total)
                     rows.append({"backend": info["name"], "mode": mode, **row})
