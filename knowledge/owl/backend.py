@@ -94,7 +94,6 @@ class OwlBackend:
                 raise BackendUnavailable(
                     f"cannot start Pellet in a JVM: {exc}", INSTALL_HINT
                 ) from exc
-            self._classification_ms = self._session.classification_ms()
 
     # -- the protocol --------------------------------------------------------
     def decide(self, observation: Observation) -> Decision:
@@ -117,8 +116,13 @@ class OwlBackend:
             "ontology": str(self.ontology),
             "java": _java_version(),
         }
-        if self._session is not None:
-            info["axioms"] = self._session.axiom_count()
+        with self._lock:
+            if self._session is not None:
+                info["axioms"] = self._session.axiom_count()
+                if self._classification_ms is None:
+                    # median of three fresh reasoners in this (warmed-up) JVM
+                    samples = sorted(self._session.classification_ms() for _ in range(3))
+                    self._classification_ms = samples[1]
         if self._classification_ms is not None:
             info["classification_ms"] = self._classification_ms
         return info
@@ -138,14 +142,6 @@ class OwlBackend:
             if self._session is not None:
                 self._session.close()
                 self._session = None
-
-    def classification_time_ms(self, repeats: int = 5) -> float:
-        """Median wall time (ms) of Pellet classifying the task ontology in this JVM."""
-        if self._session is None:
-            raise ValueError("classification_time_ms needs mode='warm' (an open backend)")
-        with self._lock:
-            samples = sorted(self._session.classification_ms() for _ in range(max(1, repeats)))
-        return samples[len(samples) // 2]
 
     # -- internals -----------------------------------------------------------
     @staticmethod

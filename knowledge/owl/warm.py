@@ -89,6 +89,7 @@ class PelletSession:
 
     def classification_ms(self) -> float:
         """Wall time of a fresh Pellet reasoner classifying the task ontology (ms)."""
+        self.clear()
         inference = self._jpype.JClass("org.semanticweb.owlapi.reasoner.InferenceType")
         start = time.perf_counter()
         reasoner = self._j_factory.createNonBufferingReasoner(self.ontology)
@@ -123,9 +124,18 @@ class PelletSession:
         fresh = self._j_hashset()
         for fact in wanted.keys() - self._stated.keys():
             fresh.add(self._axiom(fact))
-        self._stated = {}
-        self._manager.removeAxioms(self.ontology, stale)
-        self._manager.addAxioms(self.ontology, fresh)
+        try:
+            self._manager.removeAxioms(self.ontology, stale)
+            self._manager.addAxioms(self.ontology, fresh)
+        except Exception:
+            # whatever got in, take every fact we ever stated out again
+            every = self._j_hashset(stale)
+            every.addAll(fresh)
+            for fact in self._stated:
+                every.add(self._axiom(fact))
+            self._manager.removeAxioms(self.ontology, every)
+            self._stated = {}
+            raise
         self._stated = wanted
         try:
             self._reasoner.flush()
