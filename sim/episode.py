@@ -38,7 +38,11 @@ EE_AT_START_TOLERANCE = 0.01
 """Metres between the grasp frame and its start position that still count as 'at start'."""
 
 DROP_PEG_DISTANCE = 0.09
-"""A drop is injected only while the hand is this far (metres, in the plane) from every peg."""
+"""A drop is injected only while the hand is this far (metres, in the plane) from other pegs..."""
+
+DROP_TARGET_PEG_DISTANCE = 0.08
+"""...and this far from the peg it carries the ring to (the ring's centre, 3 cm from the hand,
+is then at least 5 cm from that peg's axis: a falling ring cannot catch on it)."""
 
 MOVE_MIN_DISTANCE = 0.06
 """A moved ring lands at least this far (metres) from where it was."""
@@ -109,7 +113,7 @@ class FaultInjector:
     n_rings : int
         Rings in the scene: the fault hits the ``k``-th carry or approach,
         ``k`` uniform in ``[0, n_rings)``, once its phase is ``fraction`` done
-        (uniform in [0.3, 0.6]); a drop waits until the hand is away from the
+        (uniform in [0.2, 0.5]); a drop waits until the hand is away from the
         pegs, and passes to the next carry if that never happens.
     """
 
@@ -120,9 +124,12 @@ class FaultInjector:
         self.scene = scene
         self.rng = rng
         self.occurrence = int(rng.integers(0, n_rings))
-        self.fraction = float(rng.uniform(0.3, 0.6))
+        self.fraction = float(rng.uniform(0.2, 0.5))
         self.injected: dict | None = None
-        self._pegs_xy = np.array([p["position"][:2] for p in scene.ground_truth()["pegs"]])
+        self._pegs_xy = {
+            p["color"]: np.asarray(p["position"][:2], dtype=float)
+            for p in scene.ground_truth()["pegs"]
+        }
         self._action = {"drop": "carry_and_leave", "move": "move_and_grasp"}.get(kind)
         self._phase = {"drop": "carry", "move": "approach"}.get(kind)
 
@@ -137,7 +144,7 @@ class FaultInjector:
         if run.phase != self._phase or run.progress < self.fraction:
             return
         if self.kind == "drop":
-            if self._near_a_peg():
+            if self._near_a_peg(run.peg):
                 return  # a ring let go above a peg could fall onto it: no recovery to test
             self.scene.inject_drop()
             self.injected = {"kind": "drop", "ring": run.ring, "time": self.scene.time}
@@ -157,9 +164,13 @@ class FaultInjector:
             }
         logger.info("injected %s", self.injected)
 
-    def _near_a_peg(self) -> bool:
+    def _near_a_peg(self, target_peg: str | None) -> bool:
         hand = np.asarray(self.scene.ee_pose()[0][:2], dtype=float)
-        return bool(np.min(np.linalg.norm(self._pegs_xy - hand, axis=1)) < DROP_PEG_DISTANCE)
+        for color, xy in self._pegs_xy.items():
+            limit = DROP_TARGET_PEG_DISTANCE if color == target_peg else DROP_PEG_DISTANCE
+            if np.linalg.norm(xy - hand) < limit:
+                return True
+        return False
 
     def _ring(self, color: str) -> dict:
         return next(r for r in self.scene.ground_truth()["rings"] if r["color"] == color)
