@@ -265,7 +265,7 @@ def run(
         if backend is None:
             continue
         if (name, mode) == ("owl", "cold"):  # a JVM per decision: a few samples
-            sample = trace[:: len(trace) // (2 if quick else 10)]
+            sample = trace[:1] if quick else trace[:: len(trace) // 10]
         else:
             sample = trace[::5] if quick else trace
         outcome(backend, sample[0])

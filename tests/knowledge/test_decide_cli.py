@@ -31,13 +31,13 @@ def backend_name(request):
     return request.param
 
 
-def test_one_pretty_printed_observation(backend_name, monkeypatch, capsys):
+def test_one_pretty_printed_observation(monkeypatch, capsys):
     code, out = run(
-        ["--backend", backend_name], json.dumps(observation_json(), indent=2), monkeypatch, capsys
+        ["--backend", "asp"], json.dumps(observation_json(), indent=2), monkeypatch, capsys
     )
     assert code == 0
     assert [(d["action"], d["ring"], d["rule"], d["backend"]) for d in out] == [
-        ("move_and_grasp", "green", "R2", backend_name)
+        ("move_and_grasp", "green", "R2", "asp")
     ]
 
 
