@@ -243,7 +243,11 @@ def evaluate(
     and ``episodes.jsonl`` into ``out``; return the summary."""
     base = base or EpisodeConfig()
     out.mkdir(parents=True, exist_ok=True)
-    service = None if service_url else LocalService(log_path=out / "service.log").start()
+    service = (
+        None
+        if service_url
+        else LocalService(log_path=out / "service.log", backends=backends).start()
+    )
     try:
         url = service_url or service.url
         tasks = make_tasks(backends, injects, episodes, seed, base, url)

@@ -83,7 +83,8 @@ def _episodes(args: argparse.Namespace, runs: list[tuple[str, int, str, Path]]) 
             out_root = runs[0][3].parent
             out_root.mkdir(parents=True, exist_ok=True)
             print("starting a private surgkb serve ...", file=sys.stderr)
-            service = LocalService(log_path=out_root / "service.log").start()
+            backends = sorted({backend for backend, _, _, _ in runs})
+            service = LocalService(log_path=out_root / "service.log", backends=backends).start()
             url = service.url
         for backend, seed, inject, out in runs:
             result = run_episode(
