@@ -47,7 +47,8 @@ def test_owl_agrees_with_asp_on_every_state(asp_outcomes, owl_backend, capsys):
             same = got == expected
         else:
             same = (got.action, got.ring, got.peg) == (expected.action, expected.ring, expected.peg)
-            same = same and got.same_choice(expected) and check_decision(obs, got) == []
+            same = same and got.same_choice(expected) and got.order == expected.order
+            same = same and check_decision(obs, got) == []
         if not same:
             disagreements.append((obs.to_json(), expected, got))
     with capsys.disabled():
