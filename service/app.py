@@ -1,8 +1,9 @@
 """The FastAPI application: ``create_app(settings=None)``.
 
-Routes are plain ``def`` functions, so FastAPI runs them on its thread pool and
-a slow Pellet decision never blocks the event loop; decisions themselves run
-on the ``Reasoners`` pool under the per-decision deadline.
+Every decision runs on its backend's own thread (``service.reasoning``) under
+the per-decision deadline, so a slow Pellet decision never blocks the event
+loop: ``/v1/decide`` and ``/v1/compare`` await it, the session routes (plain
+``def``, on FastAPI's thread pool, because they also use SQLite) wait for it.
 """
 
 from __future__ import annotations
@@ -60,7 +61,6 @@ def create_app(settings: Settings | None = None, *, reasoners: Reasoners | None 
             settings.backends,
             settings.decision_timeout,
             options=settings.backend_options,
-            workers=settings.decision_workers,
         )
     store = Store(settings.db_path)
 

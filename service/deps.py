@@ -62,22 +62,21 @@ class Decider:
             self.reasoners.get(str(backend))
 
     def decide(self, backend: str, observation: Observation) -> Decision:
-        """Backend ``backend``'s decision on ``observation``, within the deadline."""
+        """Backend ``backend``'s decision on ``observation``, within the deadline (blocks)."""
         with self._measured(backend, time.perf_counter()):
             return self.reasoners.decide(str(backend), observation)
 
-    def decide_all(self, observation: Observation) -> dict[str, Decision]:
+    async def decide_async(self, backend: str, observation: Observation) -> Decision:
+        """``decide`` on the event loop."""
+        with self._measured(backend, time.perf_counter()):
+            return await self.reasoners.decide_async(str(backend), observation)
+
+    async def decide_all(self, observation: Observation) -> dict[str, Decision]:
         """Every served backend's decision, in parallel, within one deadline."""
-        deadline = time.monotonic() + self.reasoners.timeout
-        started = time.perf_counter()
-        futures = {
-            name: self.reasoners.submit(name, observation, deadline)
-            for name in self.reasoners.names
-        }
-        decisions = {}
-        for name, future in futures.items():
-            with self._measured(name, started):
-                decisions[name] = self.reasoners.wait(name, future, deadline)
+        with self._measured("", None):
+            decisions = await self.reasoners.decide_all_async(observation)
+        for name, decision in decisions.items():
+            self.metrics.decision_seconds.labels(name).observe(decision.elapsed_ms / 1e3)
         return decisions
 
     @contextmanager
@@ -87,8 +86,9 @@ class Decider:
             yield
         except NotServed as exc:
             raise invalid_request([{"field": "backend", "message": str(exc)}]) from None
-        except DecisionTimeout:
-            self.metrics.decision_timeouts.labels(str(backend)).inc()
+        except DecisionTimeout as exc:
+            late = getattr(exc, "backend", None) or str(backend)
+            self.metrics.decision_timeouts.labels(late).inc()
             raise
         if started is not None:
             elapsed = time.perf_counter() - started

@@ -1,25 +1,26 @@
 """The backends one service instance serves, each decision run under a deadline.
 
 ``Reasoners`` builds the configured backends once (a warm JVM, a clingo
-program). ``decide`` runs the decision on the calling (request) thread and arms
-a ``Watchdog``: past the deadline the watchdog calls the backend's
-``interrupt()``, the backend abandons the stuck work and the call raises
-``DecisionTimeout``. (Handing every decision to another thread and waiting
-there cost about 0.5 ms per request on this 2-core machine; one watchdog
-thread that only wakes at deadlines costs nothing per request.) ``submit`` and
-``wait`` run ``decide`` on a worker pool, for ``/v1/compare``, whose backends
-decide in parallel.
+program) and gives each its own decision thread (a ``BackendWorker``) fed by a
+queue, so a backend only ever runs one decision and ``interrupt()``, which
+names no call, always hits the decision whose deadline passed. A caller waits
+for its decision at most until the deadline: a decision still queued then is
+cancelled, a running one is interrupted (the backend abandons it), and the call
+raises ``DecisionTimeout`` at once either way. ``decide`` blocks (for the
+session routes, which run on FastAPI's thread pool); ``decide_async`` and
+``decide_all_async`` await on the event loop, so ``/v1/decide`` and
+``/v1/compare`` cost no request thread at all.
 """
 
 from __future__ import annotations
 
-import heapq
-import itertools
+import asyncio
 import logging
+import queue
 import threading
 import time
 from collections.abc import Callable, Iterable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 
 from knowledge.backends import ReasoningBackend, create_backend
@@ -28,9 +29,6 @@ from knowledge.types import BackendUnavailable, Decision, DecisionTimeout, Obser
 logger = logging.getLogger(__name__)
 
 BackendFactory = Callable[..., ReasoningBackend]
-
-# How long past the deadline ``wait`` still waits for an interrupted decision.
-_GRACE = 1.0
 
 # A tiny consistent observation: R0 (move to start) must come back.
 _PROBE = {
@@ -44,78 +42,75 @@ class NotServed(LookupError):
     """The backend exists but this instance does not serve it."""
 
 
-class _Alarm:
-    __slots__ = ("callback", "deadline", "fired")
+class BackendWorker:
+    """One thread that runs one backend's decisions in the order they arrive.
 
-    def __init__(self, deadline: float, callback: Callable[[], None]) -> None:
-        self.deadline = deadline
-        self.callback: Callable[[], None] | None = callback
-        self.fired = False
-
-
-class Watchdog:
-    """One daemon thread that calls ``callback`` when an alarm's deadline passes.
-
-    ``arm`` and ``disarm`` only touch a heap under a lock; the thread is woken
-    only when a new alarm is the earliest one, so an alarm that is disarmed in
-    time costs no thread switch.
+    Parameters
+    ----------
+    name : str
+    backend : ReasoningBackend
     """
 
-    def __init__(self) -> None:
-        self._heap: list[tuple[float, int, _Alarm]] = []
-        self._order = itertools.count()
-        self._condition = threading.Condition()
-        self._thread: threading.Thread | None = None
+    def __init__(self, name: str, backend: ReasoningBackend) -> None:
+        self.name = name
+        self.backend = backend
+        self._jobs: queue.SimpleQueue[tuple[Future, Observation] | None] = queue.SimpleQueue()
+        self._running: Future | None = None
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._run, name=f"decide-{name}", daemon=True)
+        self._thread.start()
 
-    def arm(self, deadline: float, callback: Callable[[], None]) -> _Alarm:
-        """Call ``callback`` at ``deadline`` (``time.monotonic()``) unless disarmed."""
-        alarm = _Alarm(deadline, callback)
-        with self._condition:
-            heapq.heappush(self._heap, (deadline, next(self._order), alarm))
-            if self._thread is None:
-                self._thread = threading.Thread(target=self._run, name="deadline", daemon=True)
-                self._thread.start()
-            elif self._heap[0][2] is alarm:
-                self._condition.notify()
-        return alarm
+    def submit(self, observation: Observation) -> Future:
+        """Queue a decision; the future holds the Decision (or the backend's error)."""
+        future: Future = Future()
+        self._jobs.put((future, observation))
+        return future
 
-    def disarm(self, alarm: _Alarm) -> bool:
-        """Cancel ``alarm``; True when it had already fired."""
-        with self._condition:
-            alarm.callback = None
-            return alarm.fired
+    def abandon(self, future: Future) -> None:
+        """Give up ``future``: cancel it while queued, interrupt it while running."""
+        with self._lock:
+            if not future.cancel() and self._running is future:
+                self.backend.interrupt()
+
+    def stop(self) -> None:
+        """Let the thread finish the running decision and exit."""
+        self._jobs.put(None)
 
     def _run(self) -> None:
-        with self._condition:
-            while True:
-                now = time.monotonic()
-                while self._heap and self._heap[0][0] <= now:
-                    alarm = heapq.heappop(self._heap)[2]
-                    if alarm.callback is not None:
-                        alarm.fired = True
-                        try:
-                            alarm.callback()
-                        except Exception:
-                            logger.exception("interrupting a decision failed")
-                timeout = self._heap[0][0] - now if self._heap else None
-                self._condition.wait(timeout)
+        while (job := self._jobs.get()) is not None:
+            future, observation = job
+            with self._lock:
+                if not future.set_running_or_notify_cancel():
+                    continue  # abandoned while queued
+                self._running = future
+            try:
+                decision = self.backend.decide(observation)
+            except BaseException as exc:  # handed to the waiting request
+                outcome: tuple[Decision | None, BaseException | None] = (None, exc)
+            else:
+                outcome = (decision, None)
+            with self._lock:
+                self._running = None
+            decision, error = outcome
+            if error is not None:
+                future.set_exception(error)
+            else:
+                future.set_result(decision)
 
 
 class Reasoners:
-    """The served backends, their deadline and the pool for parallel decisions.
+    """The served backends, one decision thread each, and the decision deadline.
 
     Parameters
     ----------
     names : iterable of str
         Backends to serve (keys of ``knowledge.backends.BACKENDS``).
     timeout : float
-        Deadline of one decision, seconds.
+        Deadline of one decision, seconds, queueing included.
     options : callable, optional
         ``options(name) -> dict`` of keyword options for the factory.
     factory : callable, optional
         ``factory(name, **options) -> ReasoningBackend``; default ``create_backend``.
-    workers : int
-        Threads of the pool behind ``submit`` (``/v1/compare``'s parallel decisions).
     """
 
     def __init__(
@@ -125,7 +120,6 @@ class Reasoners:
         *,
         options: Callable[[str], dict] | None = None,
         factory: BackendFactory = create_backend,
-        workers: int = 32,
     ) -> None:
         if timeout <= 0:
             raise ValueError(f"timeout must be positive, got {timeout!r}")
@@ -133,25 +127,19 @@ class Reasoners:
         self.timeout = float(timeout)
         self._options = options or (lambda name: {})
         self._factory = factory
-        self._workers = workers
-        self._backends: dict[str, ReasoningBackend] = {}
+        self._workers: dict[str, BackendWorker] = {}
         self._errors: dict[str, BackendUnavailable] = {}
-        self._executor: ThreadPoolExecutor | None = None
-        self._watchdog = Watchdog()
-        self._turns = {name: threading.Lock() for name in self.names}
         self._lock = threading.Lock()
 
     def start(self) -> None:
         """Build every backend (errors are kept and reported per backend)."""
         with self._lock:
-            if self._executor is None:
-                self._executor = ThreadPoolExecutor(self._workers, thread_name_prefix="decide")
             for name in self.names:
-                if name in self._backends or name in self._errors:
+                if name in self._workers or name in self._errors:
                     continue
                 started = time.perf_counter()
                 try:
-                    self._backends[name] = self._factory(name, **self._options(name))
+                    backend = self._factory(name, **self._options(name))
                 except BackendUnavailable as exc:
                     logger.warning("backend %s unavailable: %s", name, exc)
                     self._errors[name] = exc
@@ -161,6 +149,7 @@ class Reasoners:
                         f"backend {name!r} failed to start: {type(exc).__name__}: {exc}"
                     )
                 else:
+                    self._workers[name] = BackendWorker(name, backend)
                     logger.info(
                         "backend %s ready",
                         name,
@@ -168,72 +157,65 @@ class Reasoners:
                     )
 
     def close(self) -> None:
-        """Close the backends and stop the pool."""
+        """Stop the decision threads and close the backends."""
         with self._lock:
-            backends, self._backends = self._backends, {}
-            executor, self._executor = self._executor, None
+            workers, self._workers = self._workers, {}
             self._errors.clear()
-        for backend in backends.values():
-            backend.close()
-        if executor is not None:
-            executor.shutdown(wait=False, cancel_futures=True)
+        for worker in workers.values():
+            worker.stop()
+            worker.backend.close()
 
-    def get(self, name: str) -> ReasoningBackend:
-        """The backend ``name``; ``NotServed`` or ``BackendUnavailable`` otherwise."""
+    def worker(self, name: str) -> BackendWorker:
+        """The worker of backend ``name``; ``NotServed`` or ``BackendUnavailable`` otherwise."""
         if name not in self.names:
             raise NotServed(f"backend {name!r} is not served here; served: {list(self.names)}")
-        if name not in self._backends and name not in self._errors:
+        if name not in self._workers and name not in self._errors:
             self.start()
         if name in self._errors:
             raise self._errors[name]
-        return self._backends[name]
+        return self._workers[name]
 
-    def decide(
-        self, name: str, observation: Observation, deadline: float | None = None
-    ) -> Decision:
-        """Backend ``name``'s decision, on this thread, by ``deadline`` (default: timeout).
+    def get(self, name: str) -> ReasoningBackend:
+        """The backend ``name`` (see ``worker``)."""
+        return self.worker(name).backend
 
-        Calls to one backend are serialised here: ``interrupt()`` names no
-        call, so only the decision whose deadline passed may be running when
-        the watchdog interrupts. A call still waiting for its turn at the
-        deadline gives up without interrupting anyone.
-        """
-        backend = self.get(name)
-        if deadline is None:
-            deadline = time.monotonic() + self.timeout
-        turn = self._turns[name]
-        if not turn.acquire(timeout=max(0.0, deadline - time.monotonic())):
-            raise self._timeout(name)
+    def decide(self, name: str, observation: Observation) -> Decision:
+        """Backend ``name``'s decision within the deadline; blocks the calling thread."""
+        worker = self.worker(name)
+        future = worker.submit(observation)
         try:
-            alarm = self._watchdog.arm(deadline, backend.interrupt)
-            try:
-                decision = backend.decide(observation)
-            except DecisionTimeout:
-                self._watchdog.disarm(alarm)
-                raise self._timeout(name) from None
-            if self._watchdog.disarm(alarm):
-                raise self._timeout(name)
-            return decision
-        finally:
-            turn.release()
+            return future.result(timeout=self.timeout)
+        except FutureTimeout:
+            worker.abandon(future)
+            raise self._timeout(name) from None
+
+    async def decide_async(self, name: str, observation: Observation) -> Decision:
+        """``decide`` for the event loop: awaits, holds no thread."""
+        return (await self._gather({name: self.worker(name)}, observation))[name]
+
+    async def decide_all_async(self, observation: Observation) -> dict[str, Decision]:
+        """Every served backend's decision, in parallel, within one deadline."""
+        return await self._gather({name: self.worker(name) for name in self.names}, observation)
+
+    async def _gather(
+        self, workers: dict[str, BackendWorker], observation: Observation
+    ) -> dict[str, Decision]:
+        futures = {name: worker.submit(observation) for name, worker in workers.items()}
+        waiting = {name: asyncio.wrap_future(future) for name, future in futures.items()}
+        _, pending = await asyncio.wait(waiting.values(), timeout=self.timeout)
+        late = [name for name in futures if waiting[name] in pending]
+        for name in late:
+            workers[name].abandon(futures[name])
+        if late:
+            raise self._timeout(late[0])
+        return {name: waiting[name].result() for name in futures}
 
     def _timeout(self, name: str) -> DecisionTimeout:
+        """The error of a missed deadline; ``.backend`` names the backend."""
         logger.warning("backend %s missed the %.3g s deadline", name, self.timeout)
-        return DecisionTimeout(f"backend {name} did not decide within {self.timeout:g} s")
-
-    def submit(self, name: str, observation: Observation, deadline: float) -> Future:
-        """``decide`` on the worker pool; the future holds the Decision."""
-        self.get(name)
-        if self._executor is None:
-            raise BackendUnavailable("the service is shutting down")
-        return self._executor.submit(self.decide, name, observation, deadline)
-
-    def wait(self, name: str, future: Future, deadline: float) -> Decision:
-        """The result of ``submit``; a backend ignoring ``interrupt()`` times out too."""
-        try:
-            return future.result(timeout=max(0.0, deadline - time.monotonic()) + _GRACE)
-        except FutureTimeout:
-            raise self._timeout(name) from None
+        error = DecisionTimeout(f"backend {name} did not decide within {self.timeout:g} s")
+        error.backend = name
+        return error
 
     def describe(self) -> list[dict]:
         """One ``{name, available, mode, version, ...}`` per served backend."""

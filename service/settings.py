@@ -40,9 +40,6 @@ class Settings(BaseSettings):
     retry_budget: int = Field(3, ge=1, description="consecutive failures of one action -> hold")
     max_body_bytes: int = Field(MIB, ge=1024, description="larger request bodies get 413")
     token: SecretStr | None = Field(None, description="when set, /v1/* needs this bearer token")
-    decision_workers: int = Field(
-        32, ge=1, description="threads for /v1/compare's parallel decisions"
-    )
     log_level: str = Field("INFO", description="level of the JSON logs")
 
     @field_validator("token", mode="before")

@@ -55,12 +55,13 @@ class SlowBackend:
 
     Counts the interrupts it received, to show the service interrupts a stuck
     decision instead of waiting for it. A ``stubborn`` one ignores interrupts
-    and takes ``stubborn`` seconds.
+    and blocks until ``release`` is set.
     """
 
-    def __init__(self, inner, stubborn: float | None = None) -> None:
+    def __init__(self, inner, stubborn: bool = False) -> None:
         self.inner = inner
         self.stubborn = stubborn
+        self.release = threading.Event()
         self.name = inner.name
         self.mode = "slow"
         self.slow = threading.Event()
@@ -69,8 +70,8 @@ class SlowBackend:
         self._wake = threading.Event()
 
     def decide(self, observation: Observation) -> Decision:
-        if self.slow.is_set() and self.stubborn is not None:
-            threading.Event().wait(self.stubborn)
+        if self.slow.is_set() and self.stubborn:
+            self.release.wait(timeout=30.0)
         elif self.slow.is_set():
             self._wake.clear()
             if self._wake.wait(timeout=30.0):

@@ -56,11 +56,18 @@ def test_compare_meets_the_deadline_too(tmp_path):
     reasoners.close()
 
 
-def test_a_decision_that_ignores_the_interrupt_and_finishes_late_is_still_a_503(tmp_path):
-    reasoners, slow = slow_reasoners(timeout=0.2, stubborn=0.6)
+def test_a_backend_that_ignores_the_interrupt_costs_only_its_own_requests(tmp_path):
+    reasoners, slow = slow_reasoners(timeout=0.2, stubborn=True)
     with TestClient(make_app(tmp_path, reasoners=reasoners, decision_timeout=0.2)) as client:
         body = {"backend": "asp", "observation": observation()}
         assert client.post("/v1/decide", json=body).status_code == 503
+        assert slow.interrupts == 1
+        # Still stuck: the next decision waits its turn, gives up at its deadline and is
+        # withdrawn without interrupting anyone.
         assert client.post("/v1/compare", json={"observation": observation()}).status_code == 503
-        assert slow.interrupts == 2
+        assert slow.interrupts == 1
+        assert client.get("/v1/backends").status_code == 200
+        slow.slow.clear()
+        slow.release.set()
+        assert client.post("/v1/decide", json=body).status_code == 200
     reasoners.close()
