@@ -191,11 +191,18 @@ class Reasoners:
 
     async def decide_async(self, name: str, observation: Observation) -> Decision:
         """``decide`` for the event loop: awaits, holds no thread."""
-        return (await self._gather({name: self.worker(name)}, observation))[name]
+        return (await self._gather({name: await self._worker_async(name)}, observation))[name]
 
     async def decide_all_async(self, observation: Observation) -> dict[str, Decision]:
         """Every served backend's decision, in parallel, within one deadline."""
-        return await self._gather({name: self.worker(name) for name in self.names}, observation)
+        workers = {name: await self._worker_async(name) for name in self.names}
+        return await self._gather(workers, observation)
+
+    async def _worker_async(self, name: str) -> BackendWorker:
+        if name in self._workers:
+            return self._workers[name]
+        # Building a backend (a JVM) must not stall the event loop.
+        return await asyncio.to_thread(self.worker, name)
 
     async def _gather(
         self, workers: dict[str, BackendWorker], observation: Observation
