@@ -182,11 +182,14 @@ class Trajectory:
         The DMP goal, each time it was set (a moved ring adds one).
     obstacles : list of dict
         ``{"center", "axes"}`` of the superquadrics.
+    outcome : str
+        ``"done"``, ``"failed"``, or ``"abandoned"`` (the decision changed, e.g. a drop).
     """
 
     gesture: str
     ring: str | None
     start_time: float
+    outcome: str = "abandoned"  # until the action finishes: "done" | "failed"
     executed: list = field(default_factory=list)
     goals: list = field(default_factory=list)
     obstacles: list = field(default_factory=list)
@@ -197,6 +200,7 @@ class Trajectory:
             "gesture": self.gesture,
             "ring": self.ring,
             "start_time": self.start_time,
+            "outcome": self.outcome,
             "executed": np.round(np.asarray(self.executed), 5).tolist(),
             "goals": np.round(np.asarray(self.goals), 5).tolist(),
             "obstacles": self.obstacles,
@@ -299,7 +303,7 @@ class Executor:
     Attributes
     ----------
     trajectories : list of dict
-        Every executed gesture (:meth:`Trajectory.to_json`).
+        Every executed gesture, finished or not (:meth:`Trajectory.to_json`).
     """
 
     def __init__(
@@ -317,7 +321,7 @@ class Executor:
         self.kinematics = kinematics
         self.gestures = gestures or load_gestures()
         self.on_step = on_step
-        self.trajectories: list[dict] = []
+        self._trajectories: list[Trajectory] = []
         self.observation: dict | None = None
         self._counts: Counter[str] = Counter()
         self._grasp_offset = np.zeros(2)  # ring centre minus grasp point (xy) of the held ring
@@ -490,15 +494,18 @@ class Executor:
         if trajectory is not None:
             trajectory.executed.append(self._ee()[0].tolist())
 
+    @property
+    def trajectories(self) -> list[dict]:
+        return [t.to_json() for t in self._trajectories]
+
     def _begin(self, gesture: str, ring: str | None) -> Trajectory:
         pegs = [
             {"color": p["color"], "position": list(p["position"]), "height": p.get("height")}
             for p in self._pegs()
         ]
-        return Trajectory(gesture=gesture, ring=ring, start_time=self.scene.time, pegs=pegs)
-
-    def _finish(self, trajectory: Trajectory) -> None:
-        self.trajectories.append(trajectory.to_json())
+        trajectory = Trajectory(gesture=gesture, ring=ring, start_time=self.scene.time, pegs=pegs)
+        self._trajectories.append(trajectory)
+        return trajectory
 
     # -- actions -------------------------------------------------------------------------
 
@@ -554,14 +561,15 @@ class Executor:
         run.phase, run.atomic = "close", True
         self.scene.close_gripper()
         yield from self._wait(0.6, trajectory)
-        self._finish(trajectory)
         if self.scene.gripper_width() < MIN_GRASP_WIDTH:
             logger.info("move_and_grasp(%s): the hand closed on nothing", run.ring)
+            trajectory.outcome = "failed"
             self.scene.open_gripper()
             yield from self._line(
                 run, "back_off", grasp + np.array([0, 0, PREGRASP_HEIGHT]), yaw, None
             )
             return "failed"
+        trajectory.outcome = "done"
         return "done"
 
     def _carry_and_leave(self, run: ActionRun) -> ActionGenerator:
@@ -599,7 +607,7 @@ class Executor:
             run, "retreat", lower + np.array([0.0, 0.0, RETREAT_HEIGHT]), yaw, trajectory
         )
         yield from self._wait(0.3, trajectory)
-        self._finish(trajectory)
+        trajectory.outcome = "done"
         return "done"
 
     def _drop(self, run: ActionRun) -> ActionGenerator:

@@ -104,9 +104,11 @@ def trajectories_figure(trajectories: list[dict], gesture: str) -> str | None:
     for path in paths:
         points = np.asarray(path["executed"])
         color = _COLOR.get(path["ring"] or "", "k")
-        ax.plot(
-            *points.T, color=color, lw=1.5, label=f"{path['ring']} at {path['start_time']:.1f} s"
-        )
+        label = f"{path['ring']} at {path['start_time']:.1f} s"
+        finished = path["outcome"] == "done"
+        if not finished:
+            label += f" ({path['outcome']})"
+        ax.plot(*points.T, "-" if finished else ":", color=color, lw=1.5, label=label)
         goals = np.asarray(path["goals"])
         ax.scatter(*goals.T, color=color, marker="x", s=40)
         if len(goals) > 1:
