@@ -26,12 +26,12 @@ from clingo import ast as clingo_ast
 from knowledge.types import (
     CARRY_OBSTACLE_RADIUS,
     GRASP_OBSTACLE_RADIUS,
+    Decision,
     DecisionTimeout,
     InconsistentObservation,
     Observation,
     to_millimetres,
 )
-from knowledge.types import Decision as _Decision
 
 logger = logging.getLogger(__name__)
 
@@ -162,7 +162,7 @@ class AspBackend:
         self._interrupted = False
 
     # -- the protocol --------------------------------------------------------
-    def decide(self, observation: Observation) -> _Decision:
+    def decide(self, observation: Observation) -> Decision:
         start = time.perf_counter()
         atoms = self._solve(observation)
         conflicts = self._conflicts(atoms)
@@ -247,7 +247,7 @@ class AspBackend:
 
     def _decision(
         self, observation: Observation, atoms: list[clingo.Symbol], elapsed_ms: float
-    ) -> _Decision:
+    ) -> Decision:
         by_name: dict[str, list[clingo.Symbol]] = {}
         for atom in atoms:
             by_name.setdefault(atom.name, []).append(atom)
@@ -279,7 +279,7 @@ class AspBackend:
             target = next(r.grasp_point for r in observation.rings if r.color == ring)
         elif rule_key == "r3":
             target = next(p.release_point() for p in observation.pegs if p.color == peg)
-        return _Decision(
+        return Decision(
             action=action.name,
             ring=ring,
             peg=peg,
