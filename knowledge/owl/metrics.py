@@ -100,13 +100,17 @@ def metrics_table(path: Path | str = ONTOLOGY_PATH) -> str:
 
 
 def classification_time_ms(repeats: int = 5, path: Path | str = ONTOLOGY_PATH) -> float:
-    """Median wall time (ms) of a fresh Pellet reasoner classifying the ontology (warm JVM)."""
+    """Median wall time (ms) of a fresh Pellet reasoner classifying the ontology (warm JVM).
+
+    One classification first warms the JVM's JIT up and is not counted.
+    """
     from knowledge.owl.warm import PelletSession
 
     if repeats < 1:
         raise ValueError(f"repeats must be at least 1, got {repeats}")
     session = PelletSession(Path(path))
     try:
+        session.classification_ms()
         samples = sorted(session.classification_ms() for _ in range(repeats))
     finally:
         session.close()
