@@ -26,7 +26,10 @@ COMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="surgkb", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="surgkb",
+        description="Knowledge-based automation of the peg-and-ring surgical training task.",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
