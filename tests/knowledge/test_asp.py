@@ -172,13 +172,13 @@ def test_interrupt_cancels_a_decision_and_the_backend_stays_usable():
     outcomes = []
 
     def hammer():
-        while not stop.is_set():
+        while not stop.wait(0.001):
             backend.interrupt()
 
     thread = threading.Thread(target=hammer)
     thread.start()
     try:
-        for _ in range(20):
+        while len(outcomes) < 20 or ("interrupted" not in outcomes and len(outcomes) < 500):
             try:
                 outcomes.append(backend.decide(big).ring)
             except DecisionTimeout:
@@ -186,7 +186,7 @@ def test_interrupt_cancels_a_decision_and_the_backend_stays_usable():
     finally:
         stop.set()
         thread.join()
-    assert set(outcomes) <= {"c0", "interrupted"}
+    assert set(outcomes) <= {"c0", "interrupted"} and "interrupted" in outcomes
     assert backend.decide(big).ring == "c0"
     backend.interrupt()  # nothing running: a no-op
     assert backend.decide(start_observation()).ring == "green"
