@@ -161,12 +161,16 @@ def full_task(sequence: Sequence[str] | None) -> Episode:
     return Episode(name, tuple(script.steps))
 
 
+def _started(sequence: Sequence[str]) -> tuple[_Script, str]:
+    """A script of an explicit ``sequence`` that moved to start, and the first ring."""
+    script = _Script(sequence)
+    script.start(script.sequence[0])
+    return script, script.sequence[0]
+
+
 def drop_and_regrasp(sequence: Sequence[str] = COLORS) -> Episode:
     """The first ring falls during the carry: drop, re-grasp the same ring, finish the task."""
-    order = tuple(sequence)
-    script = _Script(order)
-    first = order[0]
-    script.start(first)
+    script, first = _started(sequence)
     script.grasp(first)
     script.rings[first] = _in_gripper(first, 0.4)
     script.observe(
@@ -184,28 +188,22 @@ def drop_and_regrasp(sequence: Sequence[str] = COLORS) -> Episode:
     )
     script.observe(("drop", first), gripper="closed", last=("drop", first, "running"))
     script.observe(("move_and_grasp", first), last=("drop", first, "done"))
-    script.place_all(order)
+    script.place_all(script.sequence)
     return Episode("drop during carry and re-grasp", tuple(script.steps))
 
 
 def missed_grasp(sequence: Sequence[str] = COLORS) -> Episode:
     """The first grasp misses (``move_and_grasp`` failed): the same ring is grasped again."""
-    order = tuple(sequence)
-    script = _Script(order)
-    first = order[0]
-    script.start(first)
+    script, first = _started(sequence)
     script.observe(("move_and_grasp", first), last=("move_and_grasp", first, "running"))
     script.observe(("move_and_grasp", first), last=("move_and_grasp", first, "failed"))
-    script.place_all(order)
+    script.place_all(script.sequence)
     return Episode("missed grasp", tuple(script.steps))
 
 
 def moved_ring(sequence: Sequence[str] = COLORS) -> Episode:
     """The ring being grasped is pushed away: still ``move_and_grasp`` of it, new target."""
-    order = tuple(sequence)
-    script = _Script(order)
-    first = order[0]
-    script.start(first)
+    script, first = _started(sequence)
     script.observe(("move_and_grasp", first), last=("move_and_grasp", first, "running"))
     script.rings[first] = board_ring(first, (0.46, -0.20, BOARD_Z))
     script.observe(("move_and_grasp", first), last=("move_and_grasp", first, "running"))
