@@ -211,7 +211,7 @@ def plot_summary(rows: list[dict], results: list[dict], path: Path) -> None:
     labels = [f"{r['backend']}\n{r['inject']}" for r in rows]
     ax_rate.bar(labels, [100 * r["success_rate"] for r in rows], color="tab:green")
     for i, row in enumerate(rows):
-        ax_rate.text(i, 2, f"{row['success']}/{row['episodes']}", ha="center", color="white")
+        ax_rate.text(i, 50, f"{row['success']}/{row['episodes']}", ha="center", color="white")
     ax_rate.axhline(99, color="k", lw=0.8, ls="--", label="target 99 %")
     ax_rate.set_ylim(0, 105)
     ax_rate.set_ylabel("episodes with every ring on its peg [%]")
