@@ -104,6 +104,8 @@ class PerceptionConfig:
     tracking_min_pixels: int = 10
     occlusion_margin: float = 0.01
     """A ring not seen is hidden where the depth image holds a surface this much nearer."""
+    settled_tolerance: float = 0.005
+    """A ring settled on its peg and seen farther than this from there is a mis-fit."""
 
     def __post_init__(self) -> None:
         positive = (
@@ -117,6 +119,7 @@ class PerceptionConfig:
             "tracking_radius_px",
             "tracking_gate",
             "occlusion_margin",
+            "settled_tolerance",
         )
         for name in positive:
             if not getattr(self, name) > 0:
@@ -209,6 +212,8 @@ class Perception:
         Every cluster segmented in this frame (pegs only in the frame that located them).
     tracking : TrackingResult or None
         None when nothing is carried.
+    overridden : tuple of RingDetection
+        Rings seen off the pose they settled at on their peg, reported at that pose instead.
     timings_ms : dict
         Wall-clock milliseconds per stage (``STAGES``) and ``"total"``.
     cpu_ms : dict
@@ -224,6 +229,7 @@ class Perception:
     pegs: tuple[PegDetection, ...]
     clusters: tuple[Cluster, ...]
     tracking: TrackingResult | None
+    overridden: tuple[RingDetection, ...]
     timings_ms: dict[str, float]
     cpu_ms: dict[str, float]
 
@@ -279,11 +285,13 @@ class Perceiver:
         self.config = config or PerceptionConfig()
         self._pegs: dict[str, PegDetection] = {}
         self._last_seen: dict[str, RingDetection] = {}
+        self._settled: dict[str, RingDetection] = {}
 
     def reset(self) -> None:
-        """Forget the cached pegs and the rings last seen (a new scene)."""
+        """Forget the cached pegs and the rings last seen or settled (a new scene)."""
         self._pegs = {}
         self._last_seen = {}
+        self._settled = {}
 
     @property
     def pegs(self) -> tuple[PegDetection, ...]:
@@ -357,7 +365,7 @@ class Perceiver:
 
         rings, others = self._rings(clusters, plane, ee_position, diagnostics)
         rings = self._with_hidden(rings, (depth, K, T), carried, diagnostics)
-        result.rings = rings
+        result.rings, result.overridden = self._with_settled(rings, carried, diagnostics)
         result.clusters += others + tuple(r.cluster for r in rings if not r.hidden)
         watch.lap("rings")
 
@@ -569,6 +577,41 @@ class Perceiver:
                 diagnostics.append(f"ring: no {color} ring seen")
         return tuple(rings)
 
+    def _with_settled(
+        self, rings: tuple[RingDetection, ...], carried: str | None, diagnostics: list[str]
+    ) -> tuple[tuple[RingDetection, ...], tuple[RingDetection, ...]]:
+        """The rings, except that a ring once seen on its own peg stays there until carried.
+
+        A ring threaded on its peg cannot leave it unless the robot lifts it (a ring moved
+        by someone else lies on the board), but a frame in which the arm hides part of it can
+        mis-fit it: off the peg, or below the board. Such a ring is reported at the pose it
+        had when first seen on its peg; the mis-fit detections are returned apart.
+        """
+        if carried is not None:
+            self._settled.pop(carried, None)
+        by_color = {ring.color: ring for ring in rings}
+        kept, overridden = [], []
+        for color in self.config.colors.names:
+            seen, settled = by_color.get(color), self._settled.get(color)
+            if settled is None:
+                if seen is not None and seen.on_peg and color != carried:
+                    self._settled[color] = seen
+                if seen is not None:
+                    kept.append(seen)
+                continue
+            if seen is not None and not seen.hidden and self._moved(seen, settled):
+                overridden.append(seen)
+                diagnostics.append(
+                    f"ring: the {color} ring, settled on its peg, is seen at "
+                    f"{_round(seen.pose.center)} (on_peg {seen.on_peg}); kept on its peg"
+                )
+            kept.append(settled)
+        return tuple(kept), tuple(overridden)
+
+    def _moved(self, seen: RingDetection, settled: RingDetection) -> bool:
+        offset = float(np.linalg.norm(seen.pose.center - settled.pose.center))
+        return not seen.on_peg or offset > self.config.settled_tolerance
+
     def _ring_candidate(
         self, color: str, clusters: list[Cluster], others: list[Cluster], diagnostics: list[str]
     ) -> Cluster | None:
@@ -693,6 +736,7 @@ class _Result:
     rings: tuple[RingDetection, ...] = ()
     clusters: tuple[Cluster, ...] = ()
     tracking: TrackingResult | None = None
+    overridden: tuple[RingDetection, ...] = ()
 
     def finish(self, perceived: bool) -> Perception:
         pegs = self.perceiver.pegs
@@ -734,6 +778,7 @@ class _Result:
             pegs=pegs,
             clusters=self.clusters,
             tracking=self.tracking,
+            overridden=self.overridden,
             timings_ms=self.watch.wall_ms,
             cpu_ms=self.watch.cpu_ms,
         )

@@ -219,7 +219,6 @@ class SimPlant:
         self.last_frame: Any = None
         self.last_perception: Any = None
         self.corrections: list[dict] = []  # frames where a settled ring was seen elsewhere
-        self._settled: dict[str, dict] = {}
         self._observation: dict | None = None
 
     @property
@@ -244,8 +243,15 @@ class SimPlant:
         carried = carried_ring(robot, last_action)
         perception = self.perceiver.perceive(frame, robot, carried=carried)
         observation = dict(perception.observation)
-        observation["rings"] = self._with_settled(observation["rings"], carried)
         observation["last_action"] = last_action
+        self.corrections += [
+            {
+                "time": round(self.scene.time, 6),
+                "ring": ring.color,
+                "seen": [round(float(v), 4) for v in ring.pose.center],
+            }
+            for ring in perception.overridden
+        ]
         self.last_frame = frame
         self.last_perception = perception
         self._observation = observation
@@ -253,32 +259,6 @@ class SimPlant:
         if self.keep_frames:
             self.frames.append(frame.rgb[::2, ::2].copy())
         return observation
-
-    def _with_settled(self, rings: list[dict], carried: str | None) -> list[dict]:
-        """Rings as perceived, except that a ring seen resting on its peg stays there.
-
-        A ring threaded on its peg cannot leave it unless the robot lifts it (the
-        ``move`` fault only moves rings lying on the board), but a frame in which the
-        arm hides part of it can mis-fit it (off the peg, below the board). The
-        worker keeps its belief: the pose it had when first seen on its peg.
-        Success is still judged from ground truth only.
-        """
-        if carried is not None:
-            self._settled.pop(carried, None)
-        kept = []
-        for ring in rings:
-            color = ring["color"]
-            if color not in self._settled and ring["on_peg"] and color != carried:
-                self._settled[color] = ring
-            settled = self._settled.get(color)
-            if settled is not None and _moved(ring, settled):
-                self.corrections.append(
-                    {"time": round(self.scene.time, 6), "ring": color, "seen": ring}
-                )
-            kept.append(settled or ring)
-        seen = {ring["color"] for ring in rings}
-        kept += [ring for color, ring in sorted(self._settled.items()) if color not in seen]
-        return kept
 
     def execute(self, decision: Any) -> Any:
         return self.executor.execute(decision, self._observation)
@@ -297,11 +277,6 @@ class SimPlant:
             "observation": observation,
             "diagnostics": list(self.last_perception.diagnostics),
         }
-
-
-def _moved(seen: dict, settled: dict, tolerance: float = 0.005) -> bool:
-    offset = np.subtract(seen["position"], settled["position"])
-    return not seen["on_peg"] or float(np.linalg.norm(offset)) > tolerance
 
 
 def carried_ring(robot: dict, last_action: dict | None) -> str | None:
