@@ -17,7 +17,7 @@ from fastapi.openapi.utils import get_openapi
 from starlette.concurrency import run_in_threadpool
 from starlette.routing import compile_path
 
-from service.deps import require_token
+from service.deps import Decider, require_token
 from service.metrics import Metrics
 from service.middleware import RequestMiddleware
 from service.problems import install_problem_handlers, move_problem_schemas, problem_responses
@@ -85,6 +85,7 @@ def create_app(settings: Settings | None = None, *, reasoners: Reasoners | None 
     app.state.reasoners = reasoners
     app.state.store = store
     app.state.metrics = Metrics()
+    app.state.decider = Decider(reasoners, app.state.metrics)
     install_problem_handlers(app)
     route_templates: dict = {}
     app.add_middleware(

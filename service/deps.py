@@ -95,8 +95,9 @@ class Decider:
             self.metrics.decision_seconds.labels(str(backend)).observe(elapsed)
 
 
-async def get_decider(reasoners: ReasonersDep, metrics: MetricsDep) -> Decider:
-    return Decider(reasoners, metrics)
+async def get_decider(request: Request) -> Decider:
+    # Built once per app (``create_app``): one dependency to solve per request, not three.
+    return request.app.state.decider
 
 
 DeciderDep = Annotated[Decider, Depends(get_decider)]

@@ -87,17 +87,18 @@ class RequestMiddleware:
             seconds = time.perf_counter() - started
             template = self.route_templates.get(id(scope.get("route")), "unmatched")
             self.metrics.observe_request(scope["method"], template, status, seconds)
-            access_log.info(
-                "request",
-                extra={
-                    "method": scope["method"],
-                    "path": scope["path"],
-                    "route": template,
-                    "status": status,
-                    "duration_ms": round(1e3 * seconds, 3),
-                    "client": (scope.get("client") or ("", 0))[0],
-                },
-            )
+            if access_log.isEnabledFor(logging.INFO):
+                access_log.info(
+                    "request",
+                    extra={
+                        "method": scope["method"],
+                        "path": scope["path"],
+                        "route": template,
+                        "status": status,
+                        "duration_ms": round(1e3 * seconds, 3),
+                        "client": (scope.get("client") or ("", 0))[0],
+                    },
+                )
             reset_request_id(token)
 
     async def _read_body(self, headers: Headers, receive: Receive) -> bytes:

@@ -191,7 +191,16 @@ class Reasoners:
 
     async def decide_async(self, name: str, observation: Observation) -> Decision:
         """``decide`` for the event loop: awaits, holds no thread."""
-        return (await self._gather({name: await self._worker_async(name)}, observation))[name]
+        worker = await self._worker_async(name)
+        future = worker.submit(observation)
+        try:
+            async with asyncio.timeout(self.timeout) as deadline:
+                return await asyncio.wrap_future(future)
+        except TimeoutError:
+            if not deadline.expired():
+                raise  # the backend's own error (DecisionTimeout is a TimeoutError)
+            worker.abandon(future)
+            raise self._timeout(name) from None
 
     async def decide_all_async(self, observation: Observation) -> dict[str, Decision]:
         """Every served backend's decision, in parallel, within one deadline."""

@@ -1,9 +1,9 @@
 """Request and response models of the HTTP API (pydantic, documented in OpenAPI).
 
 They mirror ``knowledge.types`` field for field and convert to those plain values
-at the route boundary (``ObservationIn.to_domain``); the knowledge layer's own
-strict parser runs on the converted data as well, so the two can never disagree
-silently.
+at the route boundary (``ObservationIn.to_domain``). The request is validated once,
+by pydantic; the conversion builds the domain values directly, and a test checks
+that it agrees with the knowledge layer's own parser (``Observation.from_json``).
 """
 
 from __future__ import annotations
@@ -29,8 +29,11 @@ from knowledge.types import (
     MAX_COORDINATE,
     MAX_RINGS,
     RING_ACTIONS,
-    InvalidObservation,
+    LastAction,
     Observation,
+    Peg,
+    Ring,
+    Robot,
 )
 
 BackendName = enum.StrEnum("BackendName", {name: name for name in BACKENDS})
@@ -148,22 +151,27 @@ class ObservationIn(BaseModel):
     tracking: StrictBool | None = Field(None, description="carried ring seen in the gripper")
     last_action: LastActionIn | None = None
 
-    def to_domain(self, field_prefix: str = "") -> Observation:
-        """The ``knowledge.types.Observation`` of this request.
-
-        Raises ``InvalidObservation`` (field paths prefixed by ``field_prefix``)
-        if the knowledge layer's parser rejects what the model accepted.
-        """
-        try:
-            return Observation.from_json(self.model_dump(mode="json"))
-        except InvalidObservation as exc:
-            raise InvalidObservation(
-                [{**e, "field": _join(field_prefix, e["field"])} for e in exc.errors]
-            ) from None
-
-
-def _join(prefix: str, field: str) -> str:
-    return f"{prefix}.{field}" if prefix and field else prefix or field
+    def to_domain(self) -> Observation:
+        """The ``knowledge.types.Observation`` of this (already validated) request."""
+        last = self.last_action
+        return Observation(
+            robot=Robot(ee_at_start=self.robot.ee_at_start, gripper=self.robot.gripper),
+            rings=tuple(
+                Ring(
+                    color=r.color,
+                    position=r.position,
+                    grasp_point=r.position if r.grasp_point is None else r.grasp_point,
+                    on_peg=r.on_peg,
+                )
+                for r in self.rings
+            ),
+            pegs=tuple(Peg(color=p.color, position=p.position, height=p.height) for p in self.pegs),
+            sequence=None if self.sequence is None else tuple(self.sequence),
+            tracking=self.tracking,
+            last_action=None
+            if last is None
+            else LastAction(name=last.name, ring=last.ring, status=last.status),
+        )
 
 
 def public_location(location: Sequence[str | int]) -> list[str | int]:

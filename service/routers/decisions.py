@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter
+from fastapi.responses import JSONResponse
 
 from service.deps import DeciderDep
 from service.problems import problem_responses
@@ -14,25 +15,36 @@ _ERRORS = problem_responses(400, 413, 422, 503)
 
 
 # These routes are `async def`: they await the backend's decision thread, so a
-# slow decision holds no thread of the server.
-@router.post("/decide", summary="The next action for one observation", responses=_ERRORS)
-async def decide(body: DecideIn, decider: DeciderDep) -> DecisionOut:
+# slow decision holds no thread of the server. They answer with the decision's
+# JSON directly: it has the documented shape already (`response_model` documents
+# it), and validating it again on the way out costs a request more than the
+# rest of the route.
+@router.post(
+    "/decide",
+    summary="The next action for one observation",
+    response_model=DecisionOut,
+    responses=_ERRORS,
+)
+async def decide(body: DecideIn, decider: DeciderDep) -> JSONResponse:
     """Ask one backend; nothing is stored."""
-    observation = body.observation.to_domain("observation")
-    decision = await decider.decide_async(body.backend, observation)
-    return DecisionOut(**decision.to_json())
+    decision = await decider.decide_async(body.backend, body.observation.to_domain())
+    return JSONResponse(decision.to_json())
 
 
 @router.post(
-    "/compare", summary="Every served backend's decision on one observation", responses=_ERRORS
+    "/compare",
+    summary="Every served backend's decision on one observation",
+    response_model=CompareOut,
+    responses=_ERRORS,
 )
-async def compare(body: CompareIn, decider: DeciderDep) -> CompareOut:
+async def compare(body: CompareIn, decider: DeciderDep) -> JSONResponse:
     """The backends decide in parallel; `agree` says whether they chose the same."""
-    observation = body.observation.to_domain("observation")
-    decisions = await decider.decide_all(observation)
+    decisions = await decider.decide_all(body.observation.to_domain())
     first = next(iter(decisions.values()))
-    return CompareOut(
-        decisions={name: DecisionOut(**d.to_json()) for name, d in decisions.items()},
-        agree=all(first.same_choice(d) for d in decisions.values()),
-        elapsed_ms={name: d.elapsed_ms for name, d in decisions.items()},
+    return JSONResponse(
+        {
+            "decisions": {name: d.to_json() for name, d in decisions.items()},
+            "agree": all(first.same_choice(d) for d in decisions.values()),
+            "elapsed_ms": {name: d.elapsed_ms for name, d in decisions.items()},
+        }
     )

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Header, Query, Response, status
+from fastapi.responses import JSONResponse
 
 from knowledge.types import Decision
 from service.deps import DeciderDep, SettingsDep, StoreDep
@@ -117,6 +118,7 @@ def delete_session(session_id: str, store: StoreDep) -> Response:
 @router.post(
     "/{session_id}/observations",
     summary="Decide on the session's next observation",
+    response_model=SessionDecisionOut,
     responses=problem_responses(400, 404, 413, 422, 503),
 )
 def post_observation(
@@ -126,7 +128,7 @@ def post_observation(
     decider: DeciderDep,
     settings: SettingsDep,
     idempotency_key: IdempotencyKey = None,
-) -> SessionDecisionOut:
+) -> JSONResponse:
     """The decision, recorded with the observation in the session's trace.
 
     Observations without a `sequence` get the session's fixed ring order. After
@@ -140,7 +142,7 @@ def post_observation(
         if idempotency_key is not None:
             earlier = store.find_by_key(session_id, idempotency_key)
             if earlier is not None:
-                return SessionDecisionOut(**earlier.decision, position=earlier.position)
+                return JSONResponse({**earlier.decision, "position": earlier.position})
         prepared = with_session_order(observation, session.ring_order)
         decision: Decision = decider.decide(session.backend, prepared)
         retry = next_retry_state(RetryState.from_json(session.retry), prepared)
@@ -153,7 +155,8 @@ def post_observation(
             retry.to_json(),
             key=idempotency_key,
         )
-    return SessionDecisionOut(**decision.to_json(), position=position)
+    # The decision's JSON has the documented shape; see routers/decisions.py.
+    return JSONResponse({**decision.to_json(), "position": position})
 
 
 @router.get(
