@@ -168,25 +168,16 @@ def asp_model_size() -> dict:
     import clingo
     from clingo import ast as clingo_ast
 
-    from knowledge.asp.backend import PROGRAM, observation_facts
+    from knowledge.asp.backend import PROGRAM, AspBackend
 
     statements: list = []
     clingo_ast.parse_files([str(PROGRAM)], statements.append)
     rules = sum(1 for s in statements if s.ast_type == clingo_ast.ASTType.Rule)
     observation = episodes()[0].steps[2].observation
-    ctl = clingo.Control(["--warn=none", "--stats"])
-    ctl.load(str(PROGRAM))
-    with ctl.backend() as builder:
-        for fact in observation_facts(observation):
-            builder.add_rule([builder.add_atom(fact)])
-    ctl.ground([("base", []), ("why", [])])
-    ctl.solve()
-    lp = ctl.statistics["problem"]["lp"]
     return {
         "rules": rules,
         "statements": len(statements),
-        "ground_atoms": int(lp["atoms"]),
-        "ground_rules": int(lp["rules"]),
+        **AspBackend().ground_size(observation),
         "clingo": clingo.__version__,
     }
 

@@ -1,15 +1,21 @@
-"""``AspBackend``: decisions from the answer set of ``peg_and_ring.lp`` (clingo).
+"""``AspBackend``: decisions from the answer sets of ``peg_and_ring.lp`` (clingo).
 
-Every decision grounds the task model together with the observation's facts in a
-fresh ``clingo.Control``, so nothing leaks from one decision into the next. The
-facts enter through ``Control.backend()`` as symbols; no part of an observation is
-ever parsed as program text. The program derives the decision, the preconditions
-that held (``because``), for ``hold`` the first failed precondition of every rule,
-and ``conflict/1`` atoms for an inconsistent observation; this module only turns
-those atoms into the Decision and English sentences.
+Each observation is solved in two steps, both parts of the one task model. Part
+``order`` (R1's classification: the ring order and the next ring) needs the
+observation's positions and sequence, so it is grounded afresh in a small Control.
+The rules (parts ``base``, ``why``, ``hold``) are solved multi-shot, the way clingo
+serves a reactive controller: what an episode does not change (which rings and pegs
+there are) is grounded once per task, and each observation only sets the truth of the
+program's ``#external`` atoms (on_peg, gripper, tracking, last action, next ring) and
+solves again. Facts always enter as symbols; no part of an observation is ever parsed
+as program text. The program derives the decision, the preconditions that held
+(``because``), for ``hold`` the first failed precondition of every rule, and
+``conflict/1`` atoms for an inconsistent observation; this module only turns those
+atoms into the Decision and English sentences.
 
-``mode="warm"`` (default) parses the program once and re-adds its syntax tree per
-decision; ``mode="cold"`` loads the file from disk for every decision.
+``mode="warm"`` (default) parses the program once and keeps the grounded Controls of the
+last ``cache_size`` tasks; ``mode="cold"`` reads the file and grounds everything anew for
+every decision.
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import OrderedDict
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
@@ -37,37 +45,99 @@ logger = logging.getLogger(__name__)
 
 MODES = ("warm", "cold")
 PROGRAM = Path(str(resources.files("knowledge") / "model" / "peg_and_ring.lp"))
+ORDER_PART = "order"
 _RULE_NAMES = {"r0": "R0", "r2": "R2", "r3": "R3", "r4": "R4", "r5": "R5", "drop": "drop"}
 _HOLD_ORDER = ("r0", "r2", "r3", "r4", "r5", "drop")
 _RADIUS = {"r2": GRASP_OBSTACLE_RADIUS, "r3": CARRY_OBSTACLE_RADIUS}
+_fn, _num = clingo.Function, clingo.Number
 
 
-def observation_facts(observation: Observation) -> list[clingo.Symbol]:
-    """The observation as the program's input atoms (see the head of the ``.lp`` file)."""
-    fn, num = clingo.Function, clingo.Number
-    facts = [fn("gripper", [fn(observation.robot.gripper)])]
+@dataclass(frozen=True)
+class Task:
+    """What the rules are grounded for: the rings' and pegs' colors and the names in play.
+
+    ``named`` holds every color an observation of the task names: rings, pegs and the
+    last action's ring (an unknown one is a conflict, so it must be nameable).
+    """
+
+    rings: tuple[str, ...]
+    pegs: tuple[str, ...]
+    named: tuple[str, ...]
+
+    @classmethod
+    def of(cls, observation: Observation) -> Task:
+        rings = tuple(ring.color for ring in observation.rings)
+        pegs = tuple(peg.color for peg in observation.pegs)
+        last = observation.last_action
+        last_ring = (last.ring,) if last is not None and last.ring is not None else ()
+        return cls(rings, pegs, tuple(sorted({*rings, *pegs, *last_ring})))
+
+    def facts(self) -> list[clingo.Symbol]:
+        """The fixed input atoms of part ``base``."""
+        return [
+            *(_fn("ring", [_num(i), _fn(c)]) for i, c in enumerate(self.rings)),
+            *(_fn("peg", [_num(j), _fn(c)]) for j, c in enumerate(self.pegs)),
+            *(_fn("named", [_fn(c)]) for c in self.named),
+        ]
+
+
+def observation_atoms(observation: Observation) -> set[clingo.Symbol]:
+    """The observation's true ``#external`` atoms of part ``base``, the next ring aside."""
+    atoms = {_fn("gripper", [_fn(observation.robot.gripper)])}
     if observation.robot.ee_at_start:
-        facts.append(fn("ee_at_start"))
+        atoms.add(_fn("ee_at_start"))
+    atoms.update(_on_peg(observation))
+    if observation.sequence is not None:
+        atoms.add(_fn("sequence_given"))
+    if observation.tracking is not None:
+        atoms.add(_fn("tracking", [_fn("true" if observation.tracking else "false")]))
+    last = observation.last_action
+    if last is not None:
+        atoms.add(_fn("last", [_fn(last.name), _fn(last.status)]))
+        if last.ring is not None:
+            atoms.add(_fn("last_ring", [_fn(last.ring)]))
+    return atoms
+
+
+def order_facts(observation: Observation) -> list[clingo.Symbol]:
+    """The input atoms of part ``order``: rings, positions in millimetres, the sequence."""
+    facts = _on_peg(observation)
     for i, ring in enumerate(observation.rings):
         x_mm, y_mm, _ = to_millimetres(ring.position)
         facts += [
-            fn("ring", [num(i), fn(ring.color)]),
-            fn("ring_xy", [num(i), num(x_mm), num(y_mm)]),
+            _fn("ring", [_num(i), _fn(ring.color)]),
+            _fn("ring_xy", [_num(i), _num(x_mm), _num(y_mm)]),
         ]
-        if ring.on_peg:
-            facts.append(fn("on_peg", [num(i)]))
-    facts += [fn("peg", [num(j), fn(peg.color)]) for j, peg in enumerate(observation.pegs)]
     if observation.sequence is not None:
-        facts.append(fn("sequence_given"))
-        facts += [fn("seq", [num(k), fn(c)]) for k, c in enumerate(observation.sequence)]
-    if observation.tracking is not None:
-        facts.append(fn("tracking", [fn("true" if observation.tracking else "false")]))
-    last = observation.last_action
-    if last is not None:
-        facts.append(fn("last", [fn(last.name), fn(last.status)]))
-        if last.ring is not None:
-            facts.append(fn("last_ring", [fn(last.ring)]))
+        facts.append(_fn("sequence_given"))
+        facts += [_fn("seq", [_num(k), _fn(c)]) for k, c in enumerate(observation.sequence)]
     return facts
+
+
+def _on_peg(observation: Observation) -> list[clingo.Symbol]:
+    return [_fn("on_peg", [_num(i)]) for i, r in enumerate(observation.rings) if r.on_peg]
+
+
+class _GroundTask:
+    """A task's program grounded once; each decision assigns the externals and solves."""
+
+    def __init__(self, control: clingo.Control):
+        self.control = control
+        self._literal = {a.symbol: a.literal for a in control.symbolic_atoms if a.is_external}
+        self._true: set[clingo.Symbol] = set()
+
+    def assign(self, atoms: set[clingo.Symbol]) -> None:
+        """Make exactly ``atoms`` true among the externals (only the changes are sent)."""
+        unknown = atoms - self._literal.keys()
+        if unknown:
+            raise RuntimeError(
+                f"not external atoms of the grounded task: {sorted(map(str, unknown))}"
+            )
+        for atom in self._true - atoms:
+            self.control.assign_external(self._literal[atom], False)
+        for atom in atoms - self._true:
+            self.control.assign_external(self._literal[atom], True)
+        self._true = atoms
 
 
 def _name(symbol: clingo.Symbol) -> str | None:
@@ -148,14 +218,16 @@ class AspBackend:
 
     name = "asp"
 
-    def __init__(self, mode: str = "warm", program: str | Path | None = None):
+    def __init__(self, mode: str = "warm", program: str | Path | None = None, cache_size: int = 8):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {list(MODES)}, got {mode!r}")
+        if int(cache_size) != cache_size or cache_size < 1:
+            raise ValueError(f"cache_size must be a positive int, got {cache_size!r}")
         self.mode = mode
         self.program = Path(program) if program is not None else PROGRAM
-        self._statements: list[clingo_ast.AST] = []
-        if mode == "warm":
-            clingo_ast.parse_files([str(self.program)], self._statements.append)
+        self.cache_size = int(cache_size)
+        self._parts = self._parse() if mode == "warm" else None
+        self._tasks: OrderedDict[Task, _GroundTask] = OrderedDict()
         self._lock = threading.Lock()
         self._control_lock = threading.Lock()
         self._active: clingo.Control | None = None
@@ -190,54 +262,114 @@ class AspBackend:
     def close(self) -> None:
         self.interrupt()
 
+    def ground_size(self, observation: Observation) -> dict:
+        """Atoms and rules of the task's ground program (clingo's statistics)."""
+        ctl = self._ground_task(
+            Task.of(observation.validated()), self._program_parts(), ["--stats"]
+        )
+        ctl.solve()
+        lp = ctl.statistics["problem"]["lp"]
+        return {"ground_atoms": int(lp["atoms"]), "ground_rules": int(lp["rules"])}
+
     # -- internals -----------------------------------------------------------
-    def _control(self) -> clingo.Control:
-        ctl = clingo.Control(["--warn=none"], logger=lambda code, msg: logger.debug(msg))
-        if self.mode == "warm":
-            with clingo_ast.ProgramBuilder(ctl) as builder:
-                for statement in self._statements:
-                    builder.add(statement)
-        else:
-            ctl.load(str(self.program))
+    def _parse(self) -> tuple[list[clingo_ast.AST], list[clingo_ast.AST]]:
+        """The program's statements: those of the task parts, and those of part ``order``."""
+        task: list[clingo_ast.AST] = []
+        order: list[clingo_ast.AST] = []
+        current = task
+
+        def sort(statement: clingo_ast.AST) -> None:
+            nonlocal current
+            if statement.ast_type == clingo_ast.ASTType.Program:
+                current = order if statement.name == ORDER_PART else task
+            current.append(statement)
+
+        clingo_ast.parse_files([str(self.program)], sort)
+        return task, order
+
+    def _program_parts(self) -> tuple[list[clingo_ast.AST], list[clingo_ast.AST]]:
+        return self._parts if self._parts is not None else self._parse()
+
+    @staticmethod
+    def _new_control(statements: list[clingo_ast.AST], options: list[str]) -> clingo.Control:
+        ctl = clingo.Control(["--warn=none", *options], logger=lambda code, msg: logger.debug(msg))
+        with clingo_ast.ProgramBuilder(ctl) as builder:
+            for statement in statements:
+                builder.add(statement)
         return ctl
+
+    def _ground_task(
+        self, task: Task, parts: tuple[list, list], options: list[str] = ()
+    ) -> clingo.Control:
+        ctl = self._new_control(parts[0], list(options))
+        with ctl.backend() as backend:
+            for fact in task.facts():
+                backend.add_rule([backend.add_atom(fact)])
+        ctl.ground([("base", []), ("why", []), ("hold", [])])
+        return ctl
+
+    def _task_control(self, task: Task, parts: tuple[list, list]) -> _GroundTask:
+        """The grounded Control of ``task``: cached in warm mode (least recently used out)."""
+        if self.mode == "cold":
+            return _GroundTask(self._ground_task(task, parts))
+        ground = self._tasks.get(task)
+        if ground is None:
+            ground = self._tasks[task] = _GroundTask(self._ground_task(task, parts))
+            while len(self._tasks) > self.cache_size:
+                self._tasks.popitem(last=False)
+        self._tasks.move_to_end(task)
+        return ground
+
+    def _classify(self, observation: Observation, order_part: list) -> list[clingo.Symbol]:
+        """Part ``order``: the ring order, the next ring and the sequence's conflicts."""
+        ctl = self._new_control(order_part, [])
+        self._activate(ctl)
+        with ctl.backend() as backend:
+            for fact in order_facts(observation):
+                backend.add_rule([backend.add_atom(fact)])
+        ctl.ground([(ORDER_PART, [])])
+        shown: list[clingo.Symbol] = []
+        self._check(ctl.solve(on_model=lambda m: shown.extend(m.symbols(shown=True))))
+        return shown
+
+    def _activate(self, ctl: clingo.Control | None) -> None:
+        with self._control_lock:
+            self._active = ctl
+
+    def _check(self, result: clingo.SolveResult) -> None:
+        if result.interrupted or self._interrupted:
+            raise DecisionTimeout("the ASP decision was interrupted")
+        if not result.satisfiable:
+            raise RuntimeError("the task model has no answer set (a bug in peg_and_ring.lp)")
 
     def _solve(self, observation: Observation) -> list[clingo.Symbol]:
         if not isinstance(observation, Observation):
             raise ValueError(
                 f"observation must be an Observation, got {type(observation).__name__}"
             )
-        facts = observation_facts(observation.validated())
+        observation = observation.validated()
+        task, true = Task.of(observation), observation_atoms(observation)
         with self._lock:
-            ctl = self._control()
-            with self._control_lock:
-                self._interrupted = False
-                self._active = ctl
+            self._interrupted = False
+            parts = self._program_parts()
             try:
-                with ctl.backend() as backend:
-                    for fact in facts:
-                        backend.add_rule([backend.add_atom(fact)])
-                ctl.ground([("base", [])])
-                ctl.ground([(self._explanation_part(ctl), [])])
-                atoms: list[clingo.Symbol] = []
-                # Control.interrupt() from another thread stops this solve, or the next
-                # one right at its start when it arrives during grounding.
-                result = ctl.solve(on_model=lambda m: atoms.extend(m.symbols(shown=True)))
+                atoms = self._classify(observation, parts[1])
+                true |= {atom for atom in atoms if atom.name == "next"}
+                ground = self._task_control(task, parts)
+                self._activate(ground.control)
+                ground.assign(true)
+                # Control.interrupt() from another thread stops this solve.
+                result = ground.control.solve(
+                    on_model=lambda m: atoms.extend(m.symbols(shown=True))
+                )
+                self._check(result)
+                return atoms
             finally:
-                with self._control_lock:
-                    self._active = None
-            if result.interrupted or self._interrupted:
-                raise DecisionTimeout("the ASP decision was interrupted")
-            if not result.satisfiable:
-                raise RuntimeError("the task model has no answer set (a bug in peg_and_ring.lp)")
-            return atoms
-
-    @staticmethod
-    def _explanation_part(ctl: clingo.Control) -> str:
-        """The program part that explains this decision ("why", "hold"; "none" if inconsistent)."""
-        atoms = ctl.symbolic_atoms
-        if any(True for _ in atoms.by_signature("conflict", 1)):
-            return "none"
-        return "why" if clingo.Function("fired") in atoms else "hold"
+                self._activate(None)
+                if self._interrupted:
+                    # An interrupt that came between solves could stop the next one: the
+                    # Control is not used again.
+                    self._tasks.pop(task, None)
 
     @staticmethod
     def _conflicts(atoms: list[clingo.Symbol]) -> tuple[str, ...]:

@@ -1,54 +1,52 @@
 % The peg-and-ring task model (DESIGN.md, rules R0-R5) as an answer set program.
 %
-% Input facts are added by knowledge/asp/backend.py as symbols (never as text):
-%   ring(I, C)          ring number I has color C            (I = 0, 1, ...)
-%   ring_xy(I, X, Y)    its position in integer millimetres (robot base frame)
-%   on_peg(I)           ring I sits on a peg
-%   peg(J, C)           peg number J has color C
-%   sequence_given      the observation fixes the ring order ...
-%   seq(K, C)           ... and its K-th color is C           (K = 0, 1, ...)
-%   gripper(G)          G in {open, closed}
-%   ee_at_start         the end-effector is at its start pose
-%   tracking(T)         T in {true, false}; absent when nothing is carried
-%   last(N, S)          the last action N has status S in {running, done, failed}
-%   last_ring(C)        ... and concerned the ring of color C
-%
-% Output (shown): conflict/1 (the observation is inconsistent: no decision),
-% decision(Action, Ring, Peg, Rule), because(Step, Fact) for the fired rule,
-% failed(Rule, Fact) for hold (the first failed precondition of each rule), order(K, C).
-% Parts: "base" always; then "why" when a rule fired, or "hold" when none did (the
-% backend grounds only the one that is needed). The program is stratified: it has
-% exactly one answer set, computed by the grounder.
+% Two parts, solved one after the other for every observation:
+% - "order", R1's classification: the ring order (the observation's sequence, else nearest
+%   to the base first) and the next ring. It needs the observation's positions, so it is
+%   grounded afresh each time, from these facts:
+%     ring(I, C)        ring number I has color C        (I = 0, 1, ...)
+%     ring_xy(I, X, Y)  its position in integer millimetres (robot base frame)
+%     on_peg(I)         ring I sits on a peg
+%     sequence_given    the observation fixes the ring order ...
+%     seq(K, C)         ... and its K-th color is C      (K = 0, 1, ...)
+%   Shown: order(K, C), next(C) and conflict/1 about the sequence.
+% - "base" with "why" and "hold", the rules: grounded once per task and solved
+%   multi-shot, the way clingo serves a reactive controller. The task's fixed facts are
+%     ring(I, C), peg(J, C)   the rings and pegs
+%     named(C)                a color the task's observations name (rings, pegs, last ring)
+%   and each observation only sets the truth of the #external atoms below (next/1 comes
+%   from part "order"). Shown: conflict/1 (the observation is inconsistent: no decision),
+%   decision(Action, Ring, Peg, Rule), because(Step, Fact) for the fired rule, failed(Rule,
+%   Fact) for hold (the first failed precondition of each rule).
+% Both parts are stratified: for every assignment of the externals there is exactly one
+% answer set.
 
-#defined ring/2.  #defined ring_xy/3.  #defined on_peg/1.  #defined peg/2.
-#defined sequence_given/0.  #defined seq/2.  #defined gripper/1.  #defined ee_at_start/0.
-#defined tracking/1.  #defined last/2.  #defined last_ring/1.
+#defined ring/2.  #defined peg/2.  #defined named/1.
+
+executed(move_to_start; move_and_grasp; carry_and_leave; drop; end).
+status(running; done; failed).
+
+#external on_peg(I) : ring(I, _).
+#external next(C) : ring(_, C).
+#external sequence_given.
+#external gripper(open; closed).
+#external ee_at_start.
+#external tracking(true; false).
+#external last(N, S) : executed(N), status(S).
+#external last_ring(C) : named(C).
 
 color(C) :- ring(_, C).
 peg_color(C) :- peg(_, C).
-in_sequence(C) :- seq(_, C).
 
 % ---------------------------------------------------------------- consistency
 conflict(two_rings(C)) :- ring(I, C), ring(J, C), I < J.
 conflict(two_pegs(C)) :- peg(I, C), peg(J, C), I < J.
 conflict(no_peg(C)) :- color(C), not peg_color(C).
-conflict(unknown_in_sequence(C)) :- seq(_, C), not color(C).
-conflict(twice_in_sequence(C)) :- seq(I, C), seq(J, C), I < J.
-conflict(omitted_from_sequence(C)) :- sequence_given, color(C), not in_sequence(C).
 conflict(unknown_last_ring(C)) :- last_ring(C), not color(C).
 conflict(tracked_on_peg(C)) :- tracking(true), last_ring(C), ring(I, C), on_peg(I).
 conflict(open_and_closed) :- gripper(open), gripper(closed).
 inconsistent :- conflict(_).
 
-% ------------------------------------------------ R1 classification: the order
-% Without a sequence: nearest to the base in the xy-plane first, ties by color name.
-distance(C, X*X + Y*Y) :- ring(I, C), ring_xy(I, X, Y).
-order(N, C) :- distance(C, D), not sequence_given,
-                N = #count { C1 : distance(C1, D1), (D1, C1) < (D, C) }.
-order(K, C) :- seq(K, C).
-remaining(N, C) :- order(N, C), ring(I, C), not on_peg(I).
-first_remaining(N) :- N = #min { M : remaining(M, _) }, remaining(N, _).
-next(C) :- first_remaining(N), remaining(N, C).
 some_next :- next(_).
 unplaced(C) :- ring(I, C), not on_peg(I).
 
@@ -97,7 +95,6 @@ fired :- chosen(_, _, _, _).
 decision(A, C, P, R) :- chosen(A, C, P, R), not inconsistent.
 decision(hold, none, none, hold) :- not fired, not inconsistent.
 
-% The explanation parts are grounded after "base", only the one that is needed.
 #program why.
 % ------------------------------------------------- why: preconditions that held
 because(1, nothing_ran) :- r0, not something_ran.
@@ -145,8 +142,7 @@ fail(r3, 3, not_tracked) :- not r3_trigger(_), last(carry_and_leave, S), retry_s
 
 fail(r4, 1, not_after_carry) :- not last(carry_and_leave, done).
 fail(r4, 2, gripper(closed)) :- gripper(closed).
-fail(r4, 3, not_on_peg(C)) :- unplaced(C), not unplaced_before(C).
-unplaced_before(C) :- unplaced(C), unplaced(D), D < C.
+fail(r4, 3, not_on_peg(C)) :- unplaced(_), C = #min { D : unplaced(D) }.
 
 fail(r5, 1, not_carrying) :- not last(carry_and_leave, running).
 fail(r5, 2, not_lost) :- last(carry_and_leave, running), not tracking(false).
@@ -154,10 +150,32 @@ fail(r5, 2, not_lost) :- last(carry_and_leave, running), not tracking(false).
 fail(drop, 1, not_dropping) :- not last(drop, running).
 
 fail_later(R, I) :- fail(R, I, _), fail(R, J, _), J < I.
-failed(R, F) :- fail(R, I, F), not fail_later(R, I).
+failed(R, F) :- fail(R, I, F), not fail_later(R, I), not fired, not inconsistent.
 
+#program order.
+% ------------------------------------------------ R1 classification: the order
+#defined ring_xy/3.  #defined on_peg/1.  #defined sequence_given/0.  #defined seq/2.
+
+in_sequence(C) :- seq(_, C).
+conflict(unknown_in_sequence(C)) :- seq(_, C), not ring(_, C).
+conflict(twice_in_sequence(C)) :- seq(I, C), seq(J, C), I < J.
+conflict(omitted_from_sequence(C)) :- sequence_given, ring(_, C), not in_sequence(C).
+
+% Without a sequence: nearest to the base in the xy-plane first, ties by color name.
+distance(C, X*X + Y*Y) :- ring(I, C), ring_xy(I, X, Y).
+order(N, C) :- distance(C, D), not sequence_given,
+               N = #count { C1 : distance(C1, D1), (D1, C1) < (D, C) }.
+order(K, C) :- seq(K, C).
+remaining(N, C) :- order(N, C), ring(I, C), not on_peg(I).
+first_remaining(N) :- N = #min { M : remaining(M, _) }, remaining(N, _).
+next(C) :- first_remaining(N), remaining(N, C).
+
+#show conflict/1.
+#show order/2.
+#show next/1.
+
+#program base.
 #show conflict/1.
 #show decision/4.
 #show because/2.
 #show failed/2.
-#show order/2.

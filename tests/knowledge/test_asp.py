@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from knowledge.asp.backend import AspBackend, observation_facts
+from knowledge.asp.backend import AspBackend, Task, observation_atoms, order_facts
 from knowledge.scenarios import board_ring, exhaustive_observations, full_task
 from knowledge.types import (
     DecisionTimeout,
@@ -112,7 +112,8 @@ def test_conflicts_are_named_not_unsat(asp_backend):
 
 def test_facts_are_symbols_and_decisions_are_isolated(asp_backend):
     obs = start_observation()
-    assert all(fact.name.isidentifier() for fact in observation_facts(obs))
+    facts = [*Task.of(obs).facts(), *observation_atoms(obs), *order_facts(obs)]
+    assert all(fact.name.isidentifier() for fact in facts)
     first = asp_backend.decide(obs)
     with pytest.raises(InconsistentObservation):
         asp_backend.decide(replace(obs, pegs=obs.pegs[:1]))
