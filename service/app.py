@@ -95,10 +95,9 @@ def create_app(settings: Settings | None = None, *, reasoners: Reasoners | None 
         route_templates=route_templates,
     )
 
-    app.include_router(health.router)
-    route_templates.update({id(route): route.path for route in health.router.routes})
     guarded = settings.token is not None
-    for module in (backends, decisions, sessions):
+    # Routes match in the order they are included: the decisions, the hot path, first.
+    for module in (decisions, sessions, backends):
         app.include_router(
             module.router,
             prefix="/v1",
@@ -106,6 +105,8 @@ def create_app(settings: Settings | None = None, *, reasoners: Reasoners | None 
             responses=problem_responses(401) if guarded else {},
         )
         route_templates.update({id(route): "/v1" + route.path for route in module.router.routes})
+    app.include_router(health.router)
+    route_templates.update({id(route): route.path for route in health.router.routes})
 
     def openapi() -> dict:
         if app.openapi_schema is None:
