@@ -11,7 +11,7 @@ import contextvars
 import json
 import logging
 import sys
-from datetime import UTC, datetime
+import time
 
 _request_id: contextvars.ContextVar[str | None] = contextvars.ContextVar(
     "surgkb_request_id", default=None
@@ -45,11 +45,28 @@ class JsonFormatter(logging.Formatter):
     """Format a record as one JSON line with ``ts``, ``level``, ``logger``, ``msg``.
 
     Fields passed with ``extra={...}`` and the current request id are added.
+    It runs once per request (the access log), so it does the least it can: the
+    timestamp's date and time are formatted once per second, and one encoder
+    serves every line.
     """
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._encoder = json.JSONEncoder(default=str)
+        self._second = -1
+        self._second_text = ""
+
+    def _timestamp(self, record: logging.LogRecord) -> str:
+        """When ``record`` was made, as ISO 8601 UTC with milliseconds."""
+        second = int(record.created)
+        if second != self._second:
+            self._second_text = time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(second))
+            self._second = second
+        return f"{self._second_text}.{int(record.msecs):03d}+00:00"
 
     def format(self, record: logging.LogRecord) -> str:
         entry = {
-            "ts": datetime.fromtimestamp(record.created, UTC).isoformat(timespec="milliseconds"),
+            "ts": self._timestamp(record),
             "level": record.levelname.lower(),
             "logger": record.name,
             "msg": record.getMessage(),
@@ -62,7 +79,7 @@ class JsonFormatter(logging.Formatter):
                 entry[key] = value
         if record.exc_info:
             entry["exc"] = self.formatException(record.exc_info)
-        return json.dumps(entry, default=str)
+        return self._encoder.encode(entry)
 
 
 def configure_json_logging(level: str = "INFO") -> None:
