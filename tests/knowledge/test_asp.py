@@ -65,25 +65,6 @@ def test_carry_target_is_above_the_peg_of_the_ring_color(asp_backend):
     assert decision.obstacle_radius == 0.08
 
 
-def test_hold_lists_the_failed_precondition_of_every_rule(asp_backend):
-    obs = replace(
-        start_observation(),
-        robot=Robot(False, "closed"),
-        last_action=LastAction("end", None, "done"),
-    )
-    decision = asp_backend.decide(obs)
-    assert (decision.action, decision.rule) == ("hold", "hold")
-    assert [line.split(":")[0] for line in decision.because] == [
-        "R0",
-        "R2",
-        "R3",
-        "R4",
-        "R5",
-        "drop",
-    ]
-    assert "R2: gripper is closed" in decision.because
-
-
 def test_conflicts_are_named_not_unsat(asp_backend):
     obs = start_observation()
     rings = (*obs.rings, board_ring("red", (0.5, 0.0, 0.01)), board_ring("pink", (0.5, 0.1, 0.01)))

@@ -68,23 +68,6 @@ def test_the_order_comes_from_distances_ties_by_color_name_or_the_sequence(owl_b
     assert tie.order[:2] == tuple(sorted(colors[:2])) and tie.order[2] == colors[2]
 
 
-def test_hold_lists_rule_by_rule_the_failed_precondition(owl_backend):
-    held = replace(
-        _at_start(), robot=Robot(True, "closed"), last_action=LastAction("end", None, "done")
-    )
-    decision = owl_backend.decide(held)
-    assert decision.action == "hold" and decision.rule == "hold"
-    assert [line.split(":")[0] for line in decision.because] == [
-        "R0",
-        "R2",
-        "R3",
-        "R4",
-        "R5",
-        "drop",
-    ]
-    assert "R2: gripper is closed" in decision.because
-
-
 def test_inconsistent_observations_name_the_conflicting_facts(owl_backend):
     base = _at_start()
     rings = list(base.rings)

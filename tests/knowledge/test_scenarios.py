@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import itertools
+from dataclasses import replace
 
 import pytest
 
 from knowledge.checker import check_decision
 from knowledge.scenarios import COLORS, drop_and_regrasp, episodes, full_task, missed_grasp
+from knowledge.types import LastAction, Robot
 
 
 def run(backend, episode):
@@ -56,3 +58,17 @@ def test_moved_ring_keeps_grasping_with_a_new_target(backend):
     before, after = (backend.decide(s.observation) for s in episode.steps[3:5])
     assert (before.action, before.ring) == (after.action, after.ring) == ("move_and_grasp", "red")
     assert before.target != after.target
+
+
+@pytest.mark.parametrize("at_start", [True, False])
+def test_hold_lists_rule_by_rule_the_failed_precondition(backend, at_start):
+    held = replace(
+        full_task(None).steps[2].observation,
+        robot=Robot(at_start, "closed"),
+        last_action=LastAction("end", None, "done"),
+    )
+    decision = backend.decide(held)
+    assert (decision.action, decision.rule) == ("hold", "hold")
+    rules = [line.split(":")[0] for line in decision.because]
+    assert rules == ["R0", "R2", "R3", "R4", "R5", "drop"]
+    assert "R2: gripper is closed" in decision.because
