@@ -10,6 +10,7 @@ raw HTTP/1.1 on the sockets, so the client costs little of the 2 cores.
 from __future__ import annotations
 
 import asyncio
+import importlib.util
 import json
 import logging
 import tempfile
@@ -115,12 +116,20 @@ def measure(url: str, backend: str, clients: int, total: int) -> dict:
     }
 
 
+def server_stack() -> str:
+    """The event loop and HTTP parser ``surgkb serve`` runs on here (uvicorn's "auto" choice)."""
+    loop = "uvloop" if importlib.util.find_spec("uvloop") else "asyncio"
+    http = "httptools" if importlib.util.find_spec("httptools") else "h11"
+    return f"{loop} + {http}"
+
+
 def run(quick: bool) -> dict:
     """The benchmark table (see the module docstring)."""
     rows: list[dict] = []
     notes = [
         "Client-side latency of `POST /v1/decide` (JSON in, Decision out) against one "
-        "`surgkb serve` (uvicorn, 1 process, default settings: 2 s decision deadline) on "
+        f"`surgkb serve` (uvicorn on {server_stack()}, 1 process, default settings: "
+        "2 s decision deadline) on "
         "loopback; the clients share the machine's cores with the server. Requests cycle "
         "through the observations of the scripted full task over keep-alive connections, "
         "after a warm-up of half as many requests per backend; "
