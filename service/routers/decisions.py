@@ -17,8 +17,9 @@ _ERRORS = problem_responses(400, 413, 422, 503)
 # These routes are `async def`: they await the backend's decision thread, so a
 # slow decision holds no thread of the server. They answer with the decision's
 # JSON directly: it has the documented shape already (`response_model` documents
-# it), and validating it again on the way out costs a request more than the
-# rest of the route.
+# it; schemathesis checks the answers against it), and building a pydantic model
+# of it for FastAPI to validate and serialize again took more time than the
+# route's own work.
 @router.post(
     "/decide",
     summary="The next action for one observation",
