@@ -139,13 +139,16 @@ def trace_observations(folder: Path) -> list[Observation]:
 
 
 def latency(backend, observations: Sequence[Observation]) -> dict[str, float]:
-    """p50/p95/max decision wall time (ms) of ``backend`` over ``observations``."""
-    samples = []
+    """p50/p95/max decision wall time (ms) of ``backend`` over ``observations``, and the
+    p50 of the process's CPU time per decision (all threads, the JVM's included): on a
+    machine shared with other jobs, wall time grows with the load and CPU time does not."""
+    samples, cpu = [], []
     for observation in observations:
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         outcome(backend, observation)
         samples.append((time.perf_counter() - start) * 1000.0)
-    return {**percentiles(samples), "decisions": len(samples)}
+        cpu.append((time.process_time() - start_cpu) * 1000.0)
+    return {**percentiles(samples), "cpu_p50_ms": float(np.median(cpu)), "decisions": len(samples)}
 
 
 def resident_mb() -> float:
@@ -276,6 +279,7 @@ def run(
                     "rings": n,
                     "p50_ms": stats["p50_ms"],
                     "p95_ms": stats["p95_ms"],
+                    "cpu_p50_ms": stats["cpu_p50_ms"],
                     "rss_mb": resident_mb(),
                 }
             )
@@ -336,9 +340,9 @@ def render_markdown(report: dict) -> str:
     parts.append("\n## Latency per decision (ms, in-process)\n\n")
     parts.append(
         _table(
-            ["backend/mode", "decisions", "p50", "p95", "max"],
+            ["backend/mode", "decisions", "p50", "p95", "max", "CPU p50"],
             [
-                (k, v["decisions"], v["p50_ms"], v["p95_ms"], v["max_ms"])
+                (k, v["decisions"], v["p50_ms"], v["p95_ms"], v["max_ms"], v["cpu_p50_ms"])
                 for k, v in report["latency_ms"].items()
             ],
         )
@@ -346,9 +350,9 @@ def render_markdown(report: dict) -> str:
     parts.append("\n## Scaling with the number of rings\n\n![latency](latency.svg)\n\n")
     parts.append(
         _table(
-            ["backend", "rings", "p50 ms", "p95 ms", "RSS MB"],
+            ["backend", "rings", "p50 ms", "p95 ms", "CPU p50 ms", "RSS MB"],
             [
-                (r["backend"], r["rings"], r["p50_ms"], r["p95_ms"], r["rss_mb"])
+                (r["backend"], r["rings"], r["p50_ms"], r["p95_ms"], r["cpu_p50_ms"], r["rss_mb"])
                 for r in report["scaling"]
             ],
         )
@@ -379,9 +383,11 @@ def _advice(report: dict) -> str:
     if "asp/warm" not in lat or "owl/warm" not in lat:
         return "Only one backend was measured."
     asp, owl = lat["asp/warm"]["p50_ms"], lat["owl/warm"]["p50_ms"]
+    asp_cpu, owl_cpu = lat["asp/warm"]["cpu_p50_ms"], lat["owl/warm"]["cpu_p50_ms"]
     text = (
         f"Both backends agree on {report['agreement']:.2%} of {report['states']} states. "
-        f"ASP decides in {asp:.2g} ms (p50), OWL warm in {owl:.2g} ms, {owl / asp:.0f} times slower"
+        f"ASP decides in {asp:.2g} ms (p50; {asp_cpu:.2g} ms of CPU), OWL warm in {owl:.2g} ms "
+        f"({owl_cpu:.2g} ms of CPU), {owl / asp:.0f} times slower"
     )
     if "owl/cold" in lat:
         text += f"; OWL cold (a JVM per call, the paper's setup) takes {lat['owl/cold']['p50_ms']:.0f} ms"

@@ -28,7 +28,13 @@ def test_compare_quick_writes_a_report_with_full_agreement(tmp_path, owl_backend
     assert report["agreement"] == 1.0 and report["disagreements"] == 0
     assert report["states"] == sum(s["states"] for s in report["sets"].values()) > 250
     for key in ("asp/warm", "asp/cold", "owl/warm", "owl/cold"):
-        assert set(report["latency_ms"][key]) == {"p50_ms", "p95_ms", "max_ms", "decisions"}
+        assert set(report["latency_ms"][key]) == {
+            "p50_ms",
+            "p95_ms",
+            "max_ms",
+            "cpu_p50_ms",
+            "decisions",
+        }
     assert {(r["backend"], r["rings"]) for r in report["scaling"]} == {
         (b, n) for b in ("asp", "owl") for n in (3, 5)
     }
