@@ -347,6 +347,10 @@ def render_markdown(report: dict) -> str:
             ],
         )
     )
+    parts.append(
+        "\nCPU p50 is this process's CPU time per decision, all its threads (the warm JVM's"
+        " included); owl cold runs Pellet in a child `java` process, which it does not count.\n"
+    )
     parts.append("\n## Scaling with the number of rings\n\n![latency](latency.svg)\n\n")
     parts.append(
         _table(
