@@ -51,6 +51,37 @@ def deterministic_part(result: dict) -> dict:
     return {k: v for k, v in result.items() if k not in NONDETERMINISTIC_FIELDS}
 
 
+def _without_backend(value):
+    """``value`` with every ``backend`` key dropped, recursively."""
+    if isinstance(value, dict):
+        return {k: _without_backend(v) for k, v in value.items() if k != "backend"}
+    if isinstance(value, list):
+        return [_without_backend(v) for v in value]
+    return value
+
+
+def same_across_backends(results: Iterable[dict]) -> dict[str, dict[str, int]]:
+    """Per fault: the seeds run on several backends, and how many gave identical episodes.
+
+    An episode is a function of its decisions, and the backends decide alike (the knowledge
+    layer's differential test), so a seed must give the same episode on every backend: the
+    same decisions at the same simulated times and the same final poses. Only the wall
+    clock, the service's answers' timings and the backend's name may differ.
+    """
+    by_seed: dict[tuple[str, int], list[dict]] = {}
+    for result in results:
+        part = _without_backend(deterministic_part(result))
+        by_seed.setdefault((result["inject"], result["seed"]), []).append(part)
+    counts: dict[str, dict[str, int]] = {}
+    for (inject, _), parts in sorted(by_seed.items()):
+        if len(parts) < 2:
+            continue
+        row = counts.setdefault(inject, {"seeds": 0, "identical": 0})
+        row["seeds"] += 1
+        row["identical"] += all(part == parts[0] for part in parts[1:])
+    return counts
+
+
 def make_tasks(
     backends: Sequence[str],
     injects: Sequence[str],
@@ -265,6 +296,7 @@ def evaluate(
         "ray": ray_address,
         "config": asdict(base),
         "rows": rows,
+        "same_across_backends": same_across_backends(results),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "summary.md").write_text(markdown_table(rows))

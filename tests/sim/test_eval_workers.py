@@ -7,7 +7,14 @@ import json
 import pytest
 
 from sim.episode import EpisodeConfig
-from sim.evaluate import deterministic_part, evaluate, make_tasks, markdown_table, summarize
+from sim.evaluate import (
+    deterministic_part,
+    evaluate,
+    make_tasks,
+    markdown_table,
+    same_across_backends,
+    summarize,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -79,3 +86,14 @@ def test_summary_rows_count_successes_per_backend_and_fault():
     assert rows[0]["recoveries"] == 3
     assert rows[1]["sim_s_per_ring"] == pytest.approx(8.0)
     assert "75.0 %" in markdown_table(rows)
+
+
+def test_seeds_are_compared_across_backends_without_names_and_wall_clock():
+    results = [_result(b, "drop", s, True) for b in ("asp", "owl") for s in range(3)]
+    for r in results:
+        r["config"] = {"backend": r["backend"], "seed": r["seed"]}
+        r["wall_time"] = 40.0 if r["backend"] == "asp" else 55.0
+    results.append(_result("asp", "none", 0, True))  # one backend only: not compared
+    assert same_across_backends(results) == {"drop": {"seeds": 3, "identical": 3}}
+    results[4]["rings_on_peg"] = 2  # owl, seed 1 ended differently
+    assert same_across_backends(results) == {"drop": {"seeds": 3, "identical": 2}}
