@@ -15,9 +15,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import multiprocessing
 import os
 import platform
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from importlib import metadata
 from pathlib import Path
 
@@ -110,11 +112,18 @@ def replace_readme_section(readme: Path, markdown: str, command: str) -> None:
     readme.write_text(text[:start] + body + text[end:])
 
 
+def _run_area(area: str, quick: bool) -> dict:
+    return importlib.import_module(BENCHMARKS[area]).run(quick=quick)
+
+
 def run_benchmarks(areas: list[str], quick: bool) -> dict:
+    """Each area in a fresh process, so no area measures what an earlier one left running
+    (the knowledge benchmark's JVM slowed the service benchmark after it by a third)."""
+    context = multiprocessing.get_context("spawn")
     results = {}
     for area in areas:
-        module = importlib.import_module(BENCHMARKS[area])
-        results[area] = module.run(quick=quick)
+        with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
+            results[area] = pool.submit(_run_area, area, quick).result()
     return results
 
 
