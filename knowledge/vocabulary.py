@@ -312,14 +312,17 @@ class Vocabulary:
         x, y = to_millimetres(measure.to)
         return x, y
 
-    def universe(self, observation: Observation) -> list[str]:
-        """Every identifier the observation mentions (keys, references, ids), sorted."""
+    def universe(self, observation: Observation, facts=None) -> list[str]:
+        """Every identifier the observation mentions (keys, references, ids), sorted.
+
+        ``facts``: the observation's :meth:`facts`, when the caller has them already.
+        """
         found = set()
-        for pred in self.predicates.values():
-            for args in self._facts_of(pred, observation):
-                found.update(
-                    a for a, s in zip(args, pred.sorts, strict=True) if s == "id" and a is not None
-                )
+        ids = {name: [i for i, s in enumerate(p.sorts) if s == "id"] for name, p in self.predicates.items()}
+        for pred, args in self.facts(observation) if facts is None else facts:
+            found.update(args[i] for i in ids[pred])
+        for _, args in self.structure_facts(observation):
+            found.update(a for a in args if isinstance(a, str))
         return sorted(found)
 
     # -- points -----------------------------------------------------------------------

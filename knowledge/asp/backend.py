@@ -1,24 +1,37 @@
 """``AspBackend``: decisions from the answer set of a task's ``task.lp`` (clingo).
 
 The program is the one ``surgkb task compile`` generated from the task's rule source
-(``knowledge.compiler.asp``); it is parsed once per task. Each observation's facts (the
-vocabulary's, :meth:`Vocabulary.facts`, and those of its structure) enter as symbols
-through clingo's backend, never as program text, so no identifier can become code.
-The stratified program has exactly one answer set; its shown relations are read into
-:class:`~knowledge.compiler.model.Derived` and from there, by the readback both backends
-share, into the Decision or the conflict list.
+(``knowledge.compiler.asp``); it is parsed once per task and solved multi-shot, the way
+clingo serves a reactive controller:
 
-``mode="warm"`` (default) keeps the parsed program; ``mode="cold"`` reads and parses the
-file for every decision. The deadline is enforced inside the call: the solve runs
-asynchronously and is cancelled when the deadline passes (grounding, bounded by the
-observation's size, is not interruptible).
+- what an episode does not change -- which objects there are, the sequence to follow,
+  the identifiers the observation names (its *structure*) -- is grounded once, and the
+  grounded program of the last ``cache_size`` structures is kept;
+- every other fact of an observation is an ``#external`` atom: a decision assigns the
+  ones that changed and solves again;
+- what compares the observation's measures (R1's order by distance) is part
+  ``measure``, grounded afresh in a small Control first, its answer assigned as
+  externals of the rest.
+
+Facts always enter as symbols through clingo's backend, never as program text, so no
+identifier can become code. The stratified program has exactly one answer set; its
+shown relations are read into :class:`~knowledge.compiler.model.Derived` and, by the
+readback both backends share, into the Decision or the conflict list.
+
+``mode="cold"`` parses the file and grounds everything anew for every decision (the
+grounded program is not kept). The deadline is enforced inside the call: each solve runs
+asynchronously and is cancelled when the deadline passes, and a Control whose solve was
+cancelled is not used again (grounding, bounded by the observation's size, is not
+interruptible).
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 
 import clingo
@@ -32,25 +45,46 @@ from knowledge.types import Decision, DecisionTimeout, InconsistentObservation, 
 logger = logging.getLogger(__name__)
 
 MODES = ("warm", "cold")
+MEASURE_PART = "measure"
 
 
 def _symbol(value) -> clingo.Symbol:
     return clingo.Number(value) if isinstance(value, int) else clingo.Function(value)
 
 
+@functools.lru_cache(maxsize=65536)
+def _atom(pred: str, args: tuple) -> clingo.Symbol:
+    """A fact as a clingo symbol (cached: a task's observations repeat their facts)."""
+    return clingo.Function(pred, [_symbol(a) for a in args])
+
+
 @dataclass
 class _Program:
-    """A task's parsed program and where each shown relation goes in :class:`Derived`."""
+    """A task's parsed program: its two parts, what is structural, and the readback map."""
 
     model: TaskModel
-    statements: list
+    base: list
+    measure: list
+    structural: frozenset[str]
     readers: dict[str, tuple]
+    guards: list[tuple[tuple[str, bool], ...]]
 
     @classmethod
     def load(cls, task: Task) -> _Program:
-        statements: list = []
-        clingo_ast.parse_files([str(task.asp_path)], statements.append)
+        base: list = []
+        measure: list = []
+        current = base
+
+        def sort(statement) -> None:
+            nonlocal current
+            if statement.ast_type == clingo_ast.ASTType.Program:
+                current = measure if statement.name == MEASURE_PART else base
+            current.append(statement)
+
+        clingo_ast.parse_files([str(task.asp_path)], sort)
         model = task.model
+        structural = {p.name for p in model.vocabulary.predicates.values() if p.origin in asp.STRUCTURAL}
+        structural |= {f.name for f in asp.internal_facts(model) if f.structural}
         readers: dict[str, tuple] = {}
         for plan in model.rules:
             readers[asp.fired_name(plan)] = ("fired", plan.index)
@@ -63,15 +97,37 @@ class _Program:
         if model.order:
             readers[model.order] = ("order", None)
         readers["_hold"] = ("hold", None)
-        return cls(model, statements, readers)
+        return cls(model, base, measure, frozenset(structural), readers, asp.measure_guards(model))
 
-    def derived(self, symbols: list[clingo.Symbol]) -> Derived:
+    def needs_measure(self, structure: frozenset) -> bool:
+        """Whether part ``measure`` can derive anything for this structure."""
+        return any(
+            all(((pred, ()) in structure) == positive for pred, positive in guard) for guard in self.guards
+        )
+
+    def facts(self, observation: Observation) -> tuple[frozenset, set[clingo.Symbol], list]:
+        """(structural facts, the true dynamic atoms, the facts of part ``measure``)."""
+        v = self.model.vocabulary
+        structure, true, measure = set(), set(), []
+        facts = list(v.facts(observation))
+        for pred, args in (*facts, *v.structure_facts(observation)):
+            if pred in self.structural:
+                structure.add((pred, args))
+            elif v.predicates.get(pred) is not None and v.predicates[pred].origin == "measure":
+                measure.append(_atom(pred, args))
+            else:
+                true.add(_atom(pred, args))
+        structure |= {("_universe", (name,)) for name in v.universe(observation, facts)}
+        if self.measure:  # part `measure` reads the vocabulary's facts
+            measure += [_atom(p, a) for p, a in structure if not p.startswith("_")]
+            measure += [s for s in true if not s.name.startswith("_")]
+        return frozenset(structure), true, measure
+
+    def derived(self, symbols) -> Derived:
         derived = Derived()
         for symbol in symbols:
             kind, key = self.readers[symbol.name]
-            values = tuple(
-                a.number if a.type == clingo.SymbolType.Number else a.name for a in symbol.arguments
-            )
+            values = tuple(a.number if a.type == clingo.SymbolType.Number else a.name for a in symbol.arguments)
             if kind == "hold":
                 derived.hold = True
             elif kind == "order":
@@ -81,22 +137,47 @@ class _Program:
         return derived
 
 
+class _Grounded:
+    """Part ``base`` grounded for one structure; each decision assigns its externals."""
+
+    def __init__(self, control: clingo.Control) -> None:
+        self.control = control
+        self.literal = {a.symbol: a.literal for a in control.symbolic_atoms if a.is_external}
+        self.true: set[clingo.Symbol] = set()
+
+    def assign(self, atoms: set[clingo.Symbol]) -> None:
+        unknown = atoms - self.literal.keys()
+        if unknown:
+            raise RuntimeError(f"not external atoms of the grounded task: {sorted(map(str, unknown))}")
+        for atom in self.true - atoms:
+            self.control.assign_external(self.literal[atom], False)
+        for atom in atoms - self.true:
+            self.control.assign_external(self.literal[atom], True)
+        self.true = atoms
+
+
 class AspBackend:
     """The ``asp`` reasoning backend (see ``knowledge.backends.ReasoningBackend``).
 
     Parameters
     ----------
     mode : {"warm", "cold"}
-        warm keeps each task's parsed program, cold parses it for every decision.
+        warm keeps parsed programs and grounded structures, cold does everything anew.
+    cache_size : int
+        grounded structures kept in warm mode (least recently used out).
     """
 
     name = "asp"
 
-    def __init__(self, mode: str = "warm"):
+    def __init__(self, mode: str = "warm", cache_size: int = 8):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {list(MODES)}, got {mode!r}")
+        if int(cache_size) != cache_size or cache_size < 1:
+            raise ValueError(f"cache_size must be a positive int, got {cache_size!r}")
         self.mode = mode
+        self.cache_size = int(cache_size)
         self._programs: dict[str, _Program] = {}
+        self._grounded: OrderedDict[tuple, _Grounded] = OrderedDict()
         self._lock = threading.Lock()
 
     # -- the protocol ------------------------------------------------------------
@@ -107,7 +188,7 @@ class AspBackend:
         if conflicts:
             raise InconsistentObservation(conflicts)
         decision = program.model.read(derived, observation, self.name)
-        return _timed(decision, start)
+        return replace(decision, elapsed_ms=(time.perf_counter() - start) * 1000.0)
 
     def check(self, observation: Observation) -> tuple[str, ...]:
         program, derived = self._solve(observation, None)
@@ -117,12 +198,15 @@ class AspBackend:
         return {"name": self.name, "mode": self.mode, "version": clingo.__version__}
 
     def close(self) -> None:
-        self._programs.clear()
+        with self._lock:
+            self._grounded.clear()
+            self._programs.clear()
 
     def ground_size(self, observation: Observation) -> dict:
-        """Atoms and rules of the ground program for ``observation`` (clingo's statistics)."""
-        program = self._program(get_task(observation.task))
-        ctl = self._control(program, observation.validated(), ["--stats"])
+        """Atoms and rules of the ground program of ``observation``'s structure."""
+        program = _Program.load(get_task(observation.task))
+        structure, _, _ = program.facts(observation.validated())
+        ctl = self._ground(program, structure, ["--stats"])
         ctl.solve()
         lp = ctl.statistics["problem"]["lp"]
         return {"ground_atoms": int(lp["atoms"]), "ground_rules": int(lp["rules"])}
@@ -137,40 +221,71 @@ class AspBackend:
         return program
 
     @staticmethod
-    def _control(program: _Program, observation: Observation, options: list[str] = ()) -> clingo.Control:
+    def _control(statements, facts, options=()) -> clingo.Control:
         ctl = clingo.Control(["--warn=none", *options], logger=lambda code, msg: logger.debug(msg))
         with clingo_ast.ProgramBuilder(ctl) as builder:
-            for statement in program.statements:
+            for statement in statements:
                 builder.add(statement)
-        vocabulary = program.model.vocabulary
         with ctl.backend() as backend:
-            for facts in (vocabulary.facts(observation), vocabulary.structure_facts(observation)):
-                for pred, args in facts:
-                    atom = backend.add_atom(clingo.Function(pred, [_symbol(a) for a in args]))
-                    backend.add_rule([atom])
+            for symbol in facts:
+                backend.add_rule([backend.add_atom(symbol)])
+        return ctl
+
+    def _ground(self, program: _Program, structure: frozenset, options=()) -> clingo.Control:
+        ctl = self._control(program.base, (_atom(p, a) for p, a in sorted(structure)), options)
         ctl.ground([("base", [])])
         return ctl
 
-    def _solve(self, observation: Observation, deadline: float | None) -> tuple[_Program, Derived]:
-        if not isinstance(observation, Observation):
-            raise ValueError(
-                f"observation must be an Observation, got {type(observation).__name__}"
-            )
-        observation = observation.validated()
-        with self._lock:
-            program = self._program(get_task(observation.task))
-            ctl = self._control(program, observation)
-            symbols: list[clingo.Symbol] = []
-            with ctl.solve(on_model=lambda m: symbols.extend(m.symbols(shown=True)), async_=True) as handle:
-                remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
-                if not handle.wait(remaining):
+    def _grounded_for(self, program: _Program, structure: frozenset) -> _Grounded:
+        key = (program.model.name, structure)
+        if self.mode == "cold":
+            return _Grounded(self._ground(program, structure))
+        grounded = self._grounded.get(key)
+        if grounded is None:
+            grounded = self._grounded[key] = _Grounded(self._ground(program, structure))
+            while len(self._grounded) > self.cache_size:
+                self._grounded.popitem(last=False)
+        self._grounded.move_to_end(key)
+        return grounded
+
+    @staticmethod
+    def _run(ctl: clingo.Control, deadline: float | None) -> list[clingo.Symbol]:
+        """Solve; with a deadline asynchronously, cancelled when it passes (a solve in
+        the background costs about 0.3 ms more CPU, so it is only paid for a deadline)."""
+        symbols: list[clingo.Symbol] = []
+
+        def on_model(model: clingo.Model) -> None:
+            symbols.extend(model.symbols(shown=True))
+
+        if deadline is None:
+            result = ctl.solve(on_model=on_model)
+        else:
+            with ctl.solve(on_model=on_model, async_=True) as handle:
+                if not handle.wait(max(0.0, deadline - time.monotonic())):
                     handle.cancel()
                     raise DecisionTimeout("the ASP decision did not end before its deadline")
                 result = handle.get()
-            if not result.satisfiable:
-                raise RuntimeError(f"the program of task {program.model.name} has no answer set")
+        if not result.satisfiable:
+            raise RuntimeError("the task's program has no answer set (a bug in the compiler)")
+        return symbols
+
+    def _solve(self, observation: Observation, deadline: float | None) -> tuple[_Program, Derived]:
+        if not isinstance(observation, Observation):
+            raise ValueError(f"observation must be an Observation, got {type(observation).__name__}")
+        observation = observation.validated()
+        with self._lock:
+            program = self._program(get_task(observation.task))
+            structure, true, measure_facts = program.facts(observation)
+            if program.measure and program.needs_measure(structure):
+                ctl = self._control(program.measure, measure_facts)
+                ctl.ground([(MEASURE_PART, [])])
+                true |= set(self._run(ctl, deadline))
+            grounded = self._grounded_for(program, structure)
+            try:
+                grounded.assign(true)
+                symbols = self._run(grounded.control, deadline)
+            except BaseException:
+                # a cancelled or failed solve leaves the Control unusable
+                self._grounded.pop((program.model.name, structure), None)
+                raise
             return program, program.derived(symbols)
-
-
-def _timed(decision: Decision, start: float) -> Decision:
-    return replace(decision, elapsed_ms=(time.perf_counter() - start) * 1000.0)

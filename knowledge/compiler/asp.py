@@ -19,6 +19,7 @@ Negation as failure, conditional literals and comparisons are clingo's own.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import dataclass
 
 from knowledge.compiler.model import ConflictPlan, ItemPlan, RulePlan, TaskModel, is_anonymous
 from knowledge.rules import COMPLEMENT, Comparison, Const, Element, Literal, Term
@@ -105,18 +106,118 @@ def shown(model: TaskModel) -> list[tuple[str, int]]:
 
 
 # ------------------------------------------------------------------------- program
+#: Predicates whose facts are fixed for a task's objects (which there are, the sequence):
+#: the program is grounded once for them; the others are ``#external`` atoms.
+STRUCTURAL = ("member", "list", "given")
+
+
+def reads_measure(model: TaskModel, d) -> bool:
+    """Whether definition ``d`` compares a measure (a number of the observation)."""
+    return any(_origin(model, lit.atom.pred) == "measure" for e in d.body.elements for lit in _literals(e))
+
+
+def measured(model: TaskModel) -> list[str]:
+    """The defined predicates with a definition that reads a measure: part ``measure``
+    derives what those definitions give (``<name>__measured``), part ``base`` the rest."""
+    return [n for n, d in model.defined.items() if any(reads_measure(model, x) for x in d.definitions)]
+
+
+def measured_name(name: str) -> str:
+    return f"{name}__measured"
+
+
+def measure_guards(model: TaskModel) -> list[tuple[tuple[str, bool], ...]]:
+    """Per definition of part ``measure``: its literals over structural facts without
+    arguments (``not sequence_given``). A structure that falsifies one of them in every
+    definition needs no part ``measure``."""
+    structural = {p.name for p in model.vocabulary.predicates.values() if p.origin in STRUCTURAL and p.arity == 0}
+    return [
+        tuple(
+            (e.atom.pred, e.positive)
+            for e in d.body.elements
+            if isinstance(e, Literal) and e.atom.pred in structural
+        )
+        for name in measured(model)
+        for d in model.defined[name].definitions
+        if reads_measure(model, d)
+    ]
+
+
+def _literals(e: Element) -> list[Literal]:
+    if isinstance(e, Literal):
+        return [e]
+    if isinstance(e, Comparison):
+        return []
+    return [c for c in (e.head, *e.condition) if isinstance(c, Literal)]
+
+
+def _origin(model: TaskModel, pred: str) -> str | None:
+    p = model.vocabulary.predicates.get(pred)
+    return None if p is None else p.origin
+
+
+def _domain(model: TaskModel, pred: str, index: int, var: str) -> str:
+    """A condition that lists the possible values of argument ``index`` of ``pred``."""
+    p = model.vocabulary.predicates.get(pred)
+    if p is not None:
+        sort, part, values = p.sorts[index], p.parts[index], p.values[index]
+        if values is not None:
+            return f"{var} = ({'; '.join(values)})" if len(values) > 1 else f"{var} = {values[0]}"
+        item_key = index == 0 and p.origin in ("field", "measure") and model.vocabulary.parts[p.part].kind == "list"
+        if part is not None and item_key:
+            return f"{key_name(part)}(_, {var})"
+        return f"_universe({var})"
+    sort = model.defined[pred].sorts[index]
+    if sort is not None and sort.part is not None:
+        return f"{key_name(sort.part)}(_, {var})"
+    return f"_universe({var})"
+
+
+def dynamic(model: TaskModel) -> list[tuple[str, list[str]]]:
+    """The facts that change from one observation to the next, as (name, a domain
+    condition per argument): the ``#external`` atoms of part ``base``."""
+    found = []
+    for p in model.vocabulary.predicates.values():
+        if p.origin not in (*STRUCTURAL, "measure"):
+            found.append((p.name, [_domain(model, p.name, i, f"X{i}") for i in range(p.arity)]))
+    for fact in internal_facts(model):
+        if not fact.structural:
+            found.append((fact.name, fact.domains))
+    return found
+
+
+def _external(name: str, domains: list[str]) -> str:
+    head = atom(name, [f"X{i}" for i in range(len(domains))])
+    return f"#external {head} : {'; '.join(domains)}.\n" if domains else f"#external {head}.\n"
+
+
 def program(model: TaskModel) -> str:
-    """The task's ASP program, text."""
+    """The task's ASP program, text: part ``base`` (everything but what depends on a
+    measure, which is ``#external`` there) and part ``measure`` (solved first)."""
     v = model.vocabulary
     out = [HEADER, f"% task {v.name} {v.version}: {v.title}\n"]
-    facts = [(p.name, p.arity) for p in v.predicates.values()]
-    facts += [(name, arity) for name, arity in internal_facts(model)]
-    out.append("% the observation's facts (vocabulary.toml), and those of its structure\n")
-    out += [f"#defined {name}/{arity}.\n" for name, arity in facts]
+    structural = [(p.name, p.arity) for p in v.predicates.values() if p.origin in STRUCTURAL]
+    structural += [(f.name, len(f.domains)) for f in internal_facts(model) if f.structural]
+    structural.append(("_universe", 1))
+    out.append(
+        "% Grounded once per task's objects: the facts of its structure (which objects there\n"
+        "% are, the sequence, every identifier the observation names: _universe/1); each\n"
+        "% observation then assigns the external atoms below, and part `measure` first.\n"
+    )
+    out += [f"#defined {name}/{arity}.\n" for name, arity in structural]
+    out += [_external(name, domains) for name, domains in dynamic(model)]
+    by_measure = measured(model)
+    for name in by_measure:
+        arity = model.defined[name].arity
+        out.append(_external(measured_name(name), [_domain(model, name, i, f"X{i}") for i in range(arity)]))
     out.append("\n% ------------------------------------------------ defined conditions (rules.kb)\n")
     for defined in model.defined.values():
         for d in defined.definitions:
-            out.append(rule_text(atom(d.head.pred, d.head.args), map(element, d.body.elements)) + "\n")
+            if not reads_measure(model, d):
+                out.append(rule_text(atom(d.head.pred, d.head.args), map(element, d.body.elements)) + "\n")
+        if defined.name in by_measure:
+            args = [f"X{i}" for i in range(defined.arity)]
+            out.append(rule_text(atom(defined.name, args), [atom(measured_name(defined.name), args)]) + "\n")
     out.append("\n% -------------------------------------------------------------------- conflicts\n")
     out += [f"{member_name(n)}(K) :- {key_name(n)}(_, K).\n" for n, p in v.parts.items() if p.kind == "list"]
     for plan in model.conflicts:
@@ -133,7 +234,32 @@ def program(model: TaskModel) -> str:
     out.append("_hold :- not _fired; not _inconsistent.\n")
     out.append("#defined _inconsistent/0.\n\n")
     out += [f"#show {name}/{arity}.\n" for name, arity in shown(model)]
+    out += _measure_part(model, by_measure)
     return "".join(out)
+
+
+def _measure_part(model: TaskModel, by_measure: list[str]) -> list[str]:
+    """Part ``measure``: the definitions that compare measures, over plain facts."""
+    if not by_measure:
+        return []
+    reading = [d for name in by_measure for d in model.defined[name].definitions if reads_measure(model, d)]
+    needed, queue = set(), [lit.atom.pred for d in reading for e in d.body.elements for lit in _literals(e)]
+    while queue:  # the defined predicates those definitions use, with their definitions
+        name = queue.pop()
+        if name in needed or name not in model.defined:
+            continue
+        needed.add(name)
+        queue += [lit.atom.pred for d in model.defined[name].definitions for e in d.body.elements for lit in _literals(e)]
+    out = ["\n#program measure.\n% the definitions that compare measures, solved first, over plain facts\n"]
+    out += [f"#defined {p.name}/{p.arity}.\n" for p in model.vocabulary.predicates.values()]
+    for defined in model.defined.values():
+        if defined.name in needed:
+            for d in defined.definitions:
+                out.append(rule_text(atom(d.head.pred, d.head.args), map(element, d.body.elements)) + "\n")
+    for d in reading:
+        out.append(rule_text(atom(measured_name(d.head.pred), d.head.args), map(element, d.body.elements)) + "\n")
+    out += [f"#show {measured_name(name)}/{model.defined[name].arity}.\n" for name in by_measure]
+    return out
 
 
 def _rule(plan: RulePlan) -> list[str]:
@@ -170,19 +296,33 @@ def given_name(part: str) -> str:
     return f"_given_{part}"
 
 
-def internal_facts(model: TaskModel) -> list[tuple[str, int]]:
-    """The structural facts the vocabulary's constraints read (name, arity)."""
+@dataclass(frozen=True)
+class InternalFact:
+    """A fact of the observation's structure that the vocabulary's constraints read."""
+
+    name: str
+    structural: bool
+    domains: list[str]  # per argument, a condition listing its values (for an external)
+
+
+def internal_facts(model: TaskModel) -> list[InternalFact]:
     v = model.vocabulary
-    found = {(key_name(n), 2) for n, p in v.parts.items() if p.kind == "list"}
+    found = {key_name(n): InternalFact(key_name(n), True, ["I", "K"]) for n, p in v.parts.items() if p.kind == "list"}
     for plan in model.conflicts:
         c = plan.constraint
         if c is None or c.kind in ("duplicate", "exact"):
             continue
         part = v.parts[c.part]
-        found.add((val_name(c), 1 if part.kind == "record" else 2))
-        if c.kind == "omitted":
-            found.add((given_name(c.part), 0))
-    return sorted(found)
+        name = val_name(c)
+        if part.kind == "record":
+            found[name] = InternalFact(name, False, ["_universe(X0)"])
+        elif part.kind == "refs":
+            found[name] = InternalFact(name, True, ["I", "V"])
+            if c.kind == "omitted":
+                found[given_name(c.part)] = InternalFact(given_name(c.part), True, [])
+        else:
+            found[name] = InternalFact(name, False, [f"{key_name(c.part)}(_, X0)", "_universe(X1)"])
+    return sorted(found.values(), key=lambda f: f.name)
 
 
 def member_name(part: str) -> str:

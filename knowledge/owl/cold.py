@@ -13,7 +13,6 @@ from pathlib import Path
 
 from knowledge.owl.facts import Fact
 from knowledge.owl.jvm import configure_owlready
-from knowledge.owl.vocabulary import NAMESPACE, ONTOLOGY_PATH
 
 
 class InconsistentOntology(RuntimeError):
@@ -23,12 +22,13 @@ class InconsistentOntology(RuntimeError):
 class OwlreadyModel:
     """The reasoned World of one decision (see :mod:`knowledge.owl.readback`)."""
 
-    def __init__(self, world, ontology):
+    def __init__(self, world, ontology, namespace: str):
         self._world = world
         self._onto = ontology
+        self._namespace = namespace
 
     def _individual(self, name: str):
-        individual = self._world[NAMESPACE + name]
+        individual = self._world[self._namespace + name]
         if individual is None:
             raise KeyError(f"no individual {name} in the reasoned world")
         return individual
@@ -37,7 +37,7 @@ class OwlreadyModel:
         return {c.name for c in self._individual(individual).INDIRECT_is_a if hasattr(c, "name")}
 
     def _values(self, individual: str, prop: str) -> list:
-        python_name = self._world[NAMESPACE + prop].python_name
+        python_name = self._world[self._namespace + prop].python_name
         found = getattr(self._individual(individual), python_name)
         if isinstance(found, list):
             return list(found)
@@ -50,7 +50,7 @@ class OwlreadyModel:
         return sorted(self._values(individual, prop))
 
 
-def reason(facts: Iterable[Fact], path: Path = ONTOLOGY_PATH) -> OwlreadyModel:
+def reason(facts: Iterable[Fact], path: Path, namespace: str) -> OwlreadyModel:
     """State ``facts`` in a fresh World over the task ontology and run Pellet on it.
 
     Raises
@@ -89,4 +89,4 @@ def reason(facts: Iterable[Fact], path: Path = ONTOLOGY_PATH) -> OwlreadyModel:
             )
         except owlready2.OwlReadyInconsistentOntologyError as exc:
             raise InconsistentOntology(str(exc)) from exc
-    return OwlreadyModel(world, onto)
+    return OwlreadyModel(world, onto, namespace)

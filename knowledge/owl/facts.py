@@ -1,143 +1,247 @@
-"""An Observation as OWL individuals and property values (plain tuples, no reasoner).
+"""An observation as OWL individuals and property values, and the derived ones read back.
 
-Both modes of the OWL backend state exactly these facts: ``cold`` as owlready2
-individuals, ``warm`` as OWLAPI axioms. Python only *translates* here; every
-conclusion (order, next ring, decision, conflicts) is derived by the SWRL rules.
-Besides the observed values, the translation states these helper facts, all
-read off the observation without reasoning about it:
+Both modes of the OWL backend state exactly these facts (``cold`` as owlready2
+individuals, ``warm`` as OWLAPI axioms). Python only *translates*: every conclusion
+(order, next object, decision, conflicts) is derived by the task's SWRL rules. What the
+translation states besides the observed values, all read off the observation without
+reasoning about it, is what the compiler's manifest (``knowledge.compiler.owl``) asks
+for:
 
-- closed-world booleans that SWRL cannot conclude from absence: ``isOnPeg false``,
-  ``hasActionHistory false`` (no last action), ``hasTrackingReading false``
-  (tracking null), ``hasGivenSequence false``;
-- the listing: which ring, peg and sequence item follows which in its JSON list
-  (``nextListed``, ``FirstListed``, ``LastListed``), each one's index
-  (``hasListIndex``) and the list lengths (``hasNumberOfRings`` ...). The rules walk
-  the lists along ``nextListed`` to check "every ring ... / no peg ..." monotonically;
-- spatial facts: each ring's squared xy distance to the robot base in integer
-  square millimetres, from ``knowledge.types.to_millimetres`` (the scaling both
-  backends and the checker share), and one ``Position`` individual per point the
-  rules may pick as a target (a ring's grasp point, a peg's release point); Python
-  keeps the coordinates of each ``Position`` to fill the Decision's target. Other
-  coordinates are not stated: no rule reads them, and every fact costs Pellet time.
+- the objects of the lists the rules look into, as individuals with their key and their
+  index in the list, and a balanced tree over each list the rules quantify over;
+- explicit complements of observed facts over the observation's finite vocabulary
+  (``co__on_peg__1: blue`` -- ring blue is not on its peg; ``co__last``: no last action;
+  ``co__member_rings: pink`` -- no ring is pink), which SWRL cannot conclude from absence;
+- measures (squared xy distances in integer mm^2), and the internal facts the
+  vocabulary's own constraints read.
 
-Individual names never contain observation text: colors only appear as string
-literals, so no identifier can become part of an IRI or of a rule.
+Individual names never contain observation text: identifiers only appear as string
+literals, so none can become part of an IRI or of a rule.
 """
 
 from __future__ import annotations
 
 import itertools
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Protocol
 
-from knowledge.owl.vocabulary import ACTION_CLASSES
-from knowledge.types import Observation, Vector, to_millimetres
+from knowledge.compiler.model import Derived, TaskModel
+from knowledge.compiler.owl import TREE_FANOUT, Encoding, co_fact_name
+from knowledge.types import Observation
 
 STATE = "obs_state"
-GRIPPER = "obs_gripper"
-END_EFFECTOR = "obs_end_effector"
-LAST_ACTION = "obs_last_action"
-NEXT_ACTION = "obs_next_action"
 
 #: ("type", individual, class) | ("object", subject, property, individual)
-#: | ("data", subject, property, bool | int | str)
+#: | ("data", subject, property, str | int)
 Fact = tuple
 
 
 @dataclass
 class Translation:
-    """The facts of one observation and how to read individuals back.
-
-    Attributes
-    ----------
-    facts : list of Fact
-    rings : dict
-        ring individual name -> color.
-    pegs : dict
-        peg individual name -> color.
-    points : dict
-        position individual name -> the observation's point in metres, shape (3,).
-    """
+    """The facts of one observation, and which object each individual is."""
 
     facts: list[Fact] = field(default_factory=list)
-    rings: dict[str, str] = field(default_factory=dict)
-    pegs: dict[str, str] = field(default_factory=dict)
-    points: dict[str, Vector] = field(default_factory=dict)
+    #: individual -> (list part, key)
+    objects: dict[str, tuple[str, str]] = field(default_factory=dict)
 
-    def individual(self, name: str, cls: str) -> str:
-        self.facts.append(("type", name, cls))
-        return name
+    def type(self, individual: str, cls: str) -> None:
+        self.facts.append(("type", individual, cls))
 
     def link(self, subject: str, prop: str, target: str) -> None:
         self.facts.append(("object", subject, prop, target))
 
-    def value(self, subject: str, prop: str, value: bool | int | str) -> None:
+    def value(self, subject: str, prop: str, value: str | int) -> None:
         self.facts.append(("data", subject, prop, value))
 
-    def point(self, owner: str, prop: str, name: str, point: Vector) -> None:
-        self.individual(name, "Position")
-        self.link(owner, prop, name)
-        self.points[name] = point
-
-    def listing(self, names: list[str]) -> None:
-        for before, after in itertools.pairwise(names):
-            self.link(before, "nextListed", after)
-        if names:
-            self.facts.append(("type", names[0], "FirstListed"))
-            self.facts.append(("type", names[-1], "LastListed"))
+    def individuals(self, part: str, key) -> list[str]:
+        return [i for i, (p, k) in self.objects.items() if p == part and k == key]
 
 
-def translate(observation: Observation) -> Translation:
-    """The individuals and property values stating ``observation``."""
+def translate(model: TaskModel, encoding: Encoding, observation: Observation) -> Translation:
+    """The individuals and property values stating ``observation`` (see the module docstring)."""
+    v, manifest, relations = model.vocabulary, encoding.manifest, encoding.relations
     t = Translation()
-    state = t.individual(STATE, "State")
-    t.link(t.individual(GRIPPER, "Gripper"), "hasGripperState", observation.robot.gripper)
-    t.link(state, "hasGripper", GRIPPER)
-    t.link(state, "hasEndEffector", t.individual(END_EFFECTOR, "EndEffector"))
-    t.value(END_EFFECTOR, "isAtStart", observation.robot.ee_at_start)
-    t.link(state, "hasNextAction", t.individual(NEXT_ACTION, "Action"))
-
-    last = observation.last_action
-    t.value(state, "hasActionHistory", last is not None)
-    if last is not None:
-        t.link(state, "hasLastAction", t.individual(LAST_ACTION, ACTION_CLASSES[last.name]))
-        t.link(LAST_ACTION, "hasExecutionStatus", last.status)
-        if last.ring is not None:
-            t.value(LAST_ACTION, "namesRingColor", last.ring)
-
-    t.value(state, "hasTrackingReading", observation.tracking is not None)
-    if observation.tracking is not None:
-        t.value(state, "isTracking", observation.tracking)
-
-    t.value(state, "hasNumberOfRings", len(observation.rings))
-    for i, ring in enumerate(observation.rings):
-        name = t.individual(f"obs_ring_{i}", "Ring")
-        t.rings[name] = ring.color
-        t.link(state, "hasRing", name)
-        t.value(name, "hasColorID", ring.color)
-        t.value(name, "isOnPeg", ring.on_peg)
-        t.value(name, "hasListIndex", i)
-        x, y, _ = to_millimetres(ring.position)
-        t.value(name, "hasSquaredDistanceToBase", x * x + y * y)
-        t.point(name, "hasGraspPoint", f"{name}_grasp_point", ring.grasp_point)
-
-    t.listing(list(t.rings))
-    t.value(state, "hasNumberOfPegs", len(observation.pegs))
-    for j, peg in enumerate(observation.pegs):
-        name = t.individual(f"obs_peg_{j}", "Peg")
-        t.pegs[name] = peg.color
-        t.link(state, "hasPeg", name)
-        t.value(name, "hasColorID", peg.color)
-        t.value(name, "hasListIndex", j)
-        t.point(name, "hasReleasePoint", f"{name}_release_point", peg.release_point())
-
-    t.listing(list(t.pegs))
-    sequence = observation.sequence
-    t.value(state, "hasGivenSequence", sequence is not None)
-    t.value(state, "hasSequenceLength", 0 if sequence is None else len(sequence))
-    for k, color in enumerate(sequence or ()):
-        name = t.individual(f"obs_sequence_item_{k}", "SequenceItem")
-        t.link(state, "hasSequenceItem", name)
-        t.value(name, "hasColorID", color)
-        t.value(name, "hasListIndex", k)
-    t.listing([f"obs_sequence_item_{k}" for k in range(len(sequence or ()))])
+    t.type(STATE, "State")
+    universe = sorted(set(v.universe(observation)) | manifest.constants)
+    by_part: dict[str, list[str]] = {}
+    for name in sorted(manifest.items | manifest.trees):
+        part = v.parts[name]
+        names = by_part[name] = []
+        for i, item in enumerate(getattr(observation, name) or ()):
+            individual = f"obs_{name}_{i}"
+            key = getattr(item, part.key)
+            names.append(individual)
+            t.objects[individual] = (name, key)
+            t.type(individual, part.cls or name)
+            t.value(individual, f"{name}__key", key)
+            t.value(individual, f"{name}__index", i)
+        if name in manifest.trees:
+            _tree(t, name, names)
+    for name, part in v.parts.items():
+        if part.kind != "refs" or not _uses_list(encoding, name):
+            continue
+        for i, ref in enumerate(getattr(observation, name) or ()):
+            individual = f"obs_{name}_{i}"
+            t.type(individual, f"{''.join(w.capitalize() for w in name.split('_'))}Item")
+            t.value(individual, f"{name}__index", i)
+            t.value(individual, f"{name}__value", ref)
+    facts = {pred: list(v._facts_of(v.predicates[pred], observation)) for pred in v.predicates}
+    for pred in sorted(manifest.facts):
+        p = v.predicates[pred]
+        if p.origin == "list":
+            continue  # the list's items carry index and value
+        if p.origin == "tuple":
+            names = dict(v.parts[p.part].tuples)[pred]
+            for args in facts[pred]:
+                for field_name, value in zip(names, args, strict=True):
+                    t.value(STATE, f"{pred}__{field_name}", value)
+            continue
+        for args in facts[pred]:
+            _state(t, relations[pred], pred, args)
+    for pred, mask in sorted(manifest.complements):
+        p = v.predicates[pred]
+        name = co_fact_name(pred, mask)
+        relation = relations[name]
+        positions = [i for i, m in enumerate(mask) if m]
+        actual = {tuple(args[i] for i in positions) for args in facts[pred]}
+        domains = []
+        for n, i in enumerate(positions):
+            if relation.kind == "item" and n == 0:
+                domains.append(sorted({k for _, k in (t.objects[x] for x in by_part[relation.part])}))
+            else:
+                domains.append(list(p.values[i]) if p.values[i] is not None else universe)
+        for combo in itertools.product(*domains):
+            if combo not in actual:
+                _state(t, relation, name, combo)
+    for pred, field_name in sorted(manifest.field_complements):
+        p = v.predicates[pred]
+        index = dict(v.parts[p.part].tuples)[pred].index(field_name)
+        domain = list(p.values[index]) if p.values[index] is not None else universe
+        actual = {args[index] for args in facts[pred]}
+        for value in domain:
+            if value not in actual:
+                t.value(STATE, f"co__{pred}__{field_name}", value)
+    for pred in sorted(manifest.absent):
+        if not facts[pred]:
+            t.type(STATE, f"co__{pred}")
+    _structure(t, model, manifest.structure, observation, universe)
     return t
+
+
+def _uses_list(encoding: Encoding, part: str) -> bool:
+    return any(r.kind == "list" and r.part == part for r in encoding.relations.values()) or any(
+        s in encoding.manifest.structure for s in (f"values:{part}",)
+    )
+
+
+def _state(t: Translation, relation, name: str, args: tuple) -> None:
+    if relation.kind == "item":
+        for individual in t.individuals(relation.part, args[0]):
+            t.value(individual, name, args[1])
+    elif relation.arity == 0:
+        t.type(STATE, name)
+    else:
+        t.value(STATE, name, args[0])
+
+
+def _tree(t: Translation, part: str, leaves: list[str]) -> None:
+    """A balanced tree over ``leaves`` (``TREE_FANOUT`` children a node); its root is
+    linked from the state, an empty list is a class of the state."""
+    if not leaves:
+        t.type(STATE, f"_empty_{part}")
+        return
+    level, depth = leaves, 0
+    while len(level) > 1:
+        parents = []
+        for j in range(0, len(level), TREE_FANOUT):
+            children = level[j : j + TREE_FANOUT]
+            node = f"obs_{part}_node_{depth}_{j // TREE_FANOUT}"
+            t.type(node, f"_TreeNode{len(children)}")
+            for i, child in enumerate(children, start=1):
+                t.link(node, f"_child{i}", child)
+            parents.append(node)
+        level, depth = parents, depth + 1
+    t.link(STATE, f"_root_{part}", level[0])
+
+
+def _structure(t: Translation, model: TaskModel, wanted: Iterable[str], obs: Observation, universe: list[str]) -> None:
+    """The internal facts of the vocabulary's constraints (see ``compiler.owl._constraint``)."""
+    v = model.vocabulary
+    for entry in sorted(wanted):
+        kind, part_name, *rest = entry.split(":")
+        part = v.parts[part_name]
+        value = getattr(obs, part_name)
+        if kind == "member":
+            for item in value or ():
+                t.value(STATE, f"_member_{part_name}", getattr(item, part.key))
+        elif kind == "co_member":
+            keys = {getattr(item, part.key) for item in value or ()}
+            for other in universe:
+                if other not in keys:
+                    t.value(STATE, f"co___member_{part_name}", other)
+        elif kind == "val":
+            (field_name,) = rest
+            name = f"_val_{part_name}_{field_name}"
+            if part.kind == "record":
+                ref = None if value is None else getattr(value, field_name)
+                if ref is not None:
+                    t.value(STATE, name, ref)
+                continue
+            for i, item in enumerate(value or ()):
+                refs = getattr(item, field_name)
+                for ref in (refs,) if isinstance(refs, str) else refs or ():
+                    t.value(f"obs_{part_name}_{i}", name, ref)
+        elif kind == "given":
+            if value is not None:
+                t.type(STATE, f"_given_{part_name}")
+        elif kind == "co_listed":
+            listed = set(value or ())
+            for other in universe:
+                if other not in listed:
+                    t.value(STATE, f"co___listed_{part_name}", other)
+        elif kind == "co_has":
+            (field_name,) = rest
+            for item in value or ():
+                if not getattr(item, field_name):
+                    t.value(STATE, f"co___has_{part_name}_{field_name}", getattr(item, part.key))
+
+
+# --------------------------------------------------------------------------- readback
+class Model(Protocol):
+    """What a reasoned model answers about one observation's individuals."""
+
+    def types(self, individual: str) -> set[str]: ...
+
+    def values(self, individual: str, prop: str) -> list: ...
+
+
+def derived(encoding: Encoding, translation: Translation, model: Model) -> Derived:
+    """The reasoner's conclusions (the encoding's outputs) as :class:`Derived`."""
+    result = Derived()
+    state_types = model.types(STATE)
+    for name, (field_name, key) in encoding.outputs.items():
+        relation = encoding.relations[name]
+        if relation.kind == "item":
+            tuples = {
+                (k, value)
+                for individual, (part, k) in translation.objects.items()
+                if part == relation.part
+                for value in model.values(individual, name)
+            }
+        elif relation.kind == "split":
+            columns = [model.values(STATE, f"{name}__{i}") for i in range(relation.arity)]
+            tuples = set(itertools.product(*columns)) if name in state_types else set()
+        elif relation.arity == 0:
+            tuples = {()} if name in state_types else set()
+        else:
+            tuples = {(value,) for value in model.values(STATE, name)}
+        if not tuples:
+            continue
+        if field_name == "hold":
+            result.hold = True
+        elif field_name == "order":
+            result.order |= tuples
+        else:
+            getattr(result, field_name).setdefault(key, set()).update(tuples)
+    return result

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from knowledge.owl.vocabulary import ONTOLOGY_PATH
 
 PAPER_METRICS = {
     "logical_axioms": 113,
@@ -34,7 +33,7 @@ _CHARACTERISTICS = (
 )
 
 
-def ontology_metrics(path: Path | str = ONTOLOGY_PATH) -> dict[str, int]:
+def ontology_metrics(path: Path | str) -> dict[str, int]:
     """Counts of the ontology at ``path`` (RDF/XML), as Protégé's metrics view reports them.
 
     Returns
@@ -90,7 +89,7 @@ def ontology_metrics(path: Path | str = ONTOLOGY_PATH) -> dict[str, int]:
     }
 
 
-def metrics_table(path: Path | str = ONTOLOGY_PATH) -> str:
+def metrics_table(path: Path | str) -> str:
     """The metrics next to the paper's, as a small markdown table."""
     ours = ontology_metrics(path)
     lines = ["| metric | surgkb | paper |", "|---|---|---|"]
@@ -99,7 +98,7 @@ def metrics_table(path: Path | str = ONTOLOGY_PATH) -> str:
     return "\n".join(lines)
 
 
-def classification_time_ms(repeats: int = 5, path: Path | str = ONTOLOGY_PATH) -> float:
+def classification_time_ms(path: Path | str, namespace: str, repeats: int = 5) -> float:
     """Median wall time (ms) of a fresh Pellet reasoner classifying the ontology (warm JVM).
 
     One classification first warms the JVM's JIT up and is not counted.
@@ -108,7 +107,7 @@ def classification_time_ms(repeats: int = 5, path: Path | str = ONTOLOGY_PATH) -
 
     if repeats < 1:
         raise ValueError(f"repeats must be at least 1, got {repeats}")
-    session = PelletSession(Path(path))
+    session = PelletSession(Path(path), namespace)
     try:
         session.classification_ms()
         samples = sorted(session.classification_ms() for _ in range(repeats))

@@ -17,7 +17,6 @@ from typing import TypeVar
 
 from knowledge.owl.facts import Fact
 from knowledge.owl.jvm import PELLET_FACTORY, start_jvm
-from knowledge.owl.vocabulary import NAMESPACE, ONTOLOGY_PATH
 
 logger = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -37,9 +36,11 @@ class PelletSession:
     ----------
     path : Path
         the task ontology (RDF/XML).
+    namespace : str
+        its IRI followed by ``#``: the prefix of every entity and individual.
     """
 
-    def __init__(self, path: Path = ONTOLOGY_PATH):
+    def __init__(self, path: Path, namespace: str):
         jpype = start_jvm()
         self._jpype = jpype
         self._j_file = jpype.JClass("java.io.File")
@@ -49,6 +50,7 @@ class PelletSession:
         self._term = aterms.makeTermAppl
         self._is_primitive = aterms.isPrimitive
         self._j_factory = jpype.JClass(PELLET_FACTORY).getInstance()
+        self.namespace = namespace
         manager_class = jpype.JClass("org.semanticweb.owlapi.apibinding.OWLManager")
         self._interrupted_errors = (
             jpype.JClass("org.semanticweb.owlapi.reasoner.ReasonerInterruptedException"),
@@ -163,7 +165,7 @@ class PelletSession:
         key = (kind, name)
         entity = self._entities.get(key)
         if entity is None:
-            iri = self._j_iri.create(NAMESPACE + name)
+            iri = self._j_iri.create(self.namespace + name)
             make = {
                 "class": self._data.getOWLClass,
                 "object": self._data.getOWLObjectProperty,
@@ -243,7 +245,7 @@ class PelletModel:
         ontology has no disjunctions, so the label holds exactly the entailed classes.
         """
         session = self._session
-        node = self._reasoner.getKB().getABox().getIndividual(session._term(NAMESPACE + individual))
+        node = self._reasoner.getKB().getABox().getIndividual(session._term(session.namespace + individual))
         if node is None:
             return set()
         return {
