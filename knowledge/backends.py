@@ -16,12 +16,17 @@ from knowledge.types import BackendUnavailable, Decision, Observation
 
 @runtime_checkable
 class ReasoningBackend(Protocol):
-    """A task-level reasoner over plain values (see KNOWLEDGE_API.md)."""
+    """A task-level reasoner over plain values, for every installed task.
+
+    ``decide`` takes the observation of any installed task (``observation.task``) and
+    enforces its own deadline (an absolute ``time.monotonic()`` instant, None for no
+    limit): it raises ``DecisionTimeout`` once the deadline passed and stays usable.
+    """
 
     name: str
     mode: str
 
-    def decide(self, observation: Observation) -> Decision:
+    def decide(self, observation: Observation, *, deadline: float | None = None) -> Decision:
         """The next action; raises ``InconsistentObservation`` naming the conflicts."""
         ...
 
@@ -31,10 +36,6 @@ class ReasoningBackend(Protocol):
 
     def info(self) -> dict:
         """``{"name", "mode", "version", ...}``."""
-        ...
-
-    def interrupt(self) -> None:
-        """Abandon a running decision from another thread; the backend stays usable."""
         ...
 
     def close(self) -> None:

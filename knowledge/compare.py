@@ -26,19 +26,14 @@ import numpy as np
 
 from knowledge.backends import create_backend
 from knowledge.bench import percentiles
-from knowledge.scenarios import board_ring, episodes, exhaustive_observations
+from knowledge.harness import model_sizes
+from knowledge.tasks import DEFAULT_TASK, get_task
 from knowledge.types import (
-    EXECUTED_ACTIONS,
-    RING_ACTIONS,
-    STATUSES,
     BackendUnavailable,
     Decision,
     InconsistentObservation,
     InvalidObservation,
-    LastAction,
     Observation,
-    Peg,
-    Robot,
 )
 
 logger = logging.getLogger(__name__)
@@ -92,55 +87,16 @@ def agreement(backends: dict, observations: Iterable[Observation]) -> tuple[int,
     return states, disagreements
 
 
-def random_observations(
-    n_rings: int, count: int, rng: np.random.Generator, *, one_task: bool = False
-) -> list[Observation]:
-    """``count`` random observations of an N-ring task over the whole vocabulary.
-
-    Positions are uniform in the workspace (x in [0.35, 0.65], y in [-0.25, 0.25]); every
-    ring has its peg; sequence, gripper, end-effector, tracking and last action are drawn
-    uniformly, so a few observations are inconsistent (a tracked ring on its peg). With
-    ``one_task`` the observations that give a sequence all give the same one, as in one
-    episode (a session passes its fixed order with every observation); otherwise each
-    draws its own.
-    """
-    colors = [f"ring{i:02d}" for i in range(n_rings)]
-    task_sequence = tuple(rng.permutation(colors).tolist())
-    pegs = tuple(
-        Peg(c, (0.62, -0.25 + 0.5 * i / max(1, n_rings - 1), 0.0), 0.1)
-        for i, c in enumerate(colors)
-    )
-    names = (None, *EXECUTED_ACTIONS)
-    result = []
-    for _ in range(count):
-        xy = rng.uniform((0.35, -0.25), (0.55, 0.25), size=(n_rings, 2)).round(4)
-        on_peg = rng.random(n_rings) < 0.5
-        rings = tuple(
-            board_ring(c, (float(x), float(y), 0.01), bool(p))
-            for c, (x, y), p in zip(colors, xy, on_peg, strict=True)
-        )
-        name = names[rng.integers(len(names))]
-        last = None
-        if name is not None:
-            ring = colors[rng.integers(n_rings)] if name in RING_ACTIONS else None
-            last = LastAction(name, ring, STATUSES[rng.integers(len(STATUSES))])
-        drawn = task_sequence if one_task else tuple(rng.permutation(colors).tolist())
-        sequence = drawn if rng.random() < 0.5 else None
-        tracking = (None, True, False)[rng.integers(3)]
-        robot = Robot(bool(rng.random() < 0.5), ("open", "closed")[rng.integers(2)])
-        result.append(Observation(robot, rings, pegs, sequence, tracking, last))
-    return result
-
-
-def trace_observations(folder: Path) -> list[Observation]:
-    """Observations recorded in ``folder/**/*.jsonl`` (lines that are not valid are skipped)."""
+def trace_observations(folder: Path, task: str) -> list[Observation]:
+    """Observations of ``task`` recorded in ``folder/**/*.jsonl`` (lines that are not
+    valid observations of the task are skipped)."""
     found = []
     for path in sorted(Path(folder).rglob("*.jsonl")):
         for line in path.read_text(encoding="utf-8").splitlines():
             try:
                 data = json.loads(line)
                 data = data.get("observation", data) if isinstance(data, dict) else data
-                found.append(Observation.from_json(data))
+                found.append(Observation.from_json(data, task=task))
             except (json.JSONDecodeError, InvalidObservation, AttributeError):
                 continue
     return found
@@ -174,69 +130,6 @@ def fit_exponent(rings: Sequence[int], values: Sequence[float]) -> float | None:
     return float(np.polyfit(np.log(rings), np.log(values), 1)[0])
 
 
-def asp_model_size() -> dict:
-    """The ASP program's statements and its ground size on a 3-ring start observation."""
-    import clingo
-    from clingo import ast as clingo_ast
-
-    from knowledge.asp.backend import PROGRAM, AspBackend
-
-    statements: list = []
-    clingo_ast.parse_files([str(PROGRAM)], statements.append)
-    rules = sum(1 for s in statements if s.ast_type == clingo_ast.ASTType.Rule)
-    observation = episodes()[0].steps[2].observation
-    return {
-        "rules": rules,
-        "statements": len(statements),
-        **AspBackend().ground_size(observation),
-        "clingo": clingo.__version__,
-    }
-
-
-def owl_model_size() -> dict | None:
-    """The OWL helper's ontology metrics, when the owl package provides them."""
-    try:
-        from knowledge.owl.metrics import ontology_metrics
-    except ImportError:
-        return None
-    return dict(ontology_metrics())
-
-
-def owl_precedence_floor(observations: Sequence[Observation]) -> dict:
-    """Pellet's decision cost with only R1's pairwise order rules in the ontology.
-
-    Every SWRL encoding that derives the order as a relation (the Decision lists it)
-    pays at least this: the same observations, a warm reasoner, a consistency check per
-    observation, and none of the other rules. Returns the rings, the rule count and the
-    p50/p95/max in ms.
-    """
-    import tempfile
-
-    from knowledge.owl.build_ontology import build, precedence_rules
-    from knowledge.owl.facts import translate
-    from knowledge.owl.warm import PelletSession
-
-    rules = precedence_rules()
-    with tempfile.TemporaryDirectory(prefix="surgkb-floor-") as tmp:
-        path = Path(tmp) / "precedence_only.owl"
-        build(path, rules=[("R1 precedence", rules)])
-        session = PelletSession(path)  # reads the whole file
-
-    def check(observation: Observation) -> None:
-        session.run(translate(observation).facts, lambda model: model.is_consistent())
-
-    try:
-        check(observations[0])
-        samples = []
-        for observation in observations:
-            start = time.perf_counter()
-            check(observation)
-            samples.append((time.perf_counter() - start) * 1000.0)
-    finally:
-        session.close()
-    return {"rings": len(observations[0].rings), "rules": len(rules), **percentiles(samples)}
-
-
 #: Scaling-table column -> row key of Pellet's work per decision (owl rows only).
 PELLET_COLUMNS = {
     "Pellet rule rounds": "rule_rounds",
@@ -245,9 +138,9 @@ PELLET_COLUMNS = {
 }
 
 
-def _pellet_timers(backend) -> dict[str, tuple[float, int]] | None:
+def _pellet_timers(backend, task: str) -> dict[str, tuple[float, int]] | None:
     timers = getattr(backend, "reasoner_timers", None)
-    return timers() if timers is not None else None
+    return timers(task) if timers is not None else None
 
 
 def _pellet_work(before: dict | None, after: dict | None, decisions: int) -> dict:
@@ -284,13 +177,16 @@ def run(
     traces: Path | str | None = None,
     quick: bool = False,
     seed: int = 0,
+    task: str = DEFAULT_TASK,
 ) -> dict:
-    """Compare the backends and write ``compare.json``, ``compare.md``, ``latency.svg``.
+    """Compare the backends on ``task`` and write ``compare.json``, ``compare.md``,
+    ``latency.svg``.
 
     Parameters
     ----------
     rings : sequence of int
-        task sizes N (rings and pegs) for the scaling study, each in [1, 64].
+        task sizes N (objects of the task's ``space.sample``) for the scaling study, each
+        in [1, 64].
     out : path
         output folder (created).
     traces : path or None
@@ -306,16 +202,21 @@ def run(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
+    package = get_task(task)
+    space, scenarios = package.module("space"), package.module("scenarios")
     notes: list[str] = []
     warm = {name: _make(name, "warm", notes) for name in ("asp", "owl")}
     warm = {k: v for k, v in warm.items() if v is not None}
 
-    exhaustive = list(exhaustive_observations())
-    sets = {"exhaustive_3_rings": exhaustive[::QUICK_STRIDE] if quick else exhaustive}
+    sets = {}
+    if space is not None:
+        exhaustive = list(space.exhaustive())
+        sets["exhaustive"] = exhaustive[::QUICK_STRIDE] if quick else exhaustive
     if traces is not None:
-        sets["traces"] = trace_observations(Path(traces))
+        sets["traces"] = trace_observations(Path(traces), task)
     per_n = 5 if quick else 40
-    sets["random"] = [o for n in rings for o in random_observations(n, per_n, rng)]
+    if space is not None:
+        sets["random"] = [o for n in rings for o in space.sample(rng, n, per_n)]
 
     agreement_rows, disagreements = {}, []
     for set_name, observations in sets.items():
@@ -328,7 +229,11 @@ def run(
     if len(warm) < 2:
         notes.append("agreement needs both backends; only " + ", ".join(warm) + " available")
 
-    trace = [s.observation for e in episodes() for s in e.steps]
+    trace = (
+        [step.observation for e in scenarios.episodes() for step in e.steps]
+        if scenarios
+        else sets["random"]
+    )
     latency_ms = {}
     for name, mode in (("asp", "warm"), ("asp", "cold"), ("owl", "warm"), ("owl", "cold")):
         backend = warm.get(name) if mode == "warm" else _make(name, mode, notes)
@@ -344,14 +249,11 @@ def run(
             backend.close()
 
     scaling = []
-    owl_largest: list[Observation] = []  # the owl observations of the largest N
     for name, backend in warm.items():
-        for n in rings:
-            observations = random_observations(n, 5 if quick else 30, rng, one_task=True)
-            if name == "owl":
-                owl_largest = observations
+        for n in rings if space is not None else ():
+            observations = space.sample(rng, n, 5 if quick else 30, one_task=True)
             outcome(backend, observations[0])
-            before = _pellet_timers(backend)
+            before = _pellet_timers(backend, task)
             stats = latency(backend, observations)
             scaling.append(
                 {
@@ -361,7 +263,7 @@ def run(
                     "p95_ms": stats["p95_ms"],
                     "cpu_p50_ms": stats["cpu_p50_ms"],
                     "rss_mb": resident_mb(),
-                    **_pellet_work(before, _pellet_timers(backend), len(observations)),
+                    **_pellet_work(before, _pellet_timers(backend, task), len(observations)),
                 }
             )
     exponents = {
@@ -373,22 +275,17 @@ def run(
     }
     for backend in warm.values():
         backend.close()
-    floor = owl_precedence_floor(owl_largest) if owl_largest else None
 
     report = {
+        "task": task,
         "agreement": 1.0 if states == 0 else 1.0 - len(disagreements) / states,
         "states": states,
         "disagreements": len(disagreements),
         "sets": agreement_rows,
         "latency_ms": latency_ms,
         "scaling": scaling,
-        "owl_floor": floor,
         "exponents": exponents,
-        "model_size": {
-            "asp": asp_model_size(),
-            "owl": owl_model_size(),
-            "paper_owl": PAPER_OWL_SIZE,
-        },
+        "model_size": {**model_sizes(package), "paper_owl": PAPER_OWL_SIZE},
         "quick": quick,
         "notes": notes,
     }
@@ -412,7 +309,7 @@ def _table(header: Sequence[str], rows: Iterable[Sequence]) -> str:
 
 def render_markdown(report: dict) -> str:
     """The report's tables and a short reading of the numbers."""
-    parts = ["# surgkb: OWL (Pellet) vs ASP (clingo)\n\n## Agreement\n\n"]
+    parts = [f"# surgkb: OWL (Pellet) vs ASP (clingo), task {report['task']}\n\n## Agreement\n\n"]
     parts.append(
         _table(
             ["set", "states", "disagreements"],
@@ -453,23 +350,17 @@ def render_markdown(report: dict) -> str:
     for name, k in report["exponents"].items():
         if k is not None:
             parts.append(f"\n{name}: latency grows like N^{k:.2f}.\n")
-    floor = report.get("owl_floor")
-    if floor:
-        parts.append(
-            f"\nOWL floor at {floor['rings']} rings: with only R1's pairwise order rules in the "
-            f"ontology ({floor['rules']} SWRL rules, one round), Pellet takes "
-            f"{floor['p50_ms']:.3g} ms per observation (p50; p95 {floor['p95_ms']:.3g} ms): "
-            "any SWRL encoding that derives the order as a relation costs at least that.\n"
-        )
     size = report["model_size"]
-    parts.append("\n## Task-model size\n\n")
-    asp = size["asp"]
+    parts.append(f"\n## Task-model size ({report['task']})\n\n")
+    kb, asp = size["rules_kb"], size["asp"]
     parts.append(
-        f"ASP: {asp['rules']} rules ({asp['statements']} statements); ground on 3 rings: "
-        f"{asp['ground_atoms']} atoms, {asp['ground_rules']} rules.\n\n"
+        f"rules.kb: {kb['rules']} rules ({kb['preconditions']} preconditions), "
+        f"{kb['definitions']} definitions, {kb['conflicts']} conflicts.\n\n"
+        f"ASP (task.lp): {asp['rules']} rules ({asp['statements']} statements).\n\n"
     )
-    if size["owl"]:
-        parts.append("OWL: " + ", ".join(f"{k} {v}" for k, v in size["owl"].items()) + "\n\n")
+    parts.append(
+        "OWL (task.owl): " + ", ".join(f"{k} {v}" for k, v in size["owl"].items()) + "\n\n"
+    )
     parts.append(
         "Paper's ontology: " + ", ".join(f"{k} {v}" for k, v in size["paper_owl"].items()) + "\n"
     )
@@ -506,9 +397,8 @@ def _advice(report: dict) -> str:
         text += (
             f"; at {largest['rings']} rings Pellet runs {largest['rule_rounds']:.0f} rounds of rules "
             f"per decision ({largest['tableau_ms']:.0f} ms of tableau, {largest['rete_ms']:.0f} ms "
-            'of Rete): SWRL has no negation or aggregates, so "the first unplaced ring of the '
-            'order" and "no peg of its color" are chains along the listed rings, one link per '
-            "round, over an ABox that holds the pairwise order"
+            "of Rete): SWRL has no negation or aggregates, so the compiler's universals walk "
+            "a tree over the listed objects, one level per round"
         )
     return text + (
         ". Choose ASP inside a control loop or for larger tasks; choose OWL when the task model "

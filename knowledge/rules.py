@@ -195,9 +195,7 @@ class RuleSource:
 
 PLACEHOLDER = re.compile(r"\{([A-Za-z_][A-Za-z0-9_]*)\}")
 _STRING = re.compile(r'"((?:[^"\\]|\\.)*)"')
-_RULE_HEAD = re.compile(
-    r"^rule\s+([A-Za-z][A-Za-z0-9_]*)\s+\"((?:[^\"\\]|\\.)*)\"\s*:\s*(.+)$"
-)
+_RULE_HEAD = re.compile(r"^rule\s+([A-Za-z][A-Za-z0-9_]*)\s+\"((?:[^\"\\]|\\.)*)\"\s*:\s*(.+)$")
 _DECISION = re.compile(
     r"^([a-z][a-z0-9_]*)\s*(?:\(([^)]*)\))?"
     r"(?:\s+target\s+([a-z][a-z0-9_]*)(?:\(\s*([A-Za-z_][A-Za-z0-9_]*)\s*\))?)?"
@@ -227,7 +225,9 @@ def parse_rules(path: str | Path) -> RuleSource:
     """
     path = Path(path)
     source = RuleSource(path)
-    lines = [_strip_comment(text).rstrip() for text in path.read_text(encoding="utf-8").splitlines()]
+    lines = [
+        _strip_comment(text).rstrip() for text in path.read_text(encoding="utf-8").splitlines()
+    ]
     number = 0
     while number < len(lines):
         text, start = lines[number].strip(), number + 1
@@ -282,9 +282,9 @@ def _statement(source: RuleSource, keyword: str, text: str, line: int) -> None:
     else:
         head_text, _, body_text = text.partition(":-")
         head = _parse_head(source, head_text.strip(), line)
-        for body in parse_body(source, body_text.strip(), line) if body_text.strip() else [
-            Body((), line)
-        ]:
+        for body in (
+            parse_body(source, body_text.strip(), line) if body_text.strip() else [Body((), line)]
+        ):
             source.definitions.append(Definition(head, body, line))
 
 
@@ -301,9 +301,11 @@ def _rule(source: RuleSource, text: str, line: int, block: list[tuple[int, str]]
         if current is None:
             return
         if current["failed"] is None:
-            raise source.fail(current["line"], "a precondition needs an `else \"sentence\"` line")
+            raise source.fail(current["line"], 'a precondition needs an `else "sentence"` line')
         preconditions.append(
-            Precondition(current["event"], tuple(current["alternatives"]), current["failed"], current["line"])
+            Precondition(
+                current["event"], tuple(current["alternatives"]), current["failed"], current["line"]
+            )
         )
 
     for number, line_text in block:
@@ -311,7 +313,12 @@ def _rule(source: RuleSource, text: str, line: int, block: list[tuple[int, str]]
         rest = rest.strip()
         if keyword in ("if", "after"):
             close()
-            current = {"event": keyword == "after", "alternatives": [], "failed": None, "line": number}
+            current = {
+                "event": keyword == "after",
+                "alternatives": [],
+                "failed": None,
+                "line": number,
+            }
             current["alternatives"] += _alternatives(source, rest, number)
         elif keyword == "or":
             if current is None or current["failed"] is not None:
@@ -340,7 +347,9 @@ def _alternatives(source: RuleSource, text: str, line: int) -> list[Alternative]
         raise source.fail(line, "after a condition only sentences in double quotes may follow")
     if not body_text.strip():
         raise source.fail(line, "a condition is missing")
-    return [Alternative(body, sentences, line) for body in parse_body(source, body_text.strip(), line)]
+    return [
+        Alternative(body, sentences, line) for body in parse_body(source, body_text.strip(), line)
+    ]
 
 
 def _decision(source: RuleSource, text: str, line: int) -> DecisionSpec:
@@ -363,7 +372,11 @@ def _decision(source: RuleSource, text: str, line: int) -> DecisionSpec:
         params.append((pm.group(1), Var(value) if value[0].isupper() else Const(value)))
     target_spec = None
     if target is not None:
-        arg = None if target_arg is None else (Var(target_arg) if target_arg[0].isupper() else Const(target_arg))
+        arg = (
+            None
+            if target_arg is None
+            else (Var(target_arg) if target_arg[0].isupper() else Const(target_arg))
+        )
         target_spec = (target, arg)
     return DecisionSpec(
         action, tuple(params), target_spec, None if radius is None else float(radius), bool(order)
@@ -403,7 +416,10 @@ class _Converter:
             if symbol.type == SymbolType.Function and not symbol.arguments and symbol.name:
                 return Const(symbol.name)
             raise self.fail(f"only identifiers, integers and variables are terms, got {symbol}")
-        if kind == clingo_ast.ASTType.UnaryOperation and node.operator_type == clingo_ast.UnaryOperator.Minus:
+        if (
+            kind == clingo_ast.ASTType.UnaryOperation
+            and node.operator_type == clingo_ast.UnaryOperator.Minus
+        ):
             inner = self.term(node.argument)
             if isinstance(inner, Const) and isinstance(inner.value, int):
                 return Const(-inner.value)
@@ -460,7 +476,9 @@ def _clingo_rules(source: RuleSource, text: str, line: int) -> list:
     messages: list[str] = []
     statements: list = []
     try:
-        clingo_ast.parse_string(text, statements.append, logger=lambda code, msg: messages.append(msg))
+        clingo_ast.parse_string(
+            text, statements.append, logger=lambda code, msg: messages.append(msg)
+        )
     except RuntimeError:
         detail = messages[-1] if messages else "syntax error"
         detail = re.sub(r"^<string>:\d+:(\d+)(-\d+)?:\s*", r"column \1: ", detail.strip())

@@ -159,6 +159,11 @@ class Observation:
             return self
         return Observation.from_json(self.to_json(), task=self.task)
 
+    def updated(self, **parts: Any) -> Observation:
+        """A copy with some parts replaced by their JSON, checked as by ``from_json``
+        (``observation.updated(tracking=False, last_action=None)``)."""
+        return Observation.from_json({**self.to_json(), **parts}, task=self.task)
+
     def with_sequence(self, sequence: Sequence[str] | None) -> Observation:
         """A copy with its ``sequence`` (the order to follow) replaced."""
         return replace(self, sequence=None if sequence is None else tuple(sequence))

@@ -279,7 +279,10 @@ class Vocabulary:
         for part in self.parts.values():
             value = getattr(observation, part.name)
             if part.kind == "list" and value is not None:
-                yield from ((f"_key_{part.name}", (i, getattr(item, part.key))) for i, item in enumerate(value))
+                yield from (
+                    (f"_key_{part.name}", (i, getattr(item, part.key)))
+                    for i, item in enumerate(value)
+                )
         emitted = set()
         for c in self.constraints:
             if c.kind in ("duplicate", "exact"):
@@ -318,7 +321,10 @@ class Vocabulary:
         ``facts``: the observation's :meth:`facts`, when the caller has them already.
         """
         found = set()
-        ids = {name: [i for i, s in enumerate(p.sorts) if s == "id"] for name, p in self.predicates.items()}
+        ids = {
+            name: [i for i, s in enumerate(p.sorts) if s == "id"]
+            for name, p in self.predicates.items()
+        }
         for pred, args in self.facts(observation) if facts is None else facts:
             found.update(args[i] for i in ids[pred])
         for _, args in self.structure_facts(observation):
@@ -336,7 +342,10 @@ class Vocabulary:
             item = next(i for i in getattr(observation, part.name) if getattr(i, part.key) == key)
             x, y, z = getattr(item, point.field)
             for amount in point.raise_by:
-                z += amount if isinstance(amount, float) else getattr(item, amount)
+                if isinstance(amount, str):  # a length field, its default when not measured
+                    value = getattr(item, amount)
+                    amount = float(part.field(amount).default) if value is None else value
+                z += amount
         return (x, y, z)
 
     # -- schema -----------------------------------------------------------------------
@@ -413,16 +422,17 @@ class _Reader:
         for f in part.fields:
             raw = value.get(f.name)
             values[f.name] = None if raw is None else self.value(f, raw, f"{path}.{f.name}")
-        for f in part.fields:  # defaults, once every field is read
+        for f in part.fields:  # another field's value by default (a number: see point())
             if values[f.name] is None and isinstance(f.default, str):
                 values[f.name] = values[f.default]
-            elif values[f.name] is None and f.default is not None:
-                values[f.name] = float(f.default)
         self.required_for(part, values, path)
         return self.v.records[part.name](**values)
 
     def required_for(self, part: Part, values: dict, path: str) -> None:
-        name = next((v for f, v in zip(part.fields, values.values()) if f.type == "action"), None)
+        name = next(
+            (v for f, v in zip(part.fields, values.values(), strict=True) if f.type == "action"),
+            None,
+        )
         if name is None:
             return
         for f in part.fields:
@@ -548,9 +558,9 @@ def _field_facts(f: Field, value: Any, key: tuple) -> Iterator[tuple]:
         if value:
             yield key
     elif f.type == "refs":
-        yield from (key + (ref,) for ref in value)
+        yield from ((*key, ref) for ref in value)
     else:
-        yield key + (value,)
+        yield (*key, value)
 
 
 def _record_json(part: Part, record: Any) -> dict:
@@ -711,7 +721,9 @@ def _load_field(toml: _Toml, part: str, name: str, raw: Any) -> Field:
     raw = _expect(toml, raw, keys, _FIELD_KEYS)
     kind = raw.get("type")
     if kind not in FIELD_TYPES:
-        raise toml.fail(f"field {part}.{name}: type must be one of {FIELD_TYPES}, got {kind!r}", *keys)
+        raise toml.fail(
+            f"field {part}.{name}: type must be one of {FIELD_TYPES}, got {kind!r}", *keys
+        )
     values = tuple(raw.get("values", ()))
     if kind == "enum":
         if not values:
@@ -782,13 +794,22 @@ def load_vocabulary(path: str | Path) -> Vocabulary:
         naming the file, the line and what is wrong.
     """
     toml = _Toml(Path(path))
-    data = _expect(toml, toml.data, (), {"task", "observation", "measures", "points", "actions", "decision"})
-    task = _expect(toml, data.get("task", {}), ("task",), {"name", "version", "title", "description", "ontology"})
+    data = _expect(
+        toml, toml.data, (), {"task", "observation", "measures", "points", "actions", "decision"}
+    )
+    task = _expect(
+        toml,
+        data.get("task", {}),
+        ("task",),
+        {"name", "version", "title", "description", "ontology"},
+    )
     if "name" not in task:
         raise toml.fail("[task] needs a name", "task")
     parts = {
         name: _load_part(toml, name, raw)
-        for name, raw in _expect(toml, data.get("observation", {}), ("observation",), set(data.get("observation", {}))).items()
+        for name, raw in _expect(
+            toml, data.get("observation", {}), ("observation",), set(data.get("observation", {}))
+        ).items()
     }
     if not parts:
         raise toml.fail("[observation] declares no parts", "observation")
@@ -801,26 +822,36 @@ def load_vocabulary(path: str | Path) -> Vocabulary:
     if not actions:
         raise toml.fail("[actions] declares no actions", "actions")
     if "hold" in actions:
-        raise toml.fail("`hold` is every task's own action (no rule applies): do not declare it", "actions", "hold")
+        raise toml.fail(
+            "`hold` is every task's own action (no rule applies): do not declare it",
+            "actions",
+            "hold",
+        )
     decision = _expect(toml, data.get("decision", {}), ("decision",), {"params"})
     params = {}
     for name, raw in decision.get("params", {}).items():
         raw = _expect(toml, raw, ("decision", "params", name), {"to", "doc"})
-        params[_identifier(toml, name, "decision", name)] = Param(name, raw.get("to"), str(raw.get("doc", "")))
+        params[_identifier(toml, name, "decision", name)] = Param(
+            name, raw.get("to"), str(raw.get("doc", ""))
+        )
     measures = {}
     for name, raw in data.get("measures", {}).items():
         raw = _expect(toml, raw, ("measures", name), {"of", "field", "to"})
         to = raw.get("to")
         measures[_identifier(toml, name, "measures", name)] = Measure(
-            name, raw.get("of"), raw.get("field"), to if isinstance(to, str) else tuple(to or (0.0, 0.0))
+            name,
+            raw.get("of"),
+            raw.get("field"),
+            to if isinstance(to, str) else tuple(to or (0.0, 0.0)),
         )
     points = {}
     for name, raw in data.get("points", {}).items():
         raw = _expect(toml, raw, ("points", name), {"of", "field", "raise"})
         points[_identifier(toml, name, "points", name)] = Point(
-            name, raw.get("of"), raw.get("field", name), tuple(
-                float(v) if isinstance(v, int | float) else v for v in raw.get("raise", ())
-            )
+            name,
+            raw.get("of"),
+            raw.get("field", name),
+            tuple(float(v) if isinstance(v, int | float) else v for v in raw.get("raise", ())),
         )
     vocabulary = Vocabulary(
         name=_identifier(toml, task["name"], "task", "name"),
@@ -846,41 +877,99 @@ def _check_references(toml: _Toml, v: Vocabulary) -> None:
     lists = {n for n, p in v.parts.items() if p.kind == "list"}
     for part in v.parts.values():
         if part.kind == "refs" and part.to not in lists:
-            raise toml.fail(f"part {part.name}: `to` must name a list part, got {part.to!r}", "observation", part.name)
+            raise toml.fail(
+                f"part {part.name}: `to` must name a list part, got {part.to!r}",
+                "observation",
+                part.name,
+            )
         for f in part.fields:
             if f.type in ("ref", "refs") and f.to not in lists:
-                raise toml.fail(f"field {part.name}.{f.name}: `to` must name a list part, got {f.to!r}", "observation", part.name, "fields", f.name)
-            if f.optional and f.default is not None and isinstance(f.default, str):
-                if f.default not in {g.name for g in part.fields}:
-                    raise toml.fail(f"field {part.name}.{f.name}: default names unknown field {f.default!r}", "observation", part.name, "fields", f.name)
+                raise toml.fail(
+                    f"field {part.name}.{f.name}: `to` must name a list part, got {f.to!r}",
+                    "observation",
+                    part.name,
+                    "fields",
+                    f.name,
+                )
+            if isinstance(f.default, str) and f.default not in {g.name for g in part.fields}:
+                raise toml.fail(
+                    f"field {part.name}.{f.name}: default names unknown field {f.default!r}",
+                    "observation",
+                    part.name,
+                    "fields",
+                    f.name,
+                )
             for action in f.required_for or ():
                 if action not in v.actions:
-                    raise toml.fail(f"field {part.name}.{f.name}: required_for names unknown action {action!r}", "observation", part.name, "fields", f.name)
+                    raise toml.fail(
+                        f"field {part.name}.{f.name}: required_for names unknown action {action!r}",
+                        "observation",
+                        part.name,
+                        "fields",
+                        f.name,
+                    )
     for action in v.actions.values():
         for param in action.params:
             if param not in v.params:
-                raise toml.fail(f"action {action.name}: unknown decision param {param!r} (declare it in [decision.params])", "actions", action.name)
+                raise toml.fail(
+                    f"action {action.name}: unknown decision param {param!r} (declare it in [decision.params])",
+                    "actions",
+                    action.name,
+                )
     for param in v.params.values():
         if param.to not in lists:
-            raise toml.fail(f"decision param {param.name}: `to` must name a list part, got {param.to!r}", "decision", param.name)
+            raise toml.fail(
+                f"decision param {param.name}: `to` must name a list part, got {param.to!r}",
+                "decision",
+                param.name,
+            )
     for m in v.measures.values():
         part = v.parts.get(m.of)
-        if part is None or part.kind != "list" or m.field not in {f.name for f in part.fields if f.type == "point"}:
-            raise toml.fail(f"measure {m.name}: `of` must be a list part and `field` one of its points", "measures", m.name)
+        if (
+            part is None
+            or part.kind != "list"
+            or m.field not in {f.name for f in part.fields if f.type == "point"}
+        ):
+            raise toml.fail(
+                f"measure {m.name}: `of` must be a list part and `field` one of its points",
+                "measures",
+                m.name,
+            )
         if isinstance(m.to, str) and (m.to not in v.parts or v.parts[m.to].kind != "point"):
-            raise toml.fail(f"measure {m.name}: `to` must be [x, y] or a point part, got {m.to!r}", "measures", m.name)
+            raise toml.fail(
+                f"measure {m.name}: `to` must be [x, y] or a point part, got {m.to!r}",
+                "measures",
+                m.name,
+            )
     for p in v.points.values():
         if p.of is None:
             if p.field not in v.parts or v.parts[p.field].kind != "point":
-                raise toml.fail(f"point {p.name}: without `of`, `field` must name a point part", "points", p.name)
+                raise toml.fail(
+                    f"point {p.name}: without `of`, `field` must name a point part",
+                    "points",
+                    p.name,
+                )
             continue
         part = v.parts.get(p.of)
         names = {f.name: f for f in part.fields} if part else {}
-        if part is None or part.kind != "list" or names.get(p.field) is None or names[p.field].type != "point":
-            raise toml.fail(f"point {p.name}: `of` must be a list part and `field` one of its points", "points", p.name)
+        if (
+            part is None
+            or part.kind != "list"
+            or names.get(p.field) is None
+            or names[p.field].type != "point"
+        ):
+            raise toml.fail(
+                f"point {p.name}: `of` must be a list part and `field` one of its points",
+                "points",
+                p.name,
+            )
         for amount in p.raise_by:
             if isinstance(amount, str) and (amount not in names or names[amount].type != "length"):
-                raise toml.fail(f"point {p.name}: `raise` names {amount!r}, not a length field", "points", p.name)
+                raise toml.fail(
+                    f"point {p.name}: `raise` names {amount!r}, not a length field",
+                    "points",
+                    p.name,
+                )
 
 
 def _sort_of(v: Vocabulary, f: Field) -> tuple[str, str | None, tuple[str, ...] | None]:
@@ -905,19 +994,35 @@ def _predicates(toml: _Toml, v: Vocabulary) -> dict[str, Predicate]:
         keys = ("observation", part.name)
         if part.kind == "list":
             if part.fact:
-                add(Predicate(part.fact, ("id",), (part.name,), (None,), "member", part.name), *keys)
+                add(
+                    Predicate(part.fact, ("id",), (part.name,), (None,), "member", part.name), *keys
+                )
             for f in part.fields:
                 if f.fact is None:
                     continue
                 if f.type in ("point", "length"):
-                    raise toml.fail(f"field {part.name}.{f.name}: a {f.type} gives no fact", *keys, "fields", f.name)
+                    raise toml.fail(
+                        f"field {part.name}.{f.name}: a {f.type} gives no fact",
+                        *keys,
+                        "fields",
+                        f.name,
+                    )
                 if f.type == "bool":
-                    pred = Predicate(f.fact, ("id",), (part.name,), (None,), "field", part.name, f.name)
+                    pred = Predicate(
+                        f.fact, ("id",), (part.name,), (None,), "field", part.name, f.name
+                    )
                 else:
                     sort, to, values = _sort_of(v, f)
                     pred = Predicate(
-                        f.fact, ("id", sort), (part.name, to), (None, values), "field", part.name,
-                        f.name, functional=f.type != "refs", total=not f.optional and f.type != "refs",
+                        f.fact,
+                        ("id", sort),
+                        (part.name, to),
+                        (None, values),
+                        "field",
+                        part.name,
+                        f.name,
+                        functional=f.type != "refs",
+                        total=not f.optional and f.type != "refs",
                     )
                 add(pred, *keys, "fields", f.name)
         elif part.kind == "record":
@@ -929,7 +1034,13 @@ def _predicates(toml: _Toml, v: Vocabulary) -> dict[str, Predicate]:
                 else:
                     sort, to, values = _sort_of(v, f)
                     pred = Predicate(
-                        f.fact, (sort,), (to,), (values,), "field", part.name, f.name,
+                        f.fact,
+                        (sort,),
+                        (to,),
+                        (values,),
+                        "field",
+                        part.name,
+                        f.name,
                         functional=f.type != "refs",
                         total=not (f.optional or part.optional) and f.type != "refs",
                     )
@@ -938,26 +1049,62 @@ def _predicates(toml: _Toml, v: Vocabulary) -> dict[str, Predicate]:
                 sorts = [_sort_of(v, part.field(n)) for n in names]
                 add(
                     Predicate(
-                        fact, tuple(s[0] for s in sorts), tuple(s[1] for s in sorts),
-                        tuple(s[2] for s in sorts), "tuple", part.name,
-                        functional=True, total=not part.optional,
+                        fact,
+                        tuple(s[0] for s in sorts),
+                        tuple(s[1] for s in sorts),
+                        tuple(s[2] for s in sorts),
+                        "tuple",
+                        part.name,
+                        functional=True,
+                        total=not part.optional,
                     ),
                     *keys,
                 )
         elif part.kind == "refs":
             if part.fact:
-                add(Predicate(part.fact, ("int", "id"), (None, part.to), (None, None), "list", part.name, functional=True), *keys)
+                add(
+                    Predicate(
+                        part.fact,
+                        ("int", "id"),
+                        (None, part.to),
+                        (None, None),
+                        "list",
+                        part.name,
+                        functional=True,
+                    ),
+                    *keys,
+                )
             if part.given:
                 add(Predicate(part.given, (), (), (), "given", part.name), *keys)
         elif part.kind == "bool" and part.fact:
             add(
-                Predicate(part.fact, ("enum",), (None,), (("true", "false"),), "flag", part.name,
-                          functional=True, total=not part.optional),
+                Predicate(
+                    part.fact,
+                    ("enum",),
+                    (None,),
+                    (("true", "false"),),
+                    "flag",
+                    part.name,
+                    functional=True,
+                    total=not part.optional,
+                ),
                 *keys,
             )
     for m in v.measures.values():
-        add(Predicate(m.name, ("id", "int"), (m.of, None), (None, None), "measure", m.of,
-                      functional=True, total=True), "measures", m.name)
+        add(
+            Predicate(
+                m.name,
+                ("id", "int"),
+                (m.of, None),
+                (None, None),
+                "measure",
+                m.of,
+                functional=True,
+                total=True,
+            ),
+            "measures",
+            m.name,
+        )
     return found
 
 

@@ -1,1 +1,1 @@
-"""The ASP backend: the task model of ``knowledge/model/peg_and_ring.lp`` solved by clingo."""
+"""The ``asp`` backend: clingo over a task's generated ``task.lp``."""

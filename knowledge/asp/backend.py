@@ -18,8 +18,8 @@ identifier can become code. The stratified program has exactly one answer set; i
 shown relations are read into :class:`~knowledge.compiler.model.Derived` and, by the
 readback both backends share, into the Decision or the conflict list.
 
-``mode="cold"`` parses the file and grounds everything anew for every decision (the
-grounded program is not kept). The deadline is enforced inside the call: each solve runs
+``mode="cold"`` grounds the program anew for every decision (no grounded structure is
+kept, nothing of an earlier decision is reused but the parsed program text). The deadline is enforced inside the call: each solve runs
 asynchronously and is cancelled when the deadline passes, and a Control whose solve was
 cancelled is not used again (grounding, bounded by the observation's size, is not
 interruptible).
@@ -83,7 +83,9 @@ class _Program:
 
         clingo_ast.parse_files([str(task.asp_path)], sort)
         model = task.model
-        structural = {p.name for p in model.vocabulary.predicates.values() if p.origin in asp.STRUCTURAL}
+        structural = {
+            p.name for p in model.vocabulary.predicates.values() if p.origin in asp.STRUCTURAL
+        }
         structural |= {f.name for f in asp.internal_facts(model) if f.structural}
         readers: dict[str, tuple] = {}
         for plan in model.rules:
@@ -102,7 +104,8 @@ class _Program:
     def needs_measure(self, structure: frozenset) -> bool:
         """Whether part ``measure`` can derive anything for this structure."""
         return any(
-            all(((pred, ()) in structure) == positive for pred, positive in guard) for guard in self.guards
+            all(((pred, ()) in structure) == positive for pred, positive in guard)
+            for guard in self.guards
         )
 
     def facts(self, observation: Observation) -> tuple[frozenset, set[clingo.Symbol], list]:
@@ -127,7 +130,9 @@ class _Program:
         derived = Derived()
         for symbol in symbols:
             kind, key = self.readers[symbol.name]
-            values = tuple(a.number if a.type == clingo.SymbolType.Number else a.name for a in symbol.arguments)
+            values = tuple(
+                a.number if a.type == clingo.SymbolType.Number else a.name for a in symbol.arguments
+            )
             if kind == "hold":
                 derived.hold = True
             elif kind == "order":
@@ -148,7 +153,9 @@ class _Grounded:
     def assign(self, atoms: set[clingo.Symbol]) -> None:
         unknown = atoms - self.literal.keys()
         if unknown:
-            raise RuntimeError(f"not external atoms of the grounded task: {sorted(map(str, unknown))}")
+            raise RuntimeError(
+                f"not external atoms of the grounded task: {sorted(map(str, unknown))}"
+            )
         for atom in self.true - atoms:
             self.control.assign_external(self.literal[atom], False)
         for atom in atoms - self.true:
@@ -162,7 +169,7 @@ class AspBackend:
     Parameters
     ----------
     mode : {"warm", "cold"}
-        warm keeps parsed programs and grounded structures, cold does everything anew.
+        warm keeps the grounded structures, cold grounds anew for every decision.
     cache_size : int
         grounded structures kept in warm mode (least recently used out).
     """
@@ -213,8 +220,6 @@ class AspBackend:
 
     # -- internals -----------------------------------------------------------------
     def _program(self, task: Task) -> _Program:
-        if self.mode == "cold":
-            return _Program.load(task)
         program = self._programs.get(task.name)
         if program is None or program.model is not task.model:
             program = self._programs[task.name] = _Program.load(task)
@@ -271,7 +276,9 @@ class AspBackend:
 
     def _solve(self, observation: Observation, deadline: float | None) -> tuple[_Program, Derived]:
         if not isinstance(observation, Observation):
-            raise ValueError(f"observation must be an Observation, got {type(observation).__name__}")
+            raise ValueError(
+                f"observation must be an Observation, got {type(observation).__name__}"
+            )
         observation = observation.validated()
         with self._lock:
             program = self._program(get_task(observation.task))

@@ -44,6 +44,7 @@ def element(e: Element) -> str:
         text = atom(e.atom.pred, e.atom.args)
         return text if e.positive else f"not {text}"
     if isinstance(e, Comparison):
+
         def side(ts):
             return term(ts[0]) if len(ts) == 1 else f"({','.join(map(term, ts))})"
 
@@ -113,13 +114,17 @@ STRUCTURAL = ("member", "list", "given")
 
 def reads_measure(model: TaskModel, d) -> bool:
     """Whether definition ``d`` compares a measure (a number of the observation)."""
-    return any(_origin(model, lit.atom.pred) == "measure" for e in d.body.elements for lit in _literals(e))
+    return any(
+        _origin(model, lit.atom.pred) == "measure" for e in d.body.elements for lit in _literals(e)
+    )
 
 
 def measured(model: TaskModel) -> list[str]:
     """The defined predicates with a definition that reads a measure: part ``measure``
     derives what those definitions give (``<name>__measured``), part ``base`` the rest."""
-    return [n for n, d in model.defined.items() if any(reads_measure(model, x) for x in d.definitions)]
+    return [
+        n for n, d in model.defined.items() if any(reads_measure(model, x) for x in d.definitions)
+    ]
 
 
 def measured_name(name: str) -> str:
@@ -130,7 +135,11 @@ def measure_guards(model: TaskModel) -> list[tuple[tuple[str, bool], ...]]:
     """Per definition of part ``measure``: its literals over structural facts without
     arguments (``not sequence_given``). A structure that falsifies one of them in every
     definition needs no part ``measure``."""
-    structural = {p.name for p in model.vocabulary.predicates.values() if p.origin in STRUCTURAL and p.arity == 0}
+    structural = {
+        p.name
+        for p in model.vocabulary.predicates.values()
+        if p.origin in STRUCTURAL and p.arity == 0
+    }
     return [
         tuple(
             (e.atom.pred, e.positive)
@@ -163,7 +172,11 @@ def _domain(model: TaskModel, pred: str, index: int, var: str) -> str:
         sort, part, values = p.sorts[index], p.parts[index], p.values[index]
         if values is not None:
             return f"{var} = ({'; '.join(values)})" if len(values) > 1 else f"{var} = {values[0]}"
-        item_key = index == 0 and p.origin in ("field", "measure") and model.vocabulary.parts[p.part].kind == "list"
+        item_key = (
+            index == 0
+            and p.origin in ("field", "measure")
+            and model.vocabulary.parts[p.part].kind == "list"
+        )
         if part is not None and item_key:
             return f"{key_name(part)}(_, {var})"
         return f"_universe({var})"
@@ -209,17 +222,32 @@ def program(model: TaskModel) -> str:
     by_measure = measured(model)
     for name in by_measure:
         arity = model.defined[name].arity
-        out.append(_external(measured_name(name), [_domain(model, name, i, f"X{i}") for i in range(arity)]))
-    out.append("\n% ------------------------------------------------ defined conditions (rules.kb)\n")
+        out.append(
+            _external(measured_name(name), [_domain(model, name, i, f"X{i}") for i in range(arity)])
+        )
+    out.append(
+        "\n% ------------------------------------------------ defined conditions (rules.kb)\n"
+    )
     for defined in model.defined.values():
         for d in defined.definitions:
             if not reads_measure(model, d):
-                out.append(rule_text(atom(d.head.pred, d.head.args), map(element, d.body.elements)) + "\n")
+                out.append(
+                    rule_text(atom(d.head.pred, d.head.args), map(element, d.body.elements)) + "\n"
+                )
         if defined.name in by_measure:
             args = [f"X{i}" for i in range(defined.arity)]
-            out.append(rule_text(atom(defined.name, args), [atom(measured_name(defined.name), args)]) + "\n")
-    out.append("\n% -------------------------------------------------------------------- conflicts\n")
-    out += [f"{member_name(n)}(K) :- {key_name(n)}(_, K).\n" for n, p in v.parts.items() if p.kind == "list"]
+            out.append(
+                rule_text(atom(defined.name, args), [atom(measured_name(defined.name), args)])
+                + "\n"
+            )
+    out.append(
+        "\n% -------------------------------------------------------------------- conflicts\n"
+    )
+    out += [
+        f"{member_name(n)}(K) :- {key_name(n)}(_, K).\n"
+        for n, p in v.parts.items()
+        if p.kind == "list"
+    ]
     for plan in model.conflicts:
         out += [text + "\n" for text in _conflict_rules(plan)]
     out += [
@@ -227,7 +255,9 @@ def program(model: TaskModel) -> str:
         for c in model.conflicts
     ]
     for plan in model.rules:
-        out.append(f"\n% ------------------------------------------------ rule {plan.name}: {plan.rule.title}\n")
+        out.append(
+            f"\n% ------------------------------------------------ rule {plan.name}: {plan.rule.title}\n"
+        )
         out += [text + "\n" for text in _rule(plan)]
     out.append("\n% no rule fired\n")
     out += [f"_fired :- {atom(fired_name(p), ['_'] * len(p.variables))}.\n" for p in model.rules]
@@ -242,22 +272,39 @@ def _measure_part(model: TaskModel, by_measure: list[str]) -> list[str]:
     """Part ``measure``: the definitions that compare measures, over plain facts."""
     if not by_measure:
         return []
-    reading = [d for name in by_measure for d in model.defined[name].definitions if reads_measure(model, d)]
-    needed, queue = set(), [lit.atom.pred for d in reading for e in d.body.elements for lit in _literals(e)]
+    reading = [
+        d for name in by_measure for d in model.defined[name].definitions if reads_measure(model, d)
+    ]
+    needed, queue = (
+        set(),
+        [lit.atom.pred for d in reading for e in d.body.elements for lit in _literals(e)],
+    )
     while queue:  # the defined predicates those definitions use, with their definitions
         name = queue.pop()
         if name in needed or name not in model.defined:
             continue
         needed.add(name)
-        queue += [lit.atom.pred for d in model.defined[name].definitions for e in d.body.elements for lit in _literals(e)]
-    out = ["\n#program measure.\n% the definitions that compare measures, solved first, over plain facts\n"]
+        queue += [
+            lit.atom.pred
+            for d in model.defined[name].definitions
+            for e in d.body.elements
+            for lit in _literals(e)
+        ]
+    out = [
+        "\n#program measure.\n% the definitions that compare measures, solved first, over plain facts\n"
+    ]
     out += [f"#defined {p.name}/{p.arity}.\n" for p in model.vocabulary.predicates.values()]
     for defined in model.defined.values():
         if defined.name in needed:
             for d in defined.definitions:
-                out.append(rule_text(atom(d.head.pred, d.head.args), map(element, d.body.elements)) + "\n")
+                out.append(
+                    rule_text(atom(d.head.pred, d.head.args), map(element, d.body.elements)) + "\n"
+                )
     for d in reading:
-        out.append(rule_text(atom(measured_name(d.head.pred), d.head.args), map(element, d.body.elements)) + "\n")
+        out.append(
+            rule_text(atom(measured_name(d.head.pred), d.head.args), map(element, d.body.elements))
+            + "\n"
+        )
     out += [f"#show {measured_name(name)}/{model.defined[name].arity}.\n" for name in by_measure]
     return out
 
@@ -270,7 +317,9 @@ def _rule(plan: RulePlan) -> list[str]:
         for a, alt in enumerate(item.alternatives):
             held = atom(held_name(plan, item, a), item.held_vars[a])
             lines.append(rule_text(held, map(element, alt.body.elements)))
-            lines.append(rule_text(atom(ok_name(plan, k), after), [atom(ok_name(plan, k - 1), before), held]))
+            lines.append(
+                rule_text(atom(ok_name(plan, k), after), [atom(ok_name(plan, k - 1), before), held])
+            )
         some = atom(ok_name(plan, k), [n if n in before else "_" for n in after])
         counterexample = []
         if item.witness:
@@ -278,8 +327,15 @@ def _rule(plan: RulePlan) -> list[str]:
             counterexample = [element(c) for c in conditional.condition]
             counterexample.append(element(negated(conditional.head)))
         head = atom(fail_name(plan, k), (*item.bound_before, *item.witness))
-        lines.append(rule_text(head, [atom(ok_name(plan, k - 1), before), f"not {some}", *counterexample]))
-    lines.append(rule_text(atom(fired_name(plan), plan.variables), [atom(ok_name(plan, len(plan.items)), plan.variables)]))
+        lines.append(
+            rule_text(head, [atom(ok_name(plan, k - 1), before), f"not {some}", *counterexample])
+        )
+    lines.append(
+        rule_text(
+            atom(fired_name(plan), plan.variables),
+            [atom(ok_name(plan, len(plan.items)), plan.variables)],
+        )
+    )
     return lines
 
 
@@ -307,7 +363,11 @@ class InternalFact:
 
 def internal_facts(model: TaskModel) -> list[InternalFact]:
     v = model.vocabulary
-    found = {key_name(n): InternalFact(key_name(n), True, ["I", "K"]) for n, p in v.parts.items() if p.kind == "list"}
+    found = {
+        key_name(n): InternalFact(key_name(n), True, ["I", "K"])
+        for n, p in v.parts.items()
+        if p.kind == "list"
+    }
     for plan in model.conflicts:
         c = plan.constraint
         if c is None or c.kind in ("duplicate", "exact"):
@@ -331,7 +391,9 @@ def member_name(part: str) -> str:
 
 def _conflict_rules(plan: ConflictPlan) -> list[str]:
     if plan.body is not None:
-        return [rule_text(atom(conflict_name(plan), plan.variables), map(element, plan.body.elements))]
+        return [
+            rule_text(atom(conflict_name(plan), plan.variables), map(element, plan.body.elements))
+        ]
     c = plan.constraint
     name, key, val = conflict_name(plan), key_name(c.part), val_name(c)
     member = member_name(c.to or c.part)

@@ -212,10 +212,11 @@ def positive_binders(elements: Iterable[Element]) -> set[str]:
             if isinstance(e, Comparison) and e.op == "=" and len(e.left) == 1:
                 (left,), (right,) = e.left, e.right
                 for a, b in ((left, right), (right, left)):
-                    if isinstance(a, Var) and a.name not in bound:
-                        if isinstance(b, Const) or (isinstance(b, Var) and b.name in bound):
-                            bound.add(a.name)
-                            changed = True
+                    if (isinstance(a, Var) and a.name not in bound) and (
+                        isinstance(b, Const) or (isinstance(b, Var) and b.name in bound)
+                    ):
+                        bound.add(a.name)
+                        changed = True
     return bound
 
 
@@ -237,9 +238,13 @@ class _Checker:
                 raise self.fail(d.line, f"{name} is a fact of the vocabulary; it cannot be defined")
             known = self.defined.get(name)
             if known is None:
-                self.defined[name] = Defined(name, len(d.head.args), [d], [None] * len(d.head.args), d.line)
+                self.defined[name] = Defined(
+                    name, len(d.head.args), [d], [None] * len(d.head.args), d.line
+                )
             elif known.arity != len(d.head.args):
-                raise self.fail(d.line, f"{name} is defined with {known.arity} and {len(d.head.args)} arguments")
+                raise self.fail(
+                    d.line, f"{name} is defined with {known.arity} and {len(d.head.args)} arguments"
+                )
             else:
                 known.definitions.append(d)
 
@@ -276,7 +281,9 @@ class _Checker:
             state[name] = 1
             for child in graph[name]:
                 if state.get(child) == 1:
-                    cycle = " -> ".join([*path[path.index(child) :], child]) if child in path else child
+                    cycle = (
+                        " -> ".join([*path[path.index(child) :], child]) if child in path else child
+                    )
                     raise self.fail(self.defined[name].line, f"recursive definition: {cycle}")
                 if child not in state:
                     visit(child, [*path, child])
@@ -287,7 +294,9 @@ class _Checker:
                 visit(name, [name])
 
     # -- safety -------------------------------------------------------------------
-    def safe(self, elements: tuple[Element, ...], bound: set[str], line: int, what: str) -> set[str]:
+    def safe(
+        self, elements: tuple[Element, ...], bound: set[str], line: int, what: str
+    ) -> set[str]:
         """Check clingo's safety given ``bound``; returns the variables the body binds."""
         globals_ = body_globals(elements)
         binds = positive_binders(e for e in elements if not isinstance(e, Conditional)) | bound
@@ -296,13 +305,18 @@ class _Checker:
                 local = conditional_locals(e, globals_)
                 inner = positive_binders(e.condition) | binds
                 for name in variables(e) - inner:
-                    raise self.fail(line, f"{what}: variable {name} in `{e}` is not bound by a positive condition")
+                    raise self.fail(
+                        line,
+                        f"{what}: variable {name} in `{e}` is not bound by a positive condition",
+                    )
                 del local
             else:
                 for name in variables(e) - binds:
                     if is_anonymous(name) and isinstance(e, Literal) and not e.positive:
                         continue  # `not p(_)`: no p(X) for any X
-                    raise self.fail(line, f"{what}: variable {name} in `{e}` is not bound by a positive literal")
+                    raise self.fail(
+                        line, f"{what}: variable {name} in `{e}` is not bound by a positive literal"
+                    )
         return binds
 
     # -- sorts ----------------------------------------------------------------------
@@ -321,7 +335,13 @@ class _Checker:
                     for i, term in enumerate(d.head.args):
                         found = sorts.get(term.name) if isinstance(term, Var) else _const_sort(term)
                         if found is not None:
-                            defined.sorts[i] = _merge(defined.sorts[i], found, self, d.line, f"{defined.name} argument {i + 1}")
+                            defined.sorts[i] = _merge(
+                                defined.sorts[i],
+                                found,
+                                self,
+                                d.line,
+                                f"{defined.name} argument {i + 1}",
+                            )
 
     def body_sorts(self, body: Body) -> dict[str, Sort]:
         sorts: dict[str, Sort] = {}
@@ -331,11 +351,19 @@ class _Checker:
                     if isinstance(term, Var):
                         found = self.position_sort(literal.atom.pred, i)
                         if found is not None:
-                            sorts[term.name] = _merge(sorts.get(term.name), found, self, body.line, f"variable {term.name}")
+                            sorts[term.name] = _merge(
+                                sorts.get(term.name),
+                                found,
+                                self,
+                                body.line,
+                                f"variable {term.name}",
+                            )
         for element in body.elements:  # V = constant, V = W, V < W ...
             comparisons = [element] if isinstance(element, Comparison) else []
             if isinstance(element, Conditional):
-                comparisons = [c for c in (element.head, *element.condition) if isinstance(c, Comparison)]
+                comparisons = [
+                    c for c in (element.head, *element.condition) if isinstance(c, Comparison)
+                ]
             for c in comparisons:
                 for a, b in zip(c.left, c.right, strict=True):
                     for x, y in ((a, b), (b, a)):
@@ -373,14 +401,25 @@ def analyse(vocabulary: Vocabulary, source: RuleSource) -> TaskModel:
         checker.check_atoms(d.body)
         binds = checker.safe(d.body.elements, set(), d.line, f"define {d.head.pred}")
         for name in variables(d.head) - binds:
-            raise checker.fail(d.line, f"define {d.head.pred}: head variable {name} is not bound by the body")
+            raise checker.fail(
+                d.line, f"define {d.head.pred}: head variable {name} is not bound by the body"
+            )
     checker.acyclic()
     checker.infer()
     order = None
     if source.order is not None:
         order, line = source.order
-        if order not in checker.defined or checker.defined[order].arity != 2:
-            raise checker.fail(line, f"`order` must name a defined predicate of 2 arguments, got {order!r}")
+        known = checker.defined.get(order)
+        if known is None or known.arity != 2:
+            raise checker.fail(
+                line, f"`order` must name a defined predicate of 2 arguments, got {order!r}"
+            )
+        if (
+            known.sorts[0] is None
+            or known.sorts[0].part is None
+            or known.sorts[0] != known.sorts[1]
+        ):
+            raise checker.fail(line, f"`order` {order}(C, D) must relate two objects of one list")
     conflicts = []
     for i, c in enumerate(source.conflicts):
         checker.check_atoms(c.body)
@@ -388,36 +427,64 @@ def analyse(vocabulary: Vocabulary, source: RuleSource) -> TaskModel:
         names = tuple(dict.fromkeys(placeholders(c.template)))
         for name in names:
             if name not in binds:
-                raise checker.fail(c.line, f"conflict sentence names {{{name}}}, which the condition does not bind")
+                raise checker.fail(
+                    c.line, f"conflict sentence names {{{name}}}, which the condition does not bind"
+                )
         checker.body_sorts(c.body)
         conflicts.append(ConflictPlan(f"c{i}", c.template, names, body=c.body, line=c.line))
     for i, constraint in enumerate(vocabulary.constraints):
         conflicts.append(
-            ConflictPlan(f"v{i}", constraint.template, CONSTRAINT_VARIABLES[constraint.kind](constraint), constraint=constraint)
+            ConflictPlan(
+                f"v{i}",
+                constraint.template,
+                CONSTRAINT_VARIABLES[constraint.kind](constraint),
+                constraint=constraint,
+            )
         )
     plans = [_plan_rule(checker, rule, i, order) for i, rule in enumerate(source.rules)]
     if not plans:
         raise checker.fail(None, "the rule source has no rules")
-    return TaskModel(vocabulary, source, checker.defined, plans, conflicts, order, checker.var_sorts)
+    return TaskModel(
+        vocabulary, source, checker.defined, plans, conflicts, order, checker.var_sorts
+    )
 
 
 def _plan_rule(checker: _Checker, rule: Rule, index: int, order: str | None) -> RulePlan:
     v = checker.v
     decision = rule.decision
     if decision.action not in v.actions:
-        raise checker.fail(rule.line, f"rule {rule.name}: unknown action {decision.action!r} (declared: {', '.join(v.actions)})")
+        raise checker.fail(
+            rule.line,
+            f"rule {rule.name}: unknown action {decision.action!r} (declared: {', '.join(v.actions)})",
+        )
     action = v.actions[decision.action]
     given = [name for name, _ in decision.params]
     if sorted(given) != sorted(action.params):
-        raise checker.fail(rule.line, f"rule {rule.name}: {action.name} takes parameters {list(action.params)}, got {given}")
+        raise checker.fail(
+            rule.line,
+            f"rule {rule.name}: {action.name} takes parameters {list(action.params)}, got {given}",
+        )
     if decision.target is not None:
         point, arg = decision.target
         if point not in v.points:
-            raise checker.fail(rule.line, f"rule {rule.name}: unknown point {point!r} (declared: {', '.join(v.points)})")
+            raise checker.fail(
+                rule.line,
+                f"rule {rule.name}: unknown point {point!r} (declared: {', '.join(v.points)})",
+            )
         if (v.points[point].of is None) != (arg is None):
-            raise checker.fail(rule.line, f"rule {rule.name}: point {point} " + ("takes no argument" if arg is not None else "needs the key of the object it belongs to"))
+            raise checker.fail(
+                rule.line,
+                f"rule {rule.name}: point {point} "
+                + (
+                    "takes no argument"
+                    if arg is not None
+                    else "needs the key of the object it belongs to"
+                ),
+            )
     if decision.order and order is None:
-        raise checker.fail(rule.line, f"rule {rule.name}: `with order` needs an `order` declaration")
+        raise checker.fail(
+            rule.line, f"rule {rule.name}: `with order` needs an `order` declaration"
+        )
     decision_vars = [t.name for _, t in decision.params if isinstance(t, Var)]
     if decision.target is not None and isinstance(decision.target[1], Var):
         decision_vars.append(decision.target[1].name)
@@ -443,11 +510,17 @@ def _plan_rule(checker: _Checker, rule: Rule, index: int, order: str | None) -> 
             binds = checker.safe(alt.body.elements, set(before), alt.line, f"rule {rule.name}")
             own = binds - set(before)
             new = own & shared if new is None else new & own
-            sentence_vars = [n for s in alt.sentences for n in placeholders(s) if n != ORDER_PLACEHOLDER]
+            sentence_vars = [
+                n for s in alt.sentences for n in placeholders(s) if n != ORDER_PLACEHOLDER
+            ]
             for name in sentence_vars:
                 if name not in binds and name not in shared:
-                    raise checker.fail(alt.line, f"rule {rule.name}: sentence names {{{name}}}, which is not bound")
-            own_binds = positive_binders(e for e in alt.body.elements if not isinstance(e, Conditional))
+                    raise checker.fail(
+                        alt.line, f"rule {rule.name}: sentence names {{{name}}}, which is not bound"
+                    )
+            own_binds = positive_binders(
+                e for e in alt.body.elements if not isinstance(e, Conditional)
+            )
             carried = [n for n in body_globals(alt.body) if n in shared]
             carried += [n for n in sentence_vars if n in own_binds and n not in carried]
             held_vars.append(tuple(sorted(set(carried), key=lambda n: (n not in shared, n))))
@@ -455,12 +528,27 @@ def _plan_rule(checker: _Checker, rule: Rule, index: int, order: str | None) -> 
         binds_here = tuple(sorted(new or ()))
         bound += [n for n in binds_here if n not in bound]
         witness = _witness(checker, rule, p, before)
-        items.append(ItemPlan(k, p.event, list(p.alternatives), p.failed, p.line, binds_here, before, held_vars, witness))
+        items.append(
+            ItemPlan(
+                k,
+                p.event,
+                list(p.alternatives),
+                p.failed,
+                p.line,
+                binds_here,
+                before,
+                held_vars,
+                witness,
+            )
+        )
         if "{order}" in p.failed:
             raise checker.fail(p.line, "an else sentence cannot name {order}")
     for name in shared:
         if name not in bound:
-            raise checker.fail(rule.line, f"rule {rule.name}: variable {name} is not bound by every condition of one of its preconditions")
+            raise checker.fail(
+                rule.line,
+                f"rule {rule.name}: variable {name} is not bound by every condition of one of its preconditions",
+            )
     for alt in (a for p in rule.preconditions for a in p.alternatives):
         if any("{order}" in s for s in alt.sentences) and order is None:
             raise checker.fail(alt.line, "{order} needs an `order` declaration")
@@ -507,7 +595,9 @@ class ModelError(RuntimeError):
     """A reasoner's conclusions break an invariant of the task model (a bug in the model)."""
 
 
-def conflict_texts(model: TaskModel, derived: Derived, extra: Iterable[str] = ()) -> tuple[str, ...]:
+def conflict_texts(
+    model: TaskModel, derived: Derived, extra: Iterable[str] = ()
+) -> tuple[str, ...]:
     texts = set(extra)
     for plan in model.conflicts:
         for values in derived.conflicts.get(plan.key, ()):
@@ -519,15 +609,19 @@ def _format(template: str, values: dict) -> str:
     return template.format(**{k: ("" if v is None else v) for k, v in values.items()})
 
 
-def _order(derived: Derived) -> tuple[str, ...]:
-    items = {a for pair in derived.order for a in pair}
-    before = {item: 0 for item in items}
+def _order(model: TaskModel, derived: Derived, observation: Observation) -> tuple[str, ...]:
+    """The objects of the order's list, by how many the order relation puts before them."""
+    part = model.vocabulary.parts[model.defined[model.order].sorts[0].part]
+    items = [getattr(item, part.key) for item in getattr(observation, part.name) or ()]
+    before = dict.fromkeys(items, 0)
     for _, later in derived.order:
-        before[later] += 1
-    return tuple(sorted(items, key=lambda i: (before[i], i)))
+        before[later] = before.get(later, 0) + 1
+    return tuple(sorted(before, key=lambda i: (before[i], i)))
 
 
-def read_decision(model: TaskModel, derived: Derived, observation: Observation, backend: str) -> Decision:
+def read_decision(
+    model: TaskModel, derived: Derived, observation: Observation, backend: str
+) -> Decision:
     """The Decision of a consistent observation from the derived relations.
 
     The first rule (in the source's order) that fired decides; its variables must have
@@ -536,7 +630,7 @@ def read_decision(model: TaskModel, derived: Derived, observation: Observation, 
     failed, with its smallest counterexample.
     """
     v = model.vocabulary
-    order = _order(derived) if model.order else ()
+    order = _order(model, derived, observation) if model.order else ()
     for plan in model.rules:
         bindings = derived.fired.get(plan.index)
         if not bindings:
@@ -603,4 +697,6 @@ def _held_sentences(plan: RulePlan, item: ItemPlan, derived: Derived, values: di
             binding = dict(zip(names, held, strict=True))
             if all(values.get(n, binding[n]) == binding[n] for n in names if n in values):
                 return [(s, {**binding, **values}) for s in alt.sentences]
-    raise ModelError(f"rule {plan.name} fired, but no alternative of precondition {item.index} held")
+    raise ModelError(
+        f"rule {plan.name} fired, but no alternative of precondition {item.index} held"
+    )

@@ -49,7 +49,17 @@ from knowledge.compiler.model import (
     is_anonymous,
     positive_binders,
 )
-from knowledge.rules import COMPLEMENT, Atom, Comparison, Conditional, Const, Element, Literal, Var, variables
+from knowledge.rules import (
+    COMPLEMENT,
+    Atom,
+    Comparison,
+    Conditional,
+    Const,
+    Element,
+    Literal,
+    Var,
+    variables,
+)
 from knowledge.types import TaskFileError
 
 #: children of a node of the translator's trees over each list
@@ -154,14 +164,18 @@ def _substitute(t, mapping: dict[str, Var | Const]):
 def substitute(element: Element, mapping: dict) -> Element:
     if isinstance(element, Literal):
         atom = element.atom
-        return Literal(Atom(atom.pred, tuple(_substitute(t, mapping) for t in atom.args)), element.positive)
+        return Literal(
+            Atom(atom.pred, tuple(_substitute(t, mapping) for t in atom.args)), element.positive
+        )
     if isinstance(element, Comparison):
         return Comparison(
             element.op,
             tuple(_substitute(t, mapping) for t in element.left),
             tuple(_substitute(t, mapping) for t in element.right),
         )
-    return Conditional(substitute(element.head, mapping), tuple(substitute(c, mapping) for c in element.condition))
+    return Conditional(
+        substitute(element.head, mapping), tuple(substitute(c, mapping) for c in element.condition)
+    )
 
 
 def simplify(elements: Sequence[Element], keep: set[str]) -> tuple[tuple[Element, ...], dict]:
@@ -299,10 +313,16 @@ class _Compiler:
             self.relation(f"_child{arity}", 2, "link")
 
     def fail(self, reason: str) -> TaskFileError:
-        return TaskFileError(self.model.source.path, self.line, f"{self.label}: {reason} (SWRL cannot express this)")
+        return TaskFileError(
+            self.model.source.path, self.line, f"{self.label}: {reason} (SWRL cannot express this)"
+        )
 
-    def relation(self, name: str, arity: int, kind: str, part: str | None = None, ints=()) -> Relation:
-        return self.relations.setdefault(name, Relation(name, arity, kind, part, tuple(ints) or (False,) * arity))
+    def relation(
+        self, name: str, arity: int, kind: str, part: str | None = None, ints=()
+    ) -> Relation:
+        return self.relations.setdefault(
+            name, Relation(name, arity, kind, part, tuple(ints) or (False,) * arity)
+        )
 
     # -- what is known about predicates and variables -------------------------------
     def sort_of(self, pred: str, index: int):
@@ -332,7 +352,9 @@ class _Compiler:
         return None
 
     def note_constants(self, terms) -> None:
-        self.manifest.constants.update(t.value for t in terms if isinstance(t, Const) and isinstance(t.value, str))
+        self.manifest.constants.update(
+            t.value for t in terms if isinstance(t, Const) and isinstance(t.value, str)
+        )
 
     # -- atoms ------------------------------------------------------------------------
     def positive(self, atom: Atom) -> Formula:
@@ -341,7 +363,12 @@ class _Compiler:
             relation = self.materialize(atom.pred)
             if relation is not None:
                 return A(relation, atom.args)
-            return Or(tuple(self.definition(d, atom.args, set()) for d in self.model.defined[atom.pred].definitions))
+            return Or(
+                tuple(
+                    self.definition(d, atom.args, set())
+                    for d in self.model.defined[atom.pred].definitions
+                )
+            )
         p = self.v.predicates[atom.pred]
         self.manifest.facts.add(atom.pred)
         if p.origin == "tuple":  # a record's fields, one data property each
@@ -374,7 +401,9 @@ class _Compiler:
                 extra.append(Comparison("=", (_substitute(head, mapping),), (arg,)))
         names = set().union(set(), *(variables(e) for e in d.body.elements)) - set(mapping)
         for name in sorted(names):
-            mapping[name] = Var(f"{'_' if is_anonymous(name) else ''}L{next(self.fresh)}{name.lstrip('_')}")
+            mapping[name] = Var(
+                f"{'_' if is_anonymous(name) else ''}L{next(self.fresh)}{name.lstrip('_')}"
+            )
         body = tuple(substitute(e, mapping) for e in d.body.elements) + tuple(extra)
         self.learn(body)
         return body
@@ -430,7 +459,9 @@ class _Compiler:
         bound = {t.name for t in head}
         saved = self.label, self.line
         self.label, self.line = f"define not {pred}", defined.line
-        formula = And(tuple(self.neg_exists(self.renamed(d, head), bound) for d in defined.definitions))
+        formula = And(
+            tuple(self.neg_exists(self.renamed(d, head), bound) for d in defined.definitions)
+        )
         self.emit(A(name, head), And((guard, formula)))
         self.label, self.line = saved
         return name
@@ -447,7 +478,9 @@ class _Compiler:
         return And(tuple(atoms))
 
     # -- bodies -------------------------------------------------------------------------
-    def conjunction(self, elements: Sequence[Element], bound: set[str], keep: set[str] = frozenset()) -> Formula:
+    def conjunction(
+        self, elements: Sequence[Element], bound: set[str], keep: set[str] = frozenset()
+    ) -> Formula:
         """All ``elements`` hold (``bound`` variables are given)."""
         elements, _ = simplify(elements, keep | bound)
         self.learn(elements)
@@ -482,9 +515,12 @@ class _Compiler:
             relation = self.complement(atom.pred)
             if relation is not None:
                 return A(relation, atom.args)
-        return And(tuple(
-            self.neg_exists(self.renamed(d, atom.args), bound) for d in self.model.defined[atom.pred].definitions
-        ))
+        return And(
+            tuple(
+                self.neg_exists(self.renamed(d, atom.args), bound)
+                for d in self.model.defined[atom.pred].definitions
+            )
+        )
 
     def co_fact(self, atom: Atom, bound: set[str]) -> Formula:
         """The translator's complement of a vocabulary fact, its unbound arguments projected."""
@@ -494,7 +530,9 @@ class _Compiler:
         self.note_constants(given)
         for index, m in enumerate(mask):
             if m and p.sorts[index] == "int":
-                raise self.fail(f"`not {atom}` gives a number: only identifiers and enums have complements")
+                raise self.fail(
+                    f"`not {atom}` gives a number: only identifiers and enums have complements"
+                )
         if p.origin == "tuple":
             names = dict(self.v.parts[p.part].tuples)[atom.pred]
             if not any(mask):
@@ -504,7 +542,9 @@ class _Compiler:
             for name, term, m in zip(names, atom.args, mask, strict=True):
                 if m:
                     self.manifest.field_complements.add((atom.pred, name))
-                    parts.append(A(self.relation(f"co__{atom.pred}__{name}", 1, "state").name, (term,)))
+                    parts.append(
+                        A(self.relation(f"co__{atom.pred}__{name}", 1, "state").name, (term,))
+                    )
             return Or(tuple(parts))
         self.manifest.complements.add((atom.pred, mask))
         name = co_fact_name(atom.pred, mask)
@@ -524,7 +564,11 @@ class _Compiler:
         self.learn(elements)
         # `_` in a negative literal is local to it ("for no value")
         inside_negation = {
-            n for e in elements if isinstance(e, Literal) and not e.positive for n in variables(e) if is_anonymous(n)
+            n
+            for e in elements
+            if isinstance(e, Literal) and not e.positive
+            for n in variables(e)
+            if is_anonymous(n)
         }
         free = set().union(set(), *(variables(e) for e in elements)) - bound - inside_negation
         if not free:
@@ -532,7 +576,12 @@ class _Compiler:
         independent = [e for e in elements if not (variables(e) & free)]
         dependent = [e for e in elements if variables(e) & free]
         if independent:
-            return Or((*[self.neg_element(e, bound) for e in independent], self.neg_exists(dependent, bound)))
+            return Or(
+                (
+                    *[self.neg_element(e, bound) for e in independent],
+                    self.neg_exists(dependent, bound),
+                )
+            )
         # a fact whose free variables appear nowhere else: its complement, projected
         for e in dependent:
             if isinstance(e, Literal) and e.positive and e.atom.pred in self.v.predicates:
@@ -560,9 +609,16 @@ class _Compiler:
             return set()
         p = self.v.predicates[e.atom.pred]
         names = [t.name if isinstance(t, Var) else None for t in e.atom.args]
-        if p.origin in ("tuple", "flag") or (p.origin == "field" and self.v.parts[p.part].kind == "record"):
+        if p.origin in ("tuple", "flag") or (
+            p.origin == "field" and self.v.parts[p.part].kind == "record"
+        ):
             return {n for n in names if n in free}  # a record's fields: one value each
-        if p.functional and p.arity >= 2 and all(n not in free for n in names[:-1]) and names[-1] in free:
+        if (
+            p.functional
+            and p.arity >= 2
+            and all(n not in free for n in names[:-1])
+            and names[-1] in free
+        ):
             return {names[-1]}
         if p.origin == "list":  # a list of references without repeats: index <-> value
             index, value = names
@@ -571,7 +627,13 @@ class _Compiler:
         return set()
 
     # -- universals ----------------------------------------------------------------------
-    def forall(self, locals_: Sequence[str], elements: Sequence[Element], bound: set[str], implication: bool) -> Formula:
+    def forall(
+        self,
+        locals_: Sequence[str],
+        elements: Sequence[Element],
+        bound: set[str],
+        implication: bool,
+    ) -> Formula:
         """For every binding of ``locals_``, not all of ``elements`` hold -- or, with
         ``implication``, the last holds when the others do."""
         if not locals_:
@@ -590,7 +652,9 @@ class _Compiler:
 
     def tree_walk(self, z: str, part: str, body: Formula, probes: list[str]) -> Formula:
         if len(probes) > 1:
-            raise self.fail(f"a universal over {part} depends on {len(probes)} variables ({', '.join(probes)}); one at most")
+            raise self.fail(
+                f"a universal over {part} depends on {len(probes)} variables ({', '.join(probes)}); one at most"
+            )
         # the same universal (up to the names of its variables) is walked once
         canonical = _rename(body, {z: "Z", **{p: f"P{i}" for i, p in enumerate(probes)}})
         known = self.walks_done.get((part, canonical))
@@ -625,7 +689,9 @@ class _Compiler:
             return ()
         guard = self.guard([Var(probes[0])])
         if guard is None:
-            raise self.fail(f"variable {probes[0]} of a universal is not the key of a list's object")
+            raise self.fail(
+                f"variable {probes[0]} of a universal is not the key of a list's object"
+            )
         return guard.parts
 
     # -- emission ---------------------------------------------------------------------
@@ -641,14 +707,35 @@ class _Compiler:
             self.rule(conjunction, heads)
 
     def rule(self, body: Sequence, heads: Sequence[A]) -> None:
+        bound = _value_atoms(body) | {
+            t.name for a in body if isinstance(a, A) for t in a.args if isinstance(t, Ind)
+        }
+        used = {t.name for a in heads for t in a.args if isinstance(t, Var | Ind)}
+        used |= {
+            t.name
+            for a in body
+            if isinstance(a, B)
+            for t in (a.left, a.right)
+            if isinstance(t, Var)
+        }
+        if used - bound:  # Pellet would silently ignore the rule
+            raise AssertionError(f"{self.label}: not DL-safe, unbound {sorted(used - bound)}")
         self.rules.append((self.label, render(self.relations, body, heads)))
 
-    def output(self, name: str, names: Sequence[str], field_key: tuple, ints: dict[str, bool] = None) -> A:
+    def output(
+        self, name: str, names: Sequence[str], field_key: tuple, ints: dict[str, bool] | None = None
+    ) -> A:
         """An output of the readback over variables ``names``: its head atom."""
         ints = ints or {}
         first = self.var_part.get(names[0]) if names else None
         kind = self.shape(len(names), first) or "split"
-        self.relation(name, len(names), kind, first if kind == "item" else None, tuple(ints.get(n, False) for n in names))
+        self.relation(
+            name,
+            len(names),
+            kind,
+            first if kind == "item" else None,
+            tuple(ints.get(n, False) for n in names),
+        )
         if kind == "item":
             self.manifest.items.add(first)
         if kind == "split":
@@ -710,14 +797,19 @@ def render(relations: dict[str, Relation], body: Sequence, heads: Sequence[A]) -
         if relation.kind == "list":
             q = f"?o{next(counter)}"
             index, value = a.args
-            return [f"{relation.part}__index({q}, {term(index)})", f"{relation.part}__value({q}, {term(value)})"]
+            return [
+                f"{relation.part}__index({q}, {term(index)})",
+                f"{relation.part}__value({q}, {term(value)})",
+            ]
         if relation.kind == "item":
             return [f"{a.pred}({item(relation.part, a.args[0])}, {term(a.args[1])})"]
         uses_state = True
         if relation.kind == "split":
             if not in_head:
                 raise ValueError(f"output {a.pred} is read back, never used in a condition")
-            return [f"{a.pred}(?s)"] + [f"{a.pred}__{i}(?s, {term(t)})" for i, t in enumerate(a.args)]
+            return [f"{a.pred}(?s)"] + [
+                f"{a.pred}__{i}(?s, {term(t)})" for i, t in enumerate(a.args)
+            ]
         if relation.arity == 0:
             return [f"{a.pred}(?s)"]
         return [f"{a.pred}(?s, {term(a.args[0])})"]
@@ -741,17 +833,27 @@ def _renamed_alternative(c: _Compiler, plan: RulePlan, alt) -> tuple[Element, ..
     """An alternative's conditions with its own variables renamed apart."""
     shared = set(plan.variables)
     names = set().union(set(), *(variables(e) for e in alt.body.elements)) - shared
-    mapping = {n: Var(f"{'_' if is_anonymous(n) else ''}A{next(c.fresh)}{n.lstrip('_')}") for n in sorted(names)}
+    mapping = {
+        n: Var(f"{'_' if is_anonymous(n) else ''}A{next(c.fresh)}{n.lstrip('_')}")
+        for n in sorted(names)
+    }
     return tuple(substitute(e, mapping) for e in alt.body.elements)
 
 
 def _items(c: _Compiler, plan: RulePlan, upto: int) -> Formula:
     """Preconditions 1..upto hold (each through one of its alternatives)."""
     keep = set(plan.variables)
-    return And(tuple(
-        Or(tuple(c.conjunction(_renamed_alternative(c, plan, alt), set(), keep=keep) for alt in item.alternatives))
-        for item in plan.items[:upto]
-    ))
+    return And(
+        tuple(
+            Or(
+                tuple(
+                    c.conjunction(_renamed_alternative(c, plan, alt), set(), keep=keep)
+                    for alt in item.alternatives
+                )
+            )
+            for item in plan.items[:upto]
+        )
+    )
 
 
 def _encode_rule(c: _Compiler, plan: RulePlan) -> None:
@@ -761,11 +863,20 @@ def _encode_rule(c: _Compiler, plan: RulePlan) -> None:
         for a, alt in enumerate(item.alternatives):
             c.line = alt.line
             names = item.held_vars[a]
-            head = c.output(asp.held_name(plan, item, a), names, ("held", (plan.index, item.index, a)),
-                            _int_vars(c, alt.body.elements))
+            head = c.output(
+                asp.held_name(plan, item, a),
+                names,
+                ("held", (plan.index, item.index, a)),
+                _int_vars(c, alt.body.elements),
+            )
             c.emit(head, c.conjunction(alt.body.elements, set(), keep=set(names)))
     c.label, c.line = f"rule {plan.name} fires", plan.rule.line
-    ints = {n: True for item in plan.items for alt in item.alternatives for n in _int_vars(c, alt.body.elements)}
+    ints = {
+        n: True
+        for item in plan.items
+        for alt in item.alternatives
+        for n in _int_vars(c, alt.body.elements)
+    }
     fired = c.output(asp.fired_name(plan), plan.variables, ("fired", plan.index), ints)
     c.emit(fired, _items(c, plan, len(plan.items)))
     for item in plan.items:
@@ -780,11 +891,17 @@ def _encode_rule(c: _Compiler, plan: RulePlan) -> None:
             for a, alt in enumerate(item.alternatives):
                 formula = c.neg_exists(_renamed_alternative(c, plan, alt), before)
                 if len(item.alternatives) > 1:
-                    formula = _named(c, f"_not_{plan.name}_{item.index}_{a}", formula, prefix, before)
+                    formula = _named(
+                        c, f"_not_{plan.name}_{item.index}_{a}", formula, prefix, before
+                    )
                 parts.append(formula)
             failing = And(tuple(parts))
-        head = c.output(asp.fail_name(plan, item.index), (*item.bound_before, *item.witness),
-                        ("failed", (plan.index, item.index)), ints)
+        head = c.output(
+            asp.fail_name(plan, item.index),
+            (*item.bound_before, *item.witness),
+            ("failed", (plan.index, item.index)),
+            ints,
+        )
         c.emit((head, A(blocked)), And((prefix, failing)))
 
 
@@ -829,43 +946,57 @@ def _co_member(c: _Compiler, part: str) -> str:
 
 def _constraint(c: _Compiler, plan: ConflictPlan) -> Formula:
     k = plan.constraint
-    K, V, I, J = Var("K"), Var("V"), Var("I"), Var("J")
+    key, value, i, j = Var("key"), Var("value"), Var("I"), Var("J")  # the template's names
     x, y = Ind("x"), Ind("y")
     if k.kind == "duplicate":
         c.manifest.items.add(k.part)
-        return And((A(f"{k.part}__key", (x, K)), A(f"{k.part}__key", (y, K)),
-                    A(f"{k.part}__index", (x, I)), A(f"{k.part}__index", (y, J)), B("<", I, J)))
+        return And(
+            (
+                A(f"{k.part}__key", (x, key)),
+                A(f"{k.part}__key", (y, key)),
+                A(f"{k.part}__index", (x, i)),
+                A(f"{k.part}__index", (y, j)),
+                B("<", i, j),
+            )
+        )
     if k.kind in ("unknown", "unknown_item") and k.field is not None:
         part = c.v.parts[k.part]
         val = f"_val_{k.part}_{k.field}"
         c.manifest.structure.add(f"val:{k.part}:{k.field}")
         if part.kind == "record":
             c.relation(val, 1, "state")
-            return And((A(val, (V,)), A(_co_member(c, k.to), (V,))))
+            return And((A(val, (value,)), A(_co_member(c, k.to), (value,))))
         c.manifest.items.add(k.part)
         c.relation(val, 2, "item", k.part)
-        c.var_part["K"] = k.part
-        return And((A(val, (K, V)), A(_co_member(c, k.to), (V,))))
+        c.var_part["key"] = k.part
+        return And((A(val, (key, value)), A(_co_member(c, k.to), (value,))))
     if k.kind == "unknown":  # a list of references
         c.manifest.structure.add(f"values:{k.part}")
-        return And((A(f"{k.part}__value", (x, V)), A(_co_member(c, k.to), (V,))))
+        return And((A(f"{k.part}__value", (x, value)), A(_co_member(c, k.to), (value,))))
     if k.kind == "repeated":
         c.manifest.structure.add(f"values:{k.part}")
-        return And((A(f"{k.part}__value", (x, V)), A(f"{k.part}__value", (y, V)),
-                    A(f"{k.part}__index", (x, I)), A(f"{k.part}__index", (y, J)), B("<", I, J)))
+        return And(
+            (
+                A(f"{k.part}__value", (x, value)),
+                A(f"{k.part}__value", (y, value)),
+                A(f"{k.part}__index", (x, i)),
+                A(f"{k.part}__index", (y, j)),
+                B("<", i, j),
+            )
+        )
     if k.kind == "omitted":
         c.manifest.structure.update({f"given:{k.part}", f"co_listed:{k.part}"})
         given = c.relation(f"_given_{k.part}", 0, "state").name
         listed = c.relation(f"co___listed_{k.part}", 1, "state").name
-        return And((A(given), A(_member(c, k.to), (K,)), A(listed, (K,))))
+        return And((A(given), A(_member(c, k.to), (key,)), A(listed, (key,))))
     if k.kind == "nonempty":
         c.manifest.structure.add(f"co_has:{k.part}:{k.field}")
         has = c.relation(f"co___has_{k.part}_{k.field}", 1, "state").name
-        return And((A(_member(c, k.part), (K,)), A(has, (K,))))
+        return And((A(_member(c, k.part), (key,)), A(has, (key,))))
     # exact: the list's keys are exactly the declared ones
     c.manifest.constants.update(k.keys)
-    other = And((A(_member(c, k.part), (K,)), *[B("!=", K, Const(key)) for key in k.keys]))
-    return Or((other, *[A(_co_member(c, k.part), (Const(key),)) for key in k.keys]))
+    other = And((A(_member(c, k.part), (key,)), *[B("!=", key, Const(name)) for name in k.keys]))
+    return Or((other, *[A(_co_member(c, k.part), (Const(name),)) for name in k.keys]))
 
 
 def encode(model: TaskModel) -> Encoding:
@@ -880,12 +1011,19 @@ def encode(model: TaskModel) -> Encoding:
     for plan in model.conflicts:
         c.label, c.line = f"conflict {plan.template!r}", plan.line
         head = c.output(asp.conflict_name(plan), plan.variables, ("conflicts", plan.key))
-        body = _constraint(c, plan) if plan.constraint else c.conjunction(plan.body.elements, set(), keep=set(plan.variables))
+        body = (
+            _constraint(c, plan)
+            if plan.constraint
+            else c.conjunction(plan.body.elements, set(), keep=set(plan.variables))
+        )
         c.emit(head, body)
     for plan in model.rules:
         _encode_rule(c, plan)
     c.label, c.line = "no rule fired", None
-    c.emit(c.output("_hold", (), ("hold", None)), And(tuple(A(f"_blocked_{p.name}") for p in model.rules)))
+    c.emit(
+        c.output("_hold", (), ("hold", None)),
+        And(tuple(A(f"_blocked_{p.name}") for p in model.rules)),
+    )
     if model.order:
         c.label = f"order {model.order}"
         relation = c.materialize(model.order)
@@ -931,7 +1069,9 @@ def ontology(model: TaskModel, encoding: Encoding | None = None):
                 cls = owl.types.new_class(part.cls or _camel(part.name), (classes["Object"],))
                 cls.comment.append(part.doc or part.name)
             elif part.kind == "refs":
-                owl.types.new_class(f"{_camel(part.name)}Item", (classes["MathematicalOrComputationalThing"],))
+                owl.types.new_class(
+                    f"{_camel(part.name)}Item", (classes["MathematicalOrComputationalThing"],)
+                )
         node = owl.types.new_class("_TreeNode", (classes["MathematicalOrComputationalThing"],))
         node.comment.append("A node of the tree over a list that the universals walk.")
         for relation in encoding.relations.values():
@@ -939,9 +1079,11 @@ def ontology(model: TaskModel, encoding: Encoding | None = None):
                 owl.types.new_class(relation.name, (node,))
             elif relation.kind == "link":
                 owl.types.new_class(relation.name, (owl.ObjectProperty,))
-            elif relation.arity == 0 or (relation.kind == "node" and relation.arity == 1):
-                owl.types.new_class(relation.name, (owl.Thing,))
-            elif relation.kind == "split":
+            elif (
+                relation.arity == 0
+                or (relation.kind == "node" and relation.arity == 1)
+                or relation.kind == "split"
+            ):
                 owl.types.new_class(relation.name, (owl.Thing,))
             else:
                 prop = owl.types.new_class(relation.name, (owl.DataProperty,))

@@ -1,1 +1,1 @@
-"""The OWL backend: the task ontology (OWL 2 + SWRL) reasoned by Pellet, warm (JPype) or cold."""
+"""The ``owl`` backend: Pellet (OWL 2 + SWRL) over a task's generated ``task.owl``."""

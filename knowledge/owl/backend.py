@@ -53,7 +53,9 @@ def _require(mode: str) -> None:
         try:
             __import__(module)
         except ImportError as exc:
-            raise BackendUnavailable(f"the owl backend needs {module}: {exc}", INSTALL_HINT) from exc
+            raise BackendUnavailable(
+                f"the owl backend needs {module}: {exc}", INSTALL_HINT
+            ) from exc
 
 
 class ModelInconsistent(RuntimeError):
@@ -98,7 +100,9 @@ class OwlBackend:
             try:
                 start_jvm()
             except (OSError, RuntimeError) as exc:
-                raise BackendUnavailable(f"cannot start Pellet in a JVM: {exc}", INSTALL_HINT) from exc
+                raise BackendUnavailable(
+                    f"cannot start Pellet in a JVM: {exc}", INSTALL_HINT
+                ) from exc
 
     # -- the protocol --------------------------------------------------------------
     def decide(self, observation: Observation, *, deadline: float | None = None) -> Decision:
@@ -125,7 +129,9 @@ class OwlBackend:
         when cold or not loaded. An interrupt rebuilds the reasoner and restarts them."""
         with self._lock:
             ontology = self._ontologies.get(task)
-            return None if ontology is None or ontology.session is None else ontology.session.timers()
+            return (
+                None if ontology is None or ontology.session is None else ontology.session.timers()
+            )
 
     def close(self) -> None:
         with self._lock:
@@ -146,13 +152,17 @@ class OwlBackend:
             try:
                 session = PelletSession(task.owl_path, task.vocabulary.ontology + "#")
             except (OSError, RuntimeError) as exc:
-                raise BackendUnavailable(f"cannot load {task.owl_path} into Pellet: {exc}", INSTALL_HINT) from exc
+                raise BackendUnavailable(
+                    f"cannot load {task.owl_path} into Pellet: {exc}", INSTALL_HINT
+                ) from exc
         ontology = self._ontologies[task.name] = _Ontology(task, encode(task.model), session)
         return ontology
 
     def _reason(self, observation: Observation, deadline: float | None, decide: bool):
         if not isinstance(observation, Observation):
-            raise ValueError(f"observation must be an Observation, got {type(observation).__name__}")
+            raise ValueError(
+                f"observation must be an Observation, got {type(observation).__name__}"
+            )
         # the schema checks of from_json, for observations built in code: no identifier
         # that is not one reaches the ontology, even as a literal
         observation = observation.validated()
@@ -175,7 +185,9 @@ class OwlBackend:
 
                 result = read(reason(translation.facts, ontology.task.owl_path, ontology.namespace))
                 if deadline is not None and time.monotonic() > deadline:
-                    raise DecisionTimeout("the OWL decision (a JVM of its own) ended after its deadline")
+                    raise DecisionTimeout(
+                        "the OWL decision (a JVM of its own) ended after its deadline"
+                    )
                 return result
             return self._warm(ontology, translation, read, deadline)
 
@@ -186,13 +198,17 @@ class OwlBackend:
         self._interrupted.clear()
         timer = None
         if deadline is not None:
-            timer = threading.Timer(max(0.0, deadline - time.monotonic()), self._interrupt, (session,))
+            timer = threading.Timer(
+                max(0.0, deadline - time.monotonic()), self._interrupt, (session,)
+            )
             timer.daemon = True
             timer.start()
 
         def checked(model):
             if not model.is_consistent():
-                raise ModelInconsistent("Pellet found the observation inconsistent with the task ontology")
+                raise ModelInconsistent(
+                    "Pellet found the observation inconsistent with the task ontology"
+                )
             return read(model)
 
         try:

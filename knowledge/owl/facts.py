@@ -108,7 +108,9 @@ def translate(model: TaskModel, encoding: Encoding, observation: Observation) ->
         domains = []
         for n, i in enumerate(positions):
             if relation.kind == "item" and n == 0:
-                domains.append(sorted({k for _, k in (t.objects[x] for x in by_part[relation.part])}))
+                domains.append(
+                    sorted({k for _, k in (t.objects[x] for x in by_part[relation.part])})
+                )
             else:
                 domains.append(list(p.values[i]) if p.values[i] is not None else universe)
         for combo in itertools.product(*domains):
@@ -165,7 +167,9 @@ def _tree(t: Translation, part: str, leaves: list[str]) -> None:
     t.link(STATE, f"_root_{part}", level[0])
 
 
-def _structure(t: Translation, model: TaskModel, wanted: Iterable[str], obs: Observation, universe: list[str]) -> None:
+def _structure(
+    t: Translation, model: TaskModel, wanted: Iterable[str], obs: Observation, universe: list[str]
+) -> None:
     """The internal facts of the vocabulary's constraints (see ``compiler.owl._constraint``)."""
     v = model.vocabulary
     for entry in sorted(wanted):

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-
 PAPER_METRICS = {
     "logical_axioms": 113,
     "classes": 40,

@@ -15,18 +15,28 @@ from __future__ import annotations
 import importlib.util
 import logging
 import os
+import sys
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
 
 from knowledge.compiler.model import TaskModel, load_model
-from knowledge.types import TaskFileError, UnknownTask
+from knowledge.types import DEFAULT_TASK, TaskFileError, UnknownTask
 from knowledge.vocabulary import Vocabulary
 
 logger = logging.getLogger(__name__)
 
 BUILTIN = Path(__file__).parent
+__all__ = [
+    "DEFAULT_TASK",
+    "Task",
+    "add_task_dir",
+    "get_task",
+    "installed_tasks",
+    "reload_tasks",
+    "task_errors",
+]
 ENVIRONMENT = "SURGKB_TASK_DIRS"
 
 
@@ -55,14 +65,26 @@ class Task:
         return self.folder / "task.owl"
 
     def module(self, name: str) -> ModuleType | None:
-        """The package's ``<name>.py`` (checker, scenarios, space), or None if it has none."""
+        """The package's ``<name>.py`` (checker, scenarios, space), or None if it has none.
+
+        The modules of a package are imported as ``surgkb_tasks.<task>.<name>``, so they
+        may import each other relatively (``from . import scenarios``).
+        """
         if name not in self._modules:
             path = self.folder / f"{name}.py"
             module = None
             if path.is_file():
-                spec = importlib.util.spec_from_file_location(f"surgkb_task_{self.name}_{name}", path)
-                module = importlib.util.module_from_spec(spec)
-                spec.loader.exec_module(module)
+                package = f"surgkb_tasks.{self.name}"
+                if package not in sys.modules:
+                    spec = importlib.util.spec_from_file_location(
+                        package,
+                        self.folder / "__init__.py",
+                        submodule_search_locations=[str(self.folder)],
+                    )
+                    holder = importlib.util.module_from_spec(spec)
+                    sys.modules[package] = holder
+                sys.modules.setdefault("surgkb_tasks", ModuleType("surgkb_tasks"))
+                module = importlib.import_module(f"{package}.{name}")
             self._modules[name] = module
         return self._modules[name]
 

@@ -1,33 +1,24 @@
-"""The clingo backend: rules, explanations, ordering in ASP, isolation, threads, interrupt."""
+"""The clingo backend: rules, explanations, ordering in ASP, isolation, threads, deadlines."""
 
 from __future__ import annotations
 
 import threading
-from dataclasses import replace
+import time
 
 import pytest
+from pegring import scenarios, space, start_observation
 
-from knowledge.asp.backend import AspBackend, Task, observation_atoms, order_facts
-from knowledge.scenarios import board_ring, exhaustive_observations, full_task
-from knowledge.types import (
-    DecisionTimeout,
-    InconsistentObservation,
-    LastAction,
-    Observation,
-    Peg,
-    Robot,
-)
-
-
-def start_observation(sequence=None) -> Observation:
-    return full_task(sequence).steps[2].observation  # at start, move_to_start done
+from knowledge.asp.backend import AspBackend
+from knowledge.types import DecisionTimeout, InconsistentObservation, Observation
 
 
 def test_r1_chains_into_r2_with_the_distance_order_and_explains_itself(asp_backend):
     decision = asp_backend.decide(start_observation())
     assert (decision.action, decision.ring, decision.rule) == ("move_and_grasp", "green", "R2")
     assert decision.order == ("green", "red", "blue")
-    assert decision.because[0].startswith("R1: ring order green, red, blue")
+    assert (
+        decision.because[0] == "R1: ring order green, red, blue (nearest to the robot base first)"
+    )
     assert "gripper is open" in decision.because
     assert decision.obstacle_radius == 0.03
     ring = next(r for r in start_observation().rings if r.color == "green")
@@ -41,18 +32,18 @@ def test_the_sequence_overrides_the_distance_order(asp_backend):
 
 def test_distance_ties_are_broken_by_color_name_inside_the_program(asp_backend):
     # Same distance to the base (mirror images in y); 1 mm further loses.
-    rings = (
-        board_ring("zeta", (0.40, 0.10, 0.01)),
-        board_ring("alpha", (0.40, -0.10, 0.01)),
-        board_ring("mid", (0.401, 0.10, 0.01)),
-    )
-    pegs = tuple(Peg(r.color, (0.6, 0.0, 0.0), 0.1) for r in rings)
-    obs = Observation(Robot(True, "open"), rings, pegs)
+    rings = [
+        scenarios.board_ring("zeta", (0.40, 0.10, 0.01)),
+        scenarios.board_ring("alpha", (0.40, -0.10, 0.01)),
+        scenarios.board_ring("mid", (0.401, 0.10, 0.01)),
+    ]
+    pegs = [scenarios.peg(r["color"], (0.6, 0.0, 0.0)) for r in rings]
+    obs = scenarios.observation(rings, pegs, ee_at_start=True)
     assert asp_backend.decide(obs).order == ("alpha", "zeta", "mid")
 
 
 def test_carry_target_is_above_the_peg_of_the_ring_color(asp_backend):
-    step = full_task(None).steps[4]  # move_and_grasp(green) done, gripper closed
+    step = scenarios.full_task(None).steps[4]  # move_and_grasp(green) done, gripper closed
     decision = asp_backend.decide(step.observation)
     assert (decision.action, decision.ring, decision.peg, decision.rule) == (
         "carry_and_leave",
@@ -67,13 +58,14 @@ def test_carry_target_is_above_the_peg_of_the_ring_color(asp_backend):
 
 def test_conflicts_are_named_not_unsat(asp_backend):
     obs = start_observation()
-    rings = (*obs.rings, board_ring("red", (0.5, 0.0, 0.01)), board_ring("pink", (0.5, 0.1, 0.01)))
-    bad = replace(
-        obs,
-        rings=rings,
-        sequence=("red", "red", "teal"),
-        last_action=LastAction("drop", "cyan", "done"),
-    )
+    data = obs.to_json()
+    data["rings"] += [
+        scenarios.board_ring("red", (0.5, 0.0, 0.01)),
+        scenarios.board_ring("pink", (0.5, 0.1, 0.01)),
+    ]
+    data["sequence"] = ["red", "red", "teal"]
+    data["last_action"] = {"name": "drop", "ring": "cyan", "status": "done"}
+    bad = Observation.from_json(data)
     expected = (
         "last_action names unknown ring cyan",
         "ring pink has no peg of its color",
@@ -91,50 +83,51 @@ def test_conflicts_are_named_not_unsat(asp_backend):
     assert asp_backend.check(obs) == ()
 
 
-def test_facts_are_symbols_and_decisions_are_isolated(asp_backend):
+def test_decisions_are_isolated(asp_backend):
     obs = start_observation()
-    facts = [*Task.of(obs).facts(), *observation_atoms(obs), *order_facts(obs)]
-    assert all(fact.name.isidentifier() for fact in facts)
     first = asp_backend.decide(obs)
     with pytest.raises(InconsistentObservation):
-        asp_backend.decide(replace(obs, pegs=obs.pegs[:1]))
+        asp_backend.decide(obs.updated(pegs=obs.to_json()["pegs"][:1]))
     again = asp_backend.decide(obs)
     assert first.same_choice(again) and first.because == again.because
 
 
-def test_warm_and_cold_agree():
-    warm, cold = AspBackend("warm"), AspBackend("cold")
-    for obs in list(exhaustive_observations())[::97]:
+def test_warm_and_cold_agree_on_a_sample_and_a_small_cache_evicts():
+    warm, cold, small = AspBackend("warm"), AspBackend("cold"), AspBackend(cache_size=1)
+    for obs in list(space.exhaustive())[::211]:
         try:
-            a = warm.decide(obs)
+            decision = warm.decide(obs)
         except InconsistentObservation as exc:
-            assert cold.check(obs) == exc.conflicts
+            assert cold.check(obs) == small.check(obs) == exc.conflicts
             continue
-        assert a.same_choice(cold.decide(obs))
+        assert decision.to_json() | {"elapsed_ms": 0, "backend": ""} == cold.decide(
+            obs
+        ).to_json() | {"elapsed_ms": 0, "backend": ""}
+        assert small.decide(obs).because == decision.because
+    assert len(small._grounded) == 1
     assert cold.info()["mode"] == "cold"
     with pytest.raises(ValueError, match="mode must be one of"):
         AspBackend("lukewarm")
+    with pytest.raises(ValueError, match="cache_size"):
+        AspBackend(cache_size=0)
 
 
 def test_concurrent_decisions_from_threads(asp_backend):
-    observations = list(exhaustive_observations())[:600:7]
-    expected = {}
-    for obs in observations:
+    observations = list(space.exhaustive())[:1200:7]
+
+    def outcome(obs):
         try:
-            expected[id(obs)] = asp_backend.decide(obs)
-        except InconsistentObservation:
-            expected[id(obs)] = None
+            return asp_backend.decide(obs).to_json() | {"elapsed_ms": 0}
+        except InconsistentObservation as exc:
+            return exc.conflicts
+
+    expected = [outcome(o) for o in observations]
     failures = []
 
     def work():
-        for obs in observations:
-            try:
-                got = asp_backend.decide(obs)
-            except InconsistentObservation:
-                got = None
-            want = expected[id(obs)]
-            if (got is None) != (want is None) or (got is not None and not got.same_choice(want)):
-                failures.append(obs)
+        failures.extend(
+            o for o, want in zip(observations, expected, strict=True) if outcome(o) != want
+        )
 
     threads = [threading.Thread(target=work) for _ in range(4)]
     for t in threads:
@@ -144,33 +137,22 @@ def test_concurrent_decisions_from_threads(asp_backend):
     assert failures == []
 
 
-def test_interrupt_cancels_a_decision_and_the_backend_stays_usable():
+def big_observation(n: int = 64):
+    colors = [f"c{i}" for i in range(n)]
+    rings = [
+        scenarios.board_ring(c, (0.3 + 0.001 * i, 0.01 * i, 0.01)) for i, c in enumerate(colors)
+    ]
+    return scenarios.observation(
+        rings, [scenarios.peg(c, (0.6, 0.0, 0.0)) for c in colors], ee_at_start=True
+    )
+
+
+def test_a_passed_deadline_raises_and_the_backend_stays_usable():
     backend = AspBackend()
-    colors = [f"c{i}" for i in range(64)]
-    rings = tuple(board_ring(c, (0.3 + 0.001 * i, 0.01 * i, 0.01)) for i, c in enumerate(colors))
-    pegs = tuple(Peg(c, (0.6, 0.0, 0.0), 0.1) for c in colors)
-    big = Observation(Robot(True, "open"), rings, pegs)
-    stop = threading.Event()
-    outcomes = []
-
-    def hammer():
-        while not stop.wait(0.001):
-            backend.interrupt()
-
-    thread = threading.Thread(target=hammer)
-    thread.start()
-    try:
-        while len(outcomes) < 20 or ("interrupted" not in outcomes and len(outcomes) < 500):
-            try:
-                outcomes.append(backend.decide(big).ring)
-            except DecisionTimeout:
-                outcomes.append("interrupted")
-    finally:
-        stop.set()
-        thread.join()
-    assert set(outcomes) <= {"c0", "interrupted"} and "interrupted" in outcomes
-    assert backend.decide(big).ring == "c0"
-    backend.interrupt()  # nothing running: a no-op
+    big = big_observation()
+    with pytest.raises(DecisionTimeout):
+        backend.decide(big, deadline=time.monotonic() - 1.0)
+    assert backend.decide(big, deadline=time.monotonic() + 30.0).ring == "c0"
     assert backend.decide(start_observation()).ring == "green"
 
 

@@ -8,8 +8,8 @@ import subprocess
 import sys
 
 import pytest
+from pegring import scenarios
 
-from knowledge.scenarios import full_task
 from surgkb.cli import main
 
 
@@ -21,7 +21,7 @@ def run(argv, stdin_text, monkeypatch, capsys):
 
 
 def observation_json(step: int = 2) -> dict:
-    return full_task(None).steps[step].observation.to_json()
+    return scenarios.full_task(None).steps[step].observation.to_json()
 
 
 @pytest.fixture(params=["asp", "owl"])
@@ -79,8 +79,19 @@ def test_empty_input_and_missing_file_never_trace(tmp_path, monkeypatch, capsys)
     code, out = run([], "  \n", monkeypatch, capsys)
     assert code == 2 and out[0]["type"].endswith("malformed-json")
     monkeypatch.setattr(sys, "stdin", io.StringIO(""))
-    assert main(["decide", str(tmp_path / "missing.json")]) == 1
+    assert main(["decide", str(tmp_path / "missing.json")]) == 2
     assert "cannot read" in capsys.readouterr().err
+
+
+def test_the_task_comes_from_the_option_or_the_observation(monkeypatch, capsys):
+    tagged = {**observation_json(0), "task": "peg_and_ring"}
+    code, out = run(["--task", "peg_and_ring"], json.dumps(tagged), monkeypatch, capsys)
+    assert code == 0 and out[0]["action"] == "move_to_start"
+    code, out = run([], json.dumps({**tagged, "task": "no_such_task"}), monkeypatch, capsys)
+    assert code == 2 and out[0]["type"].endswith("unknown-task")
+    monkeypatch.setattr(sys, "stdin", io.StringIO("{}"))
+    assert main(["decide", "--task", "no_such_task"]) == 2
+    assert "unknown task 'no_such_task'" in capsys.readouterr().err
 
 
 def test_console_script_on_garbage_prints_no_traceback():

@@ -1,56 +1,87 @@
-"""Exhaustive differential test: asp and owl on every 3-ring observation, checked independently."""
+"""The exhaustive differential on the widened 3-ring space (every state, each of 12 ring
+orders): asp decides exactly as the backends of the first wave did (de6ed05: decisions,
+rules, ``because`` sentences, conflicts), warm == cold, and the independent checker
+accepts every decision; owl == asp on a seeded sample (the whole space runs in
+``surgkb task check knowledge/tasks/peg_and_ring``)."""
 
 from __future__ import annotations
 
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
 import pytest
+from pegring import TASK, space
 
-from knowledge.checker import check_decision, observation_conflicts
-from knowledge.scenarios import exhaustive_observations
-from knowledge.types import Decision, InconsistentObservation
+from knowledge import harness
+from knowledge.asp.backend import AspBackend
 
-EXPECTED_STATES = 2 * 2 * 3 * 34 * 8 * 2
-
-
-def outcome(backend, observation) -> Decision | tuple[str, ...]:
-    """The decision, or the conflicts when the observation is rejected."""
-    try:
-        return backend.decide(observation)
-    except InconsistentObservation as exc:
-        return exc.conflicts
+REFERENCE = Path(__file__).parent / "data" / "peg_and_ring_de6ed05.sha256"
+CHUNK = 256
+OWL_SAMPLE = 1500
 
 
 @pytest.fixture(scope="module")
-def asp_outcomes(asp_backend):
-    return [(obs, outcome(asp_backend, obs)) for obs in exhaustive_observations()]
+def states():
+    found = list(space.exhaustive())
+    assert len(found) == space.EXHAUSTIVE_STATES == 39168
+    return found
 
 
-def test_asp_decisions_pass_the_independent_checker(asp_outcomes, capsys):
-    assert len(asp_outcomes) == EXPECTED_STATES
-    rejected = 0
-    for obs, result in asp_outcomes:
-        if isinstance(result, tuple):
-            rejected += 1
-            assert list(result) == observation_conflicts(obs)
-        else:
-            assert check_decision(obs, result) == [], (obs, result)
+@pytest.fixture(scope="module")
+def asp_outcomes(asp_backend, states):
+    return [harness.outcome(asp_backend, s) for s in states]
+
+
+def digests(outcomes: list[dict]) -> list[str]:
+    lines = [json.dumps(o, sort_keys=True) for o in outcomes]
+    return [
+        hashlib.sha256("\n".join(lines[i : i + CHUNK]).encode()).hexdigest()
+        for i in range(0, len(lines), CHUNK)
+    ]
+
+
+def test_asp_decides_exactly_as_the_first_wave(asp_outcomes):
+    expected = [line for line in REFERENCE.read_text().splitlines() if not line.startswith("#")]
+    got = digests(asp_outcomes)
+    differing = [i * CHUNK for i, (a, b) in enumerate(zip(got, expected, strict=True)) if a != b]
+    assert differing == [], f"outcomes differ in the states starting at {differing[:5]}"
+
+
+def test_asp_decisions_pass_the_independent_checker(states, asp_outcomes, capsys):
+    problems = [
+        (s.to_json(), o, p)
+        for s, o in zip(states, asp_outcomes, strict=True)
+        if (p := harness.checker_problems(TASK, s, o))
+    ]
+    rejected = sum("conflicts" in o for o in asp_outcomes)
     with capsys.disabled():
-        print(f"\nasp: {len(asp_outcomes)} states checked, {rejected} rejected as inconsistent")
-    actions = {r.action for _, r in asp_outcomes if isinstance(r, Decision)}
-    assert actions == {"move_to_start", "move_and_grasp", "carry_and_leave", "drop", "end", "hold"}
+        print(f"\nasp: {len(states)} states checked, {rejected} rejected as inconsistent")
+    assert problems == [], problems[:3]
+    assert {o["action"] for o in asp_outcomes if "action" in o} == {
+        "move_to_start",
+        "move_and_grasp",
+        "carry_and_leave",
+        "drop",
+        "end",
+        "hold",
+    }
 
 
-def test_owl_agrees_with_asp_on_every_state(asp_outcomes, owl_backend, capsys):
-    disagreements = []
-    for obs, expected in asp_outcomes:
-        got = outcome(owl_backend, obs)
-        if isinstance(expected, tuple) or isinstance(got, tuple):
-            same = got == expected
-        else:
-            same = (got.action, got.ring, got.peg) == (expected.action, expected.ring, expected.peg)
-            same = same and got.same_choice(expected) and got.order == expected.order
-            same = same and check_decision(obs, got) == []
-        if not same:
-            disagreements.append((obs.to_json(), expected, got))
+def test_asp_warm_equals_cold_on_every_state(states, asp_outcomes):
+    cold = AspBackend("cold")
+    assert [
+        i
+        for i, (s, o) in enumerate(zip(states, asp_outcomes, strict=True))
+        if harness.outcome(cold, s) != o
+    ] == []
+
+
+def test_owl_agrees_with_asp_on_a_seeded_sample(owl_backend, states, asp_outcomes, capsys):
+    rng = np.random.default_rng(12)
+    picked = sorted(rng.choice(len(states), OWL_SAMPLE, replace=False))
+    differ = [i for i in picked if harness.outcome(owl_backend, states[i]) != asp_outcomes[i]]
     with capsys.disabled():
-        print(f"\nasp vs owl: {len(asp_outcomes)} states compared, {len(disagreements)} disagree")
-    assert disagreements == [], disagreements[:3]
+        print(f"\nasp vs owl: {len(picked)} sampled states compared, {len(differ)} disagree")
+    assert differ == [], [states[i].to_json() for i in differ[:3]]

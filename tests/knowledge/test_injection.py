@@ -5,8 +5,8 @@ from __future__ import annotations
 import copy
 
 import pytest
+from pegring import relabel, start_observation
 
-from knowledge.scenarios import full_task, relabel
 from knowledge.types import InvalidObservation, Observation
 
 HOSTILE = [
@@ -27,16 +27,11 @@ HOSTILE = [
 ]
 
 
-def observation() -> Observation:
-    return full_task(None).steps[2].observation
-
-
 @pytest.mark.parametrize("color", HOSTILE, ids=repr)
 def test_hostile_color_is_rejected_by_the_parser(color):
-    data = observation().to_json()
+    data = copy.deepcopy(start_observation().to_json())
     data["rings"][0]["color"] = color
     data["pegs"][0]["color"] = color
-    data = copy.deepcopy(data)
     with pytest.raises(InvalidObservation) as info:
         Observation.from_json(data)
     assert {e["field"] for e in info.value.errors} == {"rings[0].color", "pegs[0].color"}
@@ -44,18 +39,17 @@ def test_hostile_color_is_rejected_by_the_parser(color):
 
 @pytest.mark.parametrize("color", HOSTILE, ids=repr)
 def test_hostile_color_built_in_code_is_rejected_by_the_backend(backend, color):
-    bad = relabel(observation(), {"red": color})
+    bad = relabel(start_observation(), {"red": color})
     with pytest.raises(InvalidObservation):
         backend.decide(bad)
     with pytest.raises(InvalidObservation):
         backend.check(bad)
-    assert backend.decide(observation()).ring == "green"  # and nothing leaked
+    assert backend.decide(start_observation()).ring == "green"  # and nothing leaked
 
 
 @pytest.mark.parametrize("field", ["sequence", "last_action"])
 def test_hostile_names_in_sequence_and_last_action(field):
-    obs = observation().with_sequence(["green", "red", "blue"])
-    data = obs.to_json()
+    data = start_observation().with_sequence(["green", "red", "blue"]).to_json()
     if field == "sequence":
         data["sequence"][0] = "green).\n#script"
     else:

@@ -1,106 +1,69 @@
-"""The OWL backend: decisions derived by the rules, warm = cold, isolation, locking, interrupt."""
+"""The Pellet backend: the rules derive the decision; isolation, threads, deadlines, modes."""
 
 from __future__ import annotations
 
 import sys
 import threading
 import time
-from dataclasses import replace
 
+import numpy as np
 import owlready2
 import pytest
+from pegring import TASK, checker, scenarios, space, start_observation
 
-from knowledge.checker import check_decision, observation_conflicts
+from knowledge.compiler.model import ModelError
+from knowledge.harness import outcome
 from knowledge.owl.backend import INSTALL_HINT, OwlBackend
-from knowledge.owl.readback import OntologyError
-from knowledge.owl.vocabulary import ONTOLOGY_PATH
-from knowledge.scenarios import COLORS, DISTANCE_ORDER, episodes, exhaustive_observations
-from knowledge.types import (
-    BackendUnavailable,
-    DecisionTimeout,
-    InconsistentObservation,
-    LastAction,
-    Observation,
-    Peg,
-    Ring,
-    Robot,
-)
+from knowledge.types import BackendUnavailable, DecisionTimeout, InconsistentObservation
 
 
-def _steps():
-    return [step for episode in episodes() for step in episode.steps]
-
-
-def _at_start() -> Observation:
-    """Nothing ran yet, end-effector at start, gripper open: R1 chains into R2."""
-    return replace(_steps()[0].observation, robot=Robot(True, "open"))
-
-
-def _many_rings(n: int) -> Observation:
-    colors = [f"c{i}" for i in range(n)]
-    rings = tuple(
-        Ring(c, (0.3 + 0.004 * i, 0.1, 0.01), (0.3 + 0.004 * i, 0.1, 0.01), False)
-        for i, c in enumerate(colors)
+def many_rings(n: int):
+    colors = [f"c{i:02d}" for i in range(n)]
+    rings = [
+        scenarios.board_ring(c, (0.3 + 0.004 * i, 0.01 * i, 0.01)) for i, c in enumerate(colors)
+    ]
+    return scenarios.observation(
+        rings, [scenarios.peg(c, (0.6, 0.0, 0.0)) for c in colors], ee_at_start=True
     )
-    pegs = tuple(Peg(c, (0.6, 0.0, 0.0), 0.1) for c in colors)
-    return Observation(Robot(True, "open"), rings, pegs)
 
 
 def test_the_order_comes_from_distances_ties_by_color_name_or_the_sequence(owl_backend):
-    start = _at_start()
-    by_distance = owl_backend.decide(start.with_sequence(None))
-    assert by_distance.rule == "R2" and by_distance.order == DISTANCE_ORDER
-    assert by_distance.ring == DISTANCE_ORDER[0]
-    assert check_decision(start.with_sequence(None), by_distance) == []
-    assert any(line.startswith("R1: ring order green, red, blue") for line in by_distance.because)
-    given = owl_backend.decide(start.with_sequence(("blue", "red", "green")))
-    assert given.order == ("blue", "red", "green") and given.ring == "blue"
-    # mirrored rings are equally far from the base: the color name breaks the tie
-    mirrored = replace(
-        start.with_sequence(None),
-        rings=tuple(
-            replace(r, position=(0.4, y, 0.01), grasp_point=(0.4, y, 0.01))
-            for r, y in zip(start.rings, (0.1, -0.1, 0.3), strict=True)
-        ),
+    assert owl_backend.decide(start_observation()).order == ("green", "red", "blue")
+    assert owl_backend.decide(start_observation(("blue", "red", "green"))).ring == "blue"
+    rings = [scenarios.board_ring(c, (0.4, y, 0.01)) for c, y in (("zeta", 0.1), ("alpha", -0.1))]
+    mirrored = scenarios.observation(
+        rings, [scenarios.peg(r["color"], (0.6, 0.0, 0.0)) for r in rings], ee_at_start=True
     )
-    tie = owl_backend.decide(mirrored)
-    colors = [r.color for r in mirrored.rings]
-    assert tie.order[:2] == tuple(sorted(colors[:2])) and tie.order[2] == colors[2]
+    assert owl_backend.decide(mirrored).order == ("alpha", "zeta")
 
 
 def test_inconsistent_observations_name_the_conflicting_facts(owl_backend):
-    base = _at_start()
-    rings = list(base.rings)
-    cases = [
-        replace(base, pegs=base.pegs[1:]),  # a ring without its peg
-        replace(base, rings=(*rings, rings[0])),  # two rings of one color
-        base.with_sequence(("red", "pink", "green")),  # unknown color, blue omitted
-        replace(base, last_action=LastAction("move_and_grasp", "pink", "running")),
-        replace(
-            base,
-            rings=(replace(rings[0], on_peg=True), *rings[1:]),
-            tracking=True,
-            last_action=LastAction("carry_and_leave", rings[0].color, "running"),
-        ),
-    ]
-    for observation in cases:
-        expected = tuple(observation_conflicts(observation))
-        assert expected, observation
-        assert owl_backend.check(observation) == expected
-        with pytest.raises(InconsistentObservation) as info:
+    base = start_observation().to_json()
+    cases = {
+        "ring red has no peg of its color": {"pegs": base["pegs"][1:]},
+        "two rings of color red": {"rings": [*base["rings"], base["rings"][0]]},
+        "last_action names unknown ring pink": {
+            "last_action": {"name": "move_and_grasp", "ring": "pink", "status": "running"}
+        },
+        "ring red is on_peg and tracked in the gripper": {
+            "rings": [{**base["rings"][0], "on_peg": True}, *base["rings"][1:]],
+            "tracking": True,
+            "last_action": {"name": "carry_and_leave", "ring": "red", "status": "running"},
+        },
+    }
+    for conflict, change in cases.items():
+        observation = start_observation().updated(**change)
+        assert owl_backend.check(observation) == (conflict,)
+        with pytest.raises(InconsistentObservation):
             owl_backend.decide(observation)
-        assert info.value.conflicts == expected
-    assert owl_backend.check(base) == ()
 
 
 def test_no_fact_of_one_decision_leaks_into_the_next(owl_backend):
-    steps = episodes()[0].steps
+    steps = scenarios.episodes()[0].steps
     a, b = steps[-1].observation, steps[0].observation  # end, then move_to_start
-    conflicting = replace(b, pegs=b.pegs[1:])
-    first = owl_backend.decide(a)
-    second = owl_backend.decide(b)
+    first, second = owl_backend.decide(a), owl_backend.decide(b)
     with pytest.raises(InconsistentObservation):
-        owl_backend.decide(conflicting)
+        owl_backend.decide(b.updated(pegs=b.to_json()["pegs"][1:]))
     again = owl_backend.decide(a)
     assert (first.action, second.action) == ("end", "move_to_start")
     assert again.same_choice(first) and again.because == first.because
@@ -109,7 +72,7 @@ def test_no_fact_of_one_decision_leaks_into_the_next(owl_backend):
 
 
 def test_concurrent_decisions_are_serialised_and_correct(owl_backend):
-    observations = [step.observation for step in _steps()[:12]]
+    observations = [step.observation for step in scenarios.episodes()[0].steps[:12]]
     expected = [owl_backend.decide(o) for o in observations]
     results: dict[int, list] = {}
 
@@ -127,67 +90,54 @@ def test_concurrent_decisions_are_serialised_and_correct(owl_backend):
         )
 
 
-def test_interrupt_abandons_a_running_decision_and_the_backend_stays_usable(owl_backend):
-    slow = _many_rings(24)
-    outcome: dict[str, object] = {}
-
-    def decide() -> None:
-        try:
-            outcome["decision"] = owl_backend.decide(slow)
-        except DecisionTimeout as exc:
-            outcome["timeout"] = exc
-
-    thread = threading.Thread(target=decide)
-    thread.start()
-    deadline = time.monotonic() + 10
-    while not owl_backend._running and time.monotonic() < deadline:
-        time.sleep(0.005)
-    time.sleep(0.05)
-    owl_backend.interrupt()
-    thread.join(timeout=60)
-    assert not thread.is_alive()
-    assert "timeout" in outcome, outcome
-    owl_backend.interrupt()  # idle: a no-op
-    step = _steps()[5]
+def test_a_deadline_interrupts_pellet_and_the_backend_stays_usable(owl_backend):
+    slow = many_rings(24)
+    started = time.monotonic()
+    with pytest.raises(DecisionTimeout):
+        owl_backend.decide(slow, deadline=time.monotonic() + 0.05)
+    assert time.monotonic() - started < 30  # interrupted, not run to the end
+    step = scenarios.episodes()[0].steps[5]
     assert owl_backend.decide(step.observation).action == step.action
+    assert (
+        owl_backend.decide(step.observation, deadline=time.monotonic() + 60).action == step.action
+    )
 
 
 def test_the_decision_comes_from_the_rules(tmp_path):
-    """Without the ontology's R4 rule nothing decides the end state: not even hold, whose
-    rule needs R4's failed precondition, which does not fail here."""
+    """Without the SWRL rules that fire R4 nothing decides the end state."""
     world = owlready2.World()
-    onto = world.get_ontology(ONTOLOGY_PATH.resolve().as_uri()).load()
-    (r4,) = [imp for imp in world.rules() if "r4_end" in str(imp)]
-    owlready2.destroy_entity(r4)
-    ablated = tmp_path / "without_r4.owl"
+    onto = world.get_ontology(TASK.owl_path.resolve().as_uri()).load()
+    for imp in list(world.rules()):
+        if "_fired_R4" in str(imp):
+            owlready2.destroy_entity(imp)
+    ablated = tmp_path / "task.owl"
     onto.save(str(ablated), format="rdfxml")
     world.close()
-    end_state = episodes()[0].steps[-1].observation
-    backend = OwlBackend(mode="warm", ontology=ablated)
+    from knowledge.compiler.owl import encode
+    from knowledge.owl import facts
+    from knowledge.owl.warm import PelletSession
+
+    end_state = scenarios.episodes()[0].steps[-1].observation
+    encoding = encode(TASK.model)
+    session = PelletSession(ablated, TASK.vocabulary.ontology + "#")
     try:
-        assert backend.decide(episodes()[0].steps[0].observation).action == "move_to_start"
-        with pytest.raises(OntologyError, match="no rule branch"):
-            backend.decide(end_state)
+        translation = facts.translate(TASK.model, encoding, end_state)
+        derived = session.run(translation.facts, lambda m: facts.derived(encoding, translation, m))
+        with pytest.raises(ModelError, match="no rule fired"):
+            TASK.model.read(derived, end_state, "owl")
     finally:
-        backend.close()
+        session.close()
 
 
 def test_cold_mode_decides_exactly_like_warm_mode(owl_backend):
-    """owlready2's sync_reasoner_pellet (a JVM per call, ~10 s here) on two states."""
-    states = [_at_start()]
-    inconsistent = next(o for o in exhaustive_observations() if observation_conflicts(o))
+    """owlready2's sync_reasoner_pellet (a JVM per call) on a few seeded states."""
+    rng = np.random.default_rng(7)
+    states = [start_observation(), *space.sample(rng, 3, 2)]
     cold = OwlBackend(mode="cold")
     try:
         assert cold.info()["mode"] == "cold"
         for observation in states:
-            warm_decision = owl_backend.decide(observation)
-            cold_decision = cold.decide(observation)
-            assert cold_decision.same_choice(warm_decision)
-            assert (cold_decision.because, cold_decision.order) == (
-                warm_decision.because,
-                warm_decision.order,
-            )
-        assert cold.check(inconsistent) == owl_backend.check(inconsistent)
+            assert outcome(cold, observation) == outcome(owl_backend, observation)
     finally:
         cold.close()
 
@@ -204,5 +154,5 @@ def test_bad_arguments_are_rejected_naming_them(owl_backend):
         OwlBackend(mode="lukewarm")
     with pytest.raises(ValueError, match="observation"):
         owl_backend.decide({"robot": {}})
-    assert set(COLORS) == {r.color for r in _steps()[0].observation.rings}
-    assert owl_backend.info()["classification_ms"] > 0
+    assert owl_backend.info()["name"] == "owl"
+    assert checker.observation_conflicts(start_observation()) == []

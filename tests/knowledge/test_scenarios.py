@@ -3,13 +3,9 @@
 from __future__ import annotations
 
 import itertools
-from dataclasses import replace
 
 import pytest
-
-from knowledge.checker import check_decision
-from knowledge.scenarios import COLORS, drop_and_regrasp, episodes, full_task, missed_grasp
-from knowledge.types import LastAction, Robot
+from pegring import checker, scenarios
 
 
 def run(backend, episode):
@@ -20,9 +16,9 @@ def expected(episode):
     return [(s.action, s.ring) for s in episode.steps]
 
 
-@pytest.mark.parametrize("order", list(itertools.permutations(COLORS)), ids="-".join)
+@pytest.mark.parametrize("order", list(itertools.permutations(scenarios.COLORS)), ids="-".join)
 def test_full_task_in_every_order(backend, order):
-    episode = full_task(order)
+    episode = scenarios.full_task(order)
     trace = run(backend, episode)
     assert trace == expected(episode)
     grasped = [ring for action, ring in trace if action == "move_and_grasp"]
@@ -31,7 +27,7 @@ def test_full_task_in_every_order(backend, order):
 
 
 def test_drop_during_carry_then_the_same_ring_again(backend):
-    episode = drop_and_regrasp()
+    episode = scenarios.drop_and_regrasp()
     trace = run(backend, episode)
     assert trace == expected(episode)
     at = trace.index(("drop", "red"))
@@ -39,22 +35,22 @@ def test_drop_during_carry_then_the_same_ring_again(backend):
 
 
 def test_missed_grasp_is_retried(backend):
-    episode = missed_grasp()
+    episode = scenarios.missed_grasp()
     trace = run(backend, episode)
     assert trace == expected(episode)
     assert trace[3:5] == [("move_and_grasp", "red"), ("move_and_grasp", "red")]
 
 
 def test_every_episode_step_passes_the_checker(backend):
-    for episode in episodes():
+    for episode in scenarios.episodes():
         for step in episode.steps:
             decision = backend.decide(step.observation)
             assert (decision.action, decision.ring) == (step.action, step.ring), episode.name
-            assert check_decision(step.observation, decision) == [], episode.name
+            assert checker.check_decision(step.observation, decision) == [], episode.name
 
 
 def test_moved_ring_keeps_grasping_with_a_new_target(backend):
-    episode = next(e for e in episodes() if e.name == "ring moved while grasping")
+    episode = next(e for e in scenarios.episodes() if e.name == "ring moved while grasping")
     before, after = (backend.decide(s.observation) for s in episode.steps[3:5])
     assert (before.action, before.ring) == (after.action, after.ring) == ("move_and_grasp", "red")
     assert before.target != after.target
@@ -62,10 +58,13 @@ def test_moved_ring_keeps_grasping_with_a_new_target(backend):
 
 @pytest.mark.parametrize("at_start", [True, False])
 def test_hold_lists_rule_by_rule_the_failed_precondition(backend, at_start):
-    held = replace(
-        full_task(None).steps[2].observation,
-        robot=Robot(at_start, "closed"),
-        last_action=LastAction("end", None, "done"),
+    held = (
+        scenarios.full_task(None)
+        .steps[2]
+        .observation.updated(
+            robot={"ee_at_start": at_start, "gripper": "closed"},
+            last_action={"name": "end", "ring": None, "status": "done"},
+        )
     )
     decision = backend.decide(held)
     assert (decision.action, decision.rule) == ("hold", "hold")

@@ -1,24 +1,25 @@
-"""Parsing and validation of the knowledge seam's types."""
+"""Parsing and validation of observations (from the task's vocabulary) and decisions."""
 
 from __future__ import annotations
 
 import copy
 import dataclasses
 import math
+import pickle
 
 import pytest
 
 from knowledge.backends import BACKENDS, create_backend
 from knowledge.types import (
-    MAX_RINGS,
     BackendUnavailable,
     Decision,
     InconsistentObservation,
     InvalidObservation,
     Observation,
-    Peg,
+    UnknownTask,
     to_millimetres,
 )
+from knowledge.vocabulary import MAX_ITEMS
 
 EXAMPLE = {
     "robot": {"ee_at_start": True, "gripper": "open"},
@@ -45,19 +46,30 @@ def fields_of(data) -> set[str]:
 
 def test_design_example_parses_and_round_trips():
     obs = Observation.from_json(EXAMPLE)
+    assert obs.task == "peg_and_ring"
     assert obs.rings[0].grasp_point == (0.40, -0.10, 0.02)
     assert obs.last_action.name == "carry_and_leave"
     assert Observation.from_json(obs.to_json()) == obs
+    assert Observation.from_json({**EXAMPLE, "task": "peg_and_ring"}) == obs
+    assert pickle.loads(pickle.dumps(obs)) == obs
 
 
 def test_validated_checks_what_from_json_did_not_make():
     parsed = Observation.from_json(EXAMPLE)
     assert parsed.validated() is parsed
-    built = Observation(parsed.robot, parsed.rings, parsed.pegs)
+    built = dataclasses.replace(parsed, tracking=True)
     assert built.validated() == built and built.validated() is not built
     bad = dataclasses.replace(parsed, sequence=("red", "not a color"))
     with pytest.raises(InvalidObservation, match="sequence"):
         bad.validated()
+
+
+def test_updated_replaces_parts_by_their_json_and_checks_them():
+    obs = Observation.from_json(EXAMPLE)
+    moved = obs.updated(tracking=False, last_action=None)
+    assert (moved.tracking, moved.last_action) == (False, None)
+    with pytest.raises(InvalidObservation, match="tracking"):
+        obs.updated(tracking="yes")
 
 
 def test_grasp_point_defaults_to_position_and_optional_keys_default_to_none():
@@ -121,12 +133,14 @@ def test_last_action_ring_arity_and_names():
     assert fields_of(data) == {"last_action.name"}
 
 
-def test_missing_required_fields_and_too_many_rings():
+def test_missing_required_fields_too_many_rings_and_another_task():
     assert fields_of({}) == {"robot", "rings", "pegs"}
     data = copy.deepcopy(EXAMPLE)
-    data["rings"] = data["rings"] * (MAX_RINGS + 1)
+    data["rings"] = data["rings"] * (MAX_ITEMS + 1)
     assert fields_of(data) == {"rings"}
     assert fields_of([1, 2]) == {""}
+    with pytest.raises(UnknownTask, match="nothing_like_it"):
+        Observation.from_json({**EXAMPLE, "task": "nothing_like_it"})
 
 
 def test_booleans_are_not_numbers_and_numbers_are_bounded():
@@ -135,21 +149,37 @@ def test_booleans_are_not_numbers_and_numbers_are_bounded():
     assert fields_of(data) == {"rings[0].position[0]", "rings[0].position[2]"}
 
 
-def test_millimetres_round_half_to_even_and_release_point():
+def test_millimetres_round_half_to_even():
     assert to_millimetres((0.0005, 0.0015, -0.4504)) == (0, 2, -450)
-    assert Peg("red", (0.55, 0.15, 0.0), 0.10).release_point() == pytest.approx((0.55, 0.15, 0.12))
 
 
-def test_decision_round_trip_and_same_choice():
-    d = Decision(
-        "carry_and_leave", "red", "red", (0.55, 0.15, 0.12), 0.08, "R3", ("a",), "asp", 0.4
-    )
-    assert Decision.from_json(d.to_json()) == d
-    other = Decision.from_json({**d.to_json(), "because": ["b"], "backend": "owl", "elapsed_ms": 9})
+def test_decision_round_trip_parameters_and_same_choice():
+    data = {
+        "action": "carry_and_leave",
+        "ring": "red",
+        "peg": "red",
+        "target": [0.55, 0.15, 0.12],
+        "obstacle_radius": 0.08,
+        "rule": "R3",
+        "because": ["a"],
+        "backend": "asp",
+        "elapsed_ms": 0.4,
+        "order": None,
+    }
+    d = Decision.from_json(data)
+    assert (d.ring, d.peg, d.arguments) == ("red", "red", (("ring", "red"), ("peg", "red")))
+    assert d.to_json() == data and Decision.from_json(d.to_json()) == d
+    other = Decision.from_json({**data, "because": ["b"], "backend": "owl", "elapsed_ms": 9})
     assert d.same_choice(other)
-    assert not d.same_choice(Decision("drop", "red", rule="R5"))
+    assert not d.same_choice(Decision.from_json({**data, "ring": "blue"}))
+    held = d.holding(["budget"])
+    assert (held.action, held.ring, held.target, held.because) == ("hold", None, None, ("budget",))
+    with pytest.raises(AttributeError, match="arm"):
+        _ = d.arm
     with pytest.raises(ValueError, match="action"):
-        Decision("fly")
+        Decision("Fly")
+    with pytest.raises(ValueError, match=r"decision\.ring"):
+        Decision.from_json({**data, "ring": "x:-y"})
 
 
 def test_errors_carry_their_payload():

@@ -1,4 +1,4 @@
-"""Scripted peg-and-ring episodes and the exhaustive 3-ring state space.
+"""Scripted peg-and-ring episodes, and the rings and pegs of its state space.
 
 An episode is a list of :class:`Step` s: the observation a worker would post, and
 the action (and ring) that DESIGN.md's rules prescribe for it. The geometry is the
@@ -9,26 +9,16 @@ grasp point is on the ring's rim, 0.015 m from its centre towards the base.
 - :func:`full_task` : the whole task in a given ring order (all 6 in :func:`episodes`),
 - :func:`drop_and_regrasp` : the ring falls during the carry, ``drop``, then the same ring again,
 - :func:`missed_grasp` : a grasp that failed is retried on the same ring,
-- :func:`moved_ring` : a ring moved while it is being grasped keeps the decision, new target,
-- :func:`exhaustive_observations` : every 3-ring observation over the finite vocabulary.
+- :func:`moved_ring` : a ring moved while it is being grasped keeps the decision, new target.
 """
 
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 
-from knowledge.types import (
-    EXECUTED_ACTIONS,
-    RING_ACTIONS,
-    STATUSES,
-    LastAction,
-    Observation,
-    Peg,
-    Ring,
-    Robot,
-)
+from knowledge.types import Observation
 
 COLORS = ("red", "green", "blue")
 #: Ring centres on the board; nearest to the base first is green, red, blue.
@@ -51,11 +41,16 @@ DISTANCE_ORDER = ("green", "red", "blue")
 
 @dataclass(frozen=True)
 class Step:
-    """One observation and the decision the rules prescribe for it."""
+    """One observation and the decision the rules prescribe for it (``expect``: the
+    decision's parameters that must have these values)."""
 
     observation: Observation
     action: str
-    ring: str | None
+    expect: dict = field(default_factory=dict)
+
+    @property
+    def ring(self) -> str | None:
+        return self.expect.get("ring")
 
 
 @dataclass(frozen=True)
@@ -70,18 +65,59 @@ def _grasp_point(position: Sequence[float]) -> tuple[float, float, float]:
     return (round(x - GRASP_OFFSET * x / norm, 4), round(y - GRASP_OFFSET * y / norm, 4), z)
 
 
-def board_ring(color: str, position: Sequence[float], on_peg: bool = False) -> Ring:
-    """A ring lying at ``position`` with perception's grasp point on its rim."""
-    position = tuple(float(v) for v in position)
-    return Ring(color, position, _grasp_point(position), on_peg)
+def board_ring(color: str, position: Sequence[float], on_peg: bool = False) -> dict:
+    """A ring (JSON) lying at ``position`` with perception's grasp point on its rim."""
+    position = [float(v) for v in position]
+    return {
+        "color": color,
+        "position": position,
+        "grasp_point": list(_grasp_point(position)),
+        "on_peg": on_peg,
+    }
 
 
-def _on_peg(color: str) -> Ring:
+def peg(color: str, position: Sequence[float] | None = None) -> dict:
+    """A peg (JSON) of the board, at its place unless ``position`` is given."""
+    return {
+        "color": color,
+        "position": list(position or PEG_POSITIONS[color]),
+        "height": PEG_HEIGHT,
+    }
+
+
+def on_peg(color: str) -> dict:
+    """Ring ``color`` (JSON) sitting on its peg."""
     x, y, _ = PEG_POSITIONS[color]
     return board_ring(color, (x, y, BOARD_Z), on_peg=True)
 
 
-def _in_gripper(color: str, fraction: float) -> Ring:
+def observation(
+    rings: Sequence[dict],
+    pegs: Sequence[dict],
+    *,
+    ee_at_start: bool = False,
+    gripper: str = "open",
+    sequence: Sequence[str] | None = None,
+    tracking: bool | None = None,
+    last: tuple[str, str | None, str] | None = None,
+) -> Observation:
+    """A peg-and-ring observation from its parts (``last``: name, ring, status)."""
+    return Observation.from_json(
+        {
+            "robot": {"ee_at_start": ee_at_start, "gripper": gripper},
+            "rings": list(rings),
+            "pegs": list(pegs),
+            "sequence": None if sequence is None else list(sequence),
+            "tracking": tracking,
+            "last_action": None
+            if last is None
+            else {"name": last[0], "ring": last[1], "status": last[2]},
+        },
+        task="peg_and_ring",
+    )
+
+
+def _in_gripper(color: str, fraction: float) -> dict:
     """A ring carried from its board place towards its peg, ``fraction`` of the way, lifted."""
     (ax, ay, _), (bx, by, _) = RING_POSITIONS[color], PEG_POSITIONS[color]
     position = (ax + (bx - ax) * fraction, ay + (by - ay) * fraction, BOARD_Z + 0.12)
@@ -94,7 +130,7 @@ class _Script:
     def __init__(self, sequence: Sequence[str] | None):
         self.sequence = None if sequence is None else tuple(sequence)
         self.rings = {c: board_ring(c, RING_POSITIONS[c]) for c in COLORS}
-        self.pegs = tuple(Peg(c, PEG_POSITIONS[c], PEG_HEIGHT) for c in COLORS)
+        self.pegs = [peg(c) for c in COLORS]
         self.steps: list[Step] = []
 
     def observe(
@@ -105,15 +141,17 @@ class _Script:
         tracking: bool | None = None,
         last: tuple[str, str | None, str] | None = None,
     ) -> None:
-        observation = Observation(
-            robot=Robot(ee_at_start, gripper),
-            rings=tuple(self.rings[c] for c in COLORS),
-            pegs=self.pegs,
+        action, ring = expect
+        snapshot = observation(
+            [self.rings[c] for c in COLORS],
+            self.pegs,
+            ee_at_start=ee_at_start,
+            gripper=gripper,
             sequence=self.sequence,
             tracking=tracking,
-            last_action=None if last is None else LastAction(*last),
+            last=last,
         )
-        self.steps.append(Step(observation, *expect))
+        self.steps.append(Step(snapshot, action, {"ring": ring}))
 
     def start(self, first: str) -> None:
         self.observe(("move_to_start", None))
@@ -140,7 +178,7 @@ class _Script:
             tracking=True,
             last=("carry_and_leave", color, "running"),
         )
-        self.rings[color] = _on_peg(color)
+        self.rings[color] = on_peg(color)
         expect = ("end", None) if following is None else ("move_and_grasp", following)
         self.observe(expect, last=("carry_and_leave", color, "done"))
 
@@ -215,53 +253,3 @@ def episodes() -> list[Episode]:
     """Every scripted episode: the task in all 6 orders and without a sequence, and the faults."""
     tasks = [full_task(order) for order in itertools.permutations(COLORS)]
     return [*tasks, full_task(None), drop_and_regrasp(), missed_grasp(), moved_ring()]
-
-
-def last_actions(colors: Sequence[str] = COLORS) -> list[LastAction | None]:
-    """Every ``last_action`` over the vocabulary: None, and each name x ring x status."""
-    result: list[LastAction | None] = [None]
-    for name in EXECUTED_ACTIONS:
-        rings = colors if name in RING_ACTIONS else (None,)
-        result += [LastAction(name, ring, s) for ring in rings for s in STATUSES]
-    return result
-
-
-def exhaustive_observations(
-    sequence: Sequence[str] = ("blue", "red", "green"),
-) -> Iterator[Observation]:
-    """Every 3-ring observation over the finite vocabulary.
-
-    gripper x ee_at_start x tracking {None, True, False} x last_action (see
-    :func:`last_actions`) x which rings are on their pegs x {no sequence, ``sequence``}:
-    2 * 2 * 3 * 34 * 8 * 2 = 6528 observations. Some are inconsistent (a tracked ring
-    on its peg) and must be rejected by every backend.
-    """
-    pegs = tuple(Peg(c, PEG_POSITIONS[c], PEG_HEIGHT) for c in COLORS)
-    board = {c: board_ring(c, RING_POSITIONS[c]) for c in COLORS}
-    placed = {c: _on_peg(c) for c in COLORS}
-    for gripper, ee, tracking, last, on_pegs, seq in itertools.product(
-        ("open", "closed"),
-        (False, True),
-        (None, True, False),
-        last_actions(),
-        itertools.product((False, True), repeat=len(COLORS)),
-        (None, tuple(sequence)),
-    ):
-        rings = tuple(placed[c] if on else board[c] for c, on in zip(COLORS, on_pegs, strict=True))
-        yield Observation(Robot(ee, gripper), rings, pegs, seq, tracking, last)
-
-
-def relabel(observation: Observation, colors: dict[str, str]) -> Observation:
-    """The same observation with ring/peg colors renamed by ``colors`` (old -> new)."""
-    last = observation.last_action
-    return replace(
-        observation,
-        rings=tuple(replace(r, color=colors.get(r.color, r.color)) for r in observation.rings),
-        pegs=tuple(replace(p, color=colors.get(p.color, p.color)) for p in observation.pegs),
-        sequence=None
-        if observation.sequence is None
-        else tuple(colors.get(c, c) for c in observation.sequence),
-        last_action=last
-        if last is None or last.ring is None
-        else replace(last, ring=colors.get(last.ring, last.ring)),
-    )

@@ -1,4 +1,4 @@
-"""An independent precondition checker for decisions, in plain Python (VAL-style).
+"""Peg-and-ring's independent precondition checker, in plain Python (VAL-style).
 
 Given an observation and a decision, :func:`check_decision` re-states the
 preconditions of the decision's rule from DESIGN.md's table and lists those that
@@ -7,21 +7,31 @@ prescribes (ring, peg, target, obstacle radius, order). For ``hold`` it lists
 every rule whose preconditions *do* all hold (a hold is only valid when none
 does). :func:`observation_conflicts` re-states the consistency conditions.
 
-It shares no code with the reasoners (only the types and constants); tests use it
-to validate both backends; the backends never call it.
+It is written by hand from DESIGN.md, never generated from ``rules.kb``, and shares
+no code with the reasoners (only the types); the tests use it to validate both
+backends, the backends never call it.
 """
 
 from __future__ import annotations
 
 from collections import Counter
 
-from knowledge.types import (
-    CARRY_OBSTACLE_RADIUS,
-    GRASP_OBSTACLE_RADIUS,
-    Decision,
-    Observation,
-    to_millimetres,
-)
+from knowledge.types import Decision, Observation, to_millimetres
+
+#: Obstacle radius (metres) around the pegs for each gesture (DESIGN.md, R2 and R3).
+GRASP_OBSTACLE_RADIUS = 0.03
+CARRY_OBSTACLE_RADIUS = 0.08
+#: A carried ring is released above the peg's top by this much (metres).
+RELEASE_CLEARANCE = 0.02
+#: Peg height assumed when perception did not measure it (metres).
+DEFAULT_PEG_HEIGHT = 0.10
+
+
+def release_point(peg) -> tuple[float, float, float]:
+    """Where a carried ring is released: above the peg top by ``RELEASE_CLEARANCE``."""
+    x, y, z = peg.position
+    height = DEFAULT_PEG_HEIGHT if peg.height is None else peg.height
+    return (x, y, z + height + RELEASE_CLEARANCE)
 
 
 def observation_conflicts(observation: Observation) -> list[str]:
@@ -144,7 +154,7 @@ def _expected_fields(observation: Observation, rule: str) -> dict:
             "action": "carry_and_leave",
             "ring": last.ring,
             "peg": last.ring,
-            "target": None if peg is None else peg.release_point(),
+            "target": None if peg is None else release_point(peg),
             "obstacle_radius": CARRY_OBSTACLE_RADIUS,
             "order": None,
         }
@@ -158,6 +168,16 @@ def _expected_fields(observation: Observation, rule: str) -> dict:
         "obstacle_radius": None,
         "order": None,
     }
+
+
+def conflicts(observation: Observation) -> list[str]:
+    """The harness's entry point: :func:`observation_conflicts`."""
+    return observation_conflicts(observation)
+
+
+def check(observation: Observation, decision: Decision) -> list[str]:
+    """The harness's entry point: :func:`check_decision`."""
+    return check_decision(observation, decision)
 
 
 def check_decision(observation: Observation, decision: Decision) -> list[str]:
