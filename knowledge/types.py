@@ -165,8 +165,13 @@ class Observation:
         return Observation.from_json({**self.to_json(), **parts}, task=self.task)
 
     def with_sequence(self, sequence: Sequence[str] | None) -> Observation:
-        """A copy with its ``sequence`` (the order to follow) replaced."""
-        return replace(self, sequence=None if sequence is None else tuple(sequence))
+        """A copy with the order to follow (its task's list of references) replaced."""
+        from knowledge.tasks import get_task
+
+        part = get_task(self.task).vocabulary.sequence
+        if part is None:
+            raise ValueError(f"task {self.task} has no sequence to follow")
+        return replace(self, **{part: None if sequence is None else tuple(sequence)})
 
     def __reduce__(self):
         return (_restore, (self.task, self.to_json()))

@@ -192,6 +192,8 @@ class Vocabulary:
     measures: dict[str, Measure]
     points: dict[str, Point]
     path: Path | None = None
+    #: a fact whose count grows as the task progresses (a session's retry budget resets)
+    progress_fact: str | None = None
     predicates: dict[str, Predicate] = field(default_factory=dict)
     constraints: list[Constraint] = field(default_factory=list)
     records: dict[str, type] = field(default_factory=dict)
@@ -370,6 +372,29 @@ class Vocabulary:
 
     def executed_actions(self) -> tuple[str, ...]:
         return tuple(self.actions)
+
+    @property
+    def sequence(self) -> str | None:
+        """The part that lists an order to follow (a list of references), if any."""
+        return next((name for name, p in self.parts.items() if p.kind == "refs"), None)
+
+    @property
+    def last_action(self) -> Part | None:
+        """The record of what ran last (the record with an action field), if any."""
+        return next(
+            (
+                p
+                for p in self.parts.values()
+                if p.kind == "record" and any(f.type == "action" for f in p.fields)
+            ),
+            None,
+        )
+
+    def progress(self, observation: Observation) -> int:
+        """How many facts of the task's ``progress`` predicate hold (0 without one)."""
+        if self.progress_fact is None:
+            return 0
+        return sum(1 for _ in self._facts_of(self.predicates[self.progress_fact], observation))
 
 
 # ----------------------------------------------------------------------- reading JSON
@@ -801,7 +826,7 @@ def load_vocabulary(path: str | Path) -> Vocabulary:
         toml,
         data.get("task", {}),
         ("task",),
-        {"name", "version", "title", "description", "ontology"},
+        {"name", "version", "title", "description", "ontology", "progress"},
     )
     if "name" not in task:
         raise toml.fail("[task] needs a name", "task")
@@ -865,9 +890,14 @@ def load_vocabulary(path: str | Path) -> Vocabulary:
         measures=measures,
         points=points,
         path=toml.path,
+        progress_fact=task.get("progress"),
     )
     _check_references(toml, vocabulary)
     vocabulary.predicates = _predicates(toml, vocabulary)
+    if vocabulary.progress_fact is not None and vocabulary.progress_fact not in vocabulary.predicates:
+        raise toml.fail(
+            f"[task] progress names no fact: {vocabulary.progress_fact!r}", "task", "progress"
+        )
     vocabulary.constraints = _constraints(vocabulary)
     _make_records(vocabulary)
     return vocabulary

@@ -19,19 +19,23 @@ from fastapi.openapi.utils import get_openapi
 from starlette.concurrency import run_in_threadpool
 from starlette.routing import compile_path
 
+from knowledge.tasks import installed_tasks
+from knowledge.types import DEFAULT_TASK
 from service.deps import Decider, require_token
 from service.metrics import Metrics
 from service.middleware import RequestMiddleware
 from service.problems import install_problem_handlers, move_problem_schemas, problem_responses
 from service.reasoning import Reasoners
-from service.routers import backends, decisions, health, sessions
+from service.observations import TaskModels
+from service.routers import backends, decisions, health, sessions, tasks
 from service.settings import Settings
 from service.store import Store
 
 DESCRIPTION = """\
-Task-level reasoning for the peg-and-ring task: post the observed facts, get the
-next action and the rule that chose it, from an OWL 2 + SWRL (Pellet) or an ASP
-(clingo) backend. Sessions keep an episode's ring order, retry budget and trace.
+Task-level reasoning for surgical training tasks (peg-and-ring, and every task package
+installed: `GET /v1/tasks`): post the observed facts, get the next action and the rule
+that chose it, from an OWL 2 + SWRL (Pellet) or an ASP (clingo) backend. Sessions keep an
+episode's order, retry budget and trace.
 
 Every error is an RFC 9457 `application/problem+json` body. When `SURGKB_TOKEN`
 is set, `/v1/*` needs `Authorization: Bearer <token>`.
@@ -88,6 +92,7 @@ def create_app(settings: Settings | None = None, *, reasoners: Reasoners | None 
     app.state.reasoners = reasoners
     app.state.store = store
     app.state.metrics = Metrics()
+    app.state.task_models = TaskModels(installed_tasks())
     app.state.decider = Decider(reasoners, app.state.metrics)
     install_problem_handlers(app)
     route_templates: dict = {}
@@ -100,7 +105,7 @@ def create_app(settings: Settings | None = None, *, reasoners: Reasoners | None 
 
     guarded = settings.token is not None
     # Routes match in the order they are included: the decisions, the hot path, first.
-    for module in (decisions, sessions, backends):
+    for module in (decisions, sessions, backends, tasks):
         app.include_router(
             module.router,
             prefix="/v1",
@@ -120,6 +125,7 @@ def create_app(settings: Settings | None = None, *, reasoners: Reasoners | None 
                 routes=app.routes,
             )
             move_problem_schemas(schema)
+            document_observations(schema, app.state.task_models)
             # Document only the backends this instance serves.
             components = schema.get("components", {}).get("schemas", {})
             if "BackendName" in components:
@@ -138,3 +144,39 @@ def create_app(settings: Settings | None = None, *, reasoners: Reasoners | None 
 
     app.state.allowed_methods = allowed_methods
     return app
+
+
+def document_observations(schema: dict, models: TaskModels) -> None:
+    """Put each installed task's observation schema where requests carry observations.
+
+    ``POST /v1/decide`` and ``/v1/compare`` take one of the bodies ``{"task": T,
+    "observation": <T's observation>}`` (``task`` may be left out for peg_and_ring), a
+    session's observation is one of the tasks' (its session's, checked by the route), and
+    a trace item holds the observation as it was decided.
+    """
+    components = schema.setdefault("components", {}).setdefault("schemas", {})
+    refs = {}
+    for name, model in models.models.items():
+        found = model.model_json_schema(ref_template="#/components/schemas/{model}")
+        components.update(found.pop("$defs", {}))
+        components[model.__name__] = found
+        refs[name] = {"$ref": f"#/components/schemas/{model.__name__}"}
+    any_observation = {"oneOf": list(refs.values())} if len(refs) > 1 else next(iter(refs.values()))
+    for body in ("DecideIn", "CompareIn"):
+        base = components.get(body)
+        if base is None:
+            continue
+        variants = []
+        for name, ref in refs.items():
+            properties = {**base["properties"], "task": {"const": name}, "observation": ref}
+            required = ["observation", *[r for r in base.get("required", []) if r != "observation"]]
+            if name != DEFAULT_TASK:
+                required.append("task")
+            variants.append({"type": "object", "properties": properties, "required": required, "additionalProperties": False})
+        components[body] = {"title": body, "oneOf": variants} if len(variants) > 1 else variants[0]
+    if "TraceItem" in components:
+        components["TraceItem"]["properties"]["observation"] = {**any_observation, "description": "as the reasoner saw it"}
+    for path in schema.get("paths", {}).values():
+        post = path.get("post", {})
+        if post.get("operationId", "").startswith("post_observation"):
+            post["requestBody"]["content"]["application/json"]["schema"] = any_observation

@@ -3,8 +3,9 @@
 One real uvicorn (``surgkb serve``) on loopback serves every backend; once it
 is ready (``/ready``: every backend decided a probe) and every backend is warm,
 for each backend and 1, 8 and 32 concurrent clients, keep-alive connections
-post the observations of the scripted full task (``knowledge.scenarios``) in
-turn and time each request on the client side. The clients are one asyncio
+post random consistent 3-ring peg-and-ring observations, each on its own random
+layout (``knowledge.bench.consistent_sample``, seeded; nothing the project
+scripted), in turn and time each request on the client side. The clients are one asyncio
 loop with raw HTTP/1.1 on the sockets, so the client costs little of the 2
 cores. The server's CPU time per request (all its threads, from ``/proc``)
 does not depend on what else the machine runs, as throughput does.
@@ -24,7 +25,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from knowledge.scenarios import full_task
+from knowledge.bench import SEED, consistent_sample
+from knowledge.tasks import DEFAULT_TASK, get_task
 from service.process import ServerProcess
 
 logger = logging.getLogger(__name__)
@@ -34,11 +36,15 @@ CONCURRENCY = (1, 8, 32)
 REQUESTS = {"asp": (300, 3000), "owl": (40, 300)}
 
 
+#: Random observations posted in turn.
+OBSERVATIONS = 300
+
+
 def _requests(host: str, backend: str) -> list[bytes]:
-    """Raw ``POST /v1/decide`` requests, one per step of the scripted full task."""
+    """Raw ``POST /v1/decide`` requests, one per random consistent observation."""
     requests = []
-    for step in full_task(None).steps:
-        body = json.dumps({"backend": backend, "observation": step.observation.to_json()})
+    for observation in consistent_sample(get_task(DEFAULT_TASK), 3, OBSERVATIONS, SEED):
+        body = json.dumps({"backend": backend, "observation": observation.to_json()})
         data = body.encode()
         head = (
             f"POST /v1/decide HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json\r\n"
@@ -150,7 +156,7 @@ def run(quick: bool) -> dict:
         f"`surgkb serve` (uvicorn on {server_stack()}, 1 process, default settings: "
         "2 s decision deadline) on "
         "loopback; the clients share the machine's cores with the server. Requests cycle "
-        "through the observations of the scripted full task over keep-alive connections, "
+        "through random consistent 3-ring observations (seeded, a new layout each) over keep-alive connections, "
         "once the server is ready and every backend has decided half as many requests "
         "as warm-up; `failed` counts answers other than 200 (503: deadline missed while "
         "queued behind a saturated backend), excluded from the latencies. `server_cpu_ms`: "

@@ -17,6 +17,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from knowledge.types import Decision, DecisionTimeout, Observation
 from service.metrics import Metrics
+from service.observations import TaskModels
 from service.problems import ProblemError, invalid_request
 from service.reasoning import NotServed, Reasoners
 from service.settings import Settings
@@ -39,10 +40,15 @@ async def get_metrics(request: Request) -> Metrics:
     return request.app.state.metrics
 
 
+async def get_task_models(request: Request) -> TaskModels:
+    return request.app.state.task_models
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 StoreDep = Annotated[Store, Depends(get_store)]
 ReasonersDep = Annotated[Reasoners, Depends(get_reasoners)]
 MetricsDep = Annotated[Metrics, Depends(get_metrics)]
+TaskModelsDep = Annotated[TaskModels, Depends(get_task_models)]
 
 
 class Decider:

@@ -27,7 +27,7 @@ from knowledge.types import (
     InvalidObservation,
 )
 from service.logs import current_request_id
-from service.schemas import public_location
+from service.observations import public_location
 
 logger = logging.getLogger(__name__)
 

@@ -43,7 +43,8 @@ from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 
 from knowledge.backends import ReasoningBackend, create_backend
-from knowledge.types import BackendUnavailable, Decision, DecisionTimeout, Observation
+from knowledge.tasks import get_task
+from knowledge.types import DEFAULT_TASK, BackendUnavailable, Decision, DecisionTimeout, Observation
 
 logger = logging.getLogger(__name__)
 
@@ -52,12 +53,6 @@ BackendFactory = Callable[..., ReasoningBackend]
 #: Backends served inline by default: clingo decides in about a millisecond.
 INLINE_BACKENDS = ("asp",)
 
-# A tiny consistent observation: R0 (move to start) must come back.
-_PROBE = {
-    "robot": {"ee_at_start": False, "gripper": "open"},
-    "rings": [{"color": "red", "position": [0.4, 0.0, 0.02], "on_peg": False}],
-    "pegs": [{"color": "red", "position": [0.5, 0.1, 0.0]}],
-}
 
 
 class NotServed(LookupError):
@@ -474,15 +469,16 @@ class Reasoners:
         return described
 
     def readiness(self) -> dict[str, str | None]:
-        """Per backend: None when it decided the probe in time, else the reason."""
-        probe = Observation.from_json(_PROBE)
+        """Per backend: None when it decided the probe in time, else the reason. The probe
+        is the first step of the default task's first scripted episode."""
+        step = get_task(DEFAULT_TASK).module("scenarios").episodes()[0].steps[0]
         reasons: dict[str, str | None] = {}
         for name in self.names:
             try:
-                decision = self.decide(name, probe)
+                decision = self.decide(name, step.observation)
             except Exception as exc:  # any failure means "not ready", with its reason
                 reasons[name] = f"{type(exc).__name__}: {exc}"
             else:
-                ok = decision.action == "move_to_start"
-                reasons[name] = None if ok else f"probe decided {decision.action}, not R0"
+                ok = decision.action == step.action
+                reasons[name] = None if ok else f"probe decided {decision.action}, not {step.action}"
         return reasons

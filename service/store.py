@@ -23,6 +23,7 @@ _SCHEMA = """
 CREATE TABLE IF NOT EXISTS sessions (
     id TEXT PRIMARY KEY,
     backend TEXT NOT NULL,
+    task TEXT NOT NULL DEFAULT 'peg_and_ring',
     sequence TEXT,
     ring_order TEXT,
     retry TEXT NOT NULL,
@@ -47,6 +48,10 @@ CREATE UNIQUE INDEX IF NOT EXISTS trace_request_key ON trace (session_id, reques
     WHERE request_key IS NOT NULL;
 """
 
+#: Columns added since the first release, with their definitions: a database written by
+#: an earlier version gains them when it is opened (its sessions keep their data).
+_ADDED_COLUMNS = {"sessions": {"task": "TEXT NOT NULL DEFAULT 'peg_and_ring'"}}
+
 _LOCK_STRIPES = 64
 
 
@@ -68,6 +73,7 @@ class SessionRecord:
 
     id: str
     backend: str
+    task: str
     sequence: list[str] | None
     ring_order: list[str] | None
     retry: dict
@@ -121,6 +127,11 @@ class Store:
                 db.execute("PRAGMA foreign_keys=ON")
                 db.execute("PRAGMA busy_timeout=5000")
                 db.executescript(_SCHEMA)
+                for table, columns in _ADDED_COLUMNS.items():
+                    present = {row["name"] for row in db.execute(f"PRAGMA table_info({table})")}
+                    for name, definition in columns.items():
+                        if name not in present:
+                            db.execute(f"ALTER TABLE {table} ADD COLUMN {name} {definition}")
                 self._connection = db
             return self._connection
 
@@ -157,7 +168,7 @@ class Store:
             db.execute("COMMIT")
 
     def create_session(
-        self, backend: str, sequence: list[str] | None, retry: dict
+        self, backend: str, task: str, sequence: list[str] | None, retry: dict
     ) -> SessionRecord:
         """Store a new session and return it."""
         now = _now()
@@ -165,11 +176,11 @@ class Store:
         order = list(sequence) if sequence is not None else None
         with self._transaction() as db:
             db.execute(
-                "INSERT INTO sessions (id, backend, sequence, ring_order, retry, created_at,"
-                " updated_at) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                (session_id, backend, _dumps(sequence), _dumps(order), _dumps(retry), now, now),
+                "INSERT INTO sessions (id, backend, task, sequence, ring_order, retry, created_at,"
+                " updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                (session_id, backend, task, _dumps(sequence), _dumps(order), _dumps(retry), now, now),
             )
-        return SessionRecord(session_id, backend, sequence, order, retry, None, 0, now, now)
+        return SessionRecord(session_id, backend, task, sequence, order, retry, None, 0, now, now)
 
     def get_session(self, session_id: str) -> SessionRecord | None:
         """The session, or None when there is none with this id."""
@@ -180,6 +191,7 @@ class Store:
         return SessionRecord(
             id=row["id"],
             backend=row["backend"],
+            task=row["task"],
             sequence=_loads(row["sequence"]),
             ring_order=_loads(row["ring_order"]),
             retry=_loads(row["retry"]),

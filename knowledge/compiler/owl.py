@@ -1072,9 +1072,12 @@ def ontology(model: TaskModel, encoding: Encoding | None = None):
                 owl.types.new_class(
                     f"{_camel(part.name)}Item", (classes["MathematicalOrComputationalThing"],)
                 )
+        _export_vocabulary(owl, onto, model, classes)
         node = owl.types.new_class("_TreeNode", (classes["MathematicalOrComputationalThing"],))
         node.comment.append("A node of the tree over a list that the universals walk.")
         for relation in encoding.relations.values():
+            if onto[relation.name] is not None:
+                continue  # declared above
             if relation.name.startswith("_TreeNode"):
                 owl.types.new_class(relation.name, (node,))
             elif relation.kind == "link":
@@ -1093,6 +1096,34 @@ def ontology(model: TaskModel, encoding: Encoding | None = None):
             imp.set_as_rule(text)
             imp.label.append(f"{label} #{i + 1}")
     return onto
+
+
+#: Terms of the ontology for episodes written as RDF (the service's trace export), which
+#: the rules do not use: a state's objects, its last and next action, an action's rule.
+EXPORT_OBJECT_PROPERTIES = {
+    "hasObject": "an object the state observes",
+    "hasLastAction": "what ran last",
+    "hasNextAction": "the action decided for the state",
+    "ofRule": "the rule that decided an action",
+}
+
+
+def _export_vocabulary(owl, onto, model: TaskModel, classes: dict) -> None:
+    rule_class = owl.types.new_class("Rule", (classes["MathematicalOrComputationalThing"],))
+    rule_class.comment.append("A rule of the task's rule source (rules.kb), or hold.")
+    for name, comment in EXPORT_OBJECT_PROPERTIES.items():
+        owl.types.new_class(name, (owl.ObjectProperty,)).comment.append(comment)
+    for plan in model.rules:
+        rule_class(plan.name, label=[plan.rule.title])
+    rule_class("hold", label=["no rule applies: hold"])
+    v = model.vocabulary
+    for pred in v.predicates.values():  # every fact, whether the rules read it or not
+        if pred.origin != "tuple" and pred.name not in onto.data_properties() and onto[pred.name] is None:
+            prop = owl.types.new_class(pred.name, (owl.DataProperty,))
+            prop.range = [int if pred.sorts and pred.sorts[-1] == "int" else str]
+    for part in v.parts.values():
+        if part.kind == "list" and onto[f"{part.name}__key"] is None:
+            owl.types.new_class(f"{part.name}__key", (owl.DataProperty,)).range = [str]
 
 
 def _camel(name: str) -> str:

@@ -5,13 +5,13 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 
-from service.deps import DeciderDep
+from service.deps import DeciderDep, TaskModelsDep
 from service.problems import problem_responses
 from service.schemas import CompareIn, CompareOut, DecideIn, DecisionOut
 
 router = APIRouter(tags=["decisions"])
 
-_ERRORS = problem_responses(400, 413, 422, 503)
+_ERRORS = problem_responses(400, 404, 413, 422, 503)
 
 
 # These routes are `async def`: they await a threaded backend's decision thread,
@@ -27,9 +27,10 @@ _ERRORS = problem_responses(400, 413, 422, 503)
     response_model=DecisionOut,
     responses=_ERRORS,
 )
-async def decide(body: DecideIn, decider: DeciderDep) -> JSONResponse:
-    """Ask one backend; nothing is stored."""
-    decision = await decider.decide_async(body.backend, body.observation.to_domain())
+async def decide(body: DecideIn, decider: DeciderDep, models: TaskModelsDep) -> JSONResponse:
+    """Ask one backend about an observation of `task` (default peg_and_ring); nothing is stored."""
+    observation = models.to_domain(body.task, body.observation, ("observation",))
+    decision = await decider.decide_async(body.backend, observation)
     return JSONResponse(decision.to_json())
 
 
@@ -39,9 +40,10 @@ async def decide(body: DecideIn, decider: DeciderDep) -> JSONResponse:
     response_model=CompareOut,
     responses=_ERRORS,
 )
-async def compare(body: CompareIn, decider: DeciderDep) -> JSONResponse:
+async def compare(body: CompareIn, decider: DeciderDep, models: TaskModelsDep) -> JSONResponse:
     """The backends decide in parallel; `agree` says whether they chose the same."""
-    decisions = await decider.decide_all(body.observation.to_domain())
+    observation = models.to_domain(body.task, body.observation, ("observation",))
+    decisions = await decider.decide_all(observation)
     first = next(iter(decisions.values()))
     return JSONResponse(
         {

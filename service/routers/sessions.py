@@ -8,7 +8,7 @@ from fastapi import APIRouter, Header, Query, Response, status
 from fastapi.responses import JSONResponse
 
 from knowledge.types import Decision
-from service.deps import DeciderDep, SettingsDep, StoreDep
+from service.deps import DeciderDep, SettingsDep, StoreDep, TaskModelsDep
 from service.episode import (
     RetryState,
     apply_retry_budget,
@@ -16,10 +16,10 @@ from service.episode import (
     next_retry_state,
     with_session_order,
 )
-from service.problems import ProblemError, problem_responses
+from service.problems import ProblemError, invalid_request, problem_responses
 from service.rdf import TURTLE_MEDIA_TYPE, trace_to_turtle
 from service.schemas import (
-    ObservationIn,
+    ObservationJSON,
     SessionDecisionOut,
     SessionIn,
     SessionOut,
@@ -54,6 +54,7 @@ def _session_out(store: Store, session: SessionRecord, budget: int) -> SessionOu
     return SessionOut(
         id=session.id,
         backend=session.backend,
+        task=session.task,
         status=state,
         sequence=session.sequence,
         order=session.ring_order,
@@ -64,7 +65,7 @@ def _session_out(store: Store, session: SessionRecord, budget: int) -> SessionOu
         },
         retry={
             "action": retry.action,
-            "ring": retry.ring,
+            "arguments": dict(retry.arguments),
             "failures": retry.failures,
             "budget": budget,
         },
@@ -83,15 +84,24 @@ def _session_out(store: Store, session: SessionRecord, budget: int) -> SessionOu
                 "Location": {"description": "the session's URL", "schema": {"type": "string"}}
             }
         },
-        **problem_responses(400, 413, 422, 503),
+        **problem_responses(400, 404, 413, 422, 503),
     },
 )
 def create_session(
-    body: SessionIn, response: Response, store: StoreDep, decider: DeciderDep, settings: SettingsDep
+    body: SessionIn,
+    response: Response,
+    store: StoreDep,
+    decider: DeciderDep,
+    settings: SettingsDep,
+    models: TaskModelsDep,
 ) -> SessionOut:
-    """A session decides with one backend; `sequence` fixes the ring order from the start."""
+    """A session decides one task's observations with one backend; `sequence` fixes the
+    order from the start."""
     decider.require(body.backend)
-    session = store.create_session(str(body.backend), body.sequence, RetryState().to_json())
+    task = models.task(body.task)
+    if body.sequence is not None and task.vocabulary.sequence is None:
+        raise invalid_request([{"field": "sequence", "message": f"task {body.task} has no sequence"}])
+    session = store.create_session(str(body.backend), body.task, body.sequence, RetryState().to_json())
     response.headers["Location"] = f"/v1/sessions/{session.id}"
     return _session_out(store, session, settings.retry_budget)
 
@@ -123,10 +133,11 @@ def delete_session(session_id: str, store: StoreDep) -> Response:
 )
 def post_observation(
     session_id: str,
-    body: ObservationIn,
+    body: ObservationJSON,
     store: StoreDep,
     decider: DeciderDep,
     settings: SettingsDep,
+    models: TaskModelsDep,
     idempotency_key: IdempotencyKey = None,
 ) -> JSONResponse:
     """The decision, recorded with the observation in the session's trace.
@@ -136,9 +147,9 @@ def post_observation(
     decision is `hold` until an observation shows progress. A rejected
     observation changes nothing stored.
     """
-    observation = body.to_domain()
     with store.session_lock(session_id):
         session = _session_or_404(store, session_id)
+        observation = models.to_domain(session.task, body)
         if idempotency_key is not None:
             earlier = store.find_by_key(session_id, idempotency_key)
             if earlier is not None:
@@ -179,6 +190,7 @@ def post_observation(
 def get_trace(
     session_id: str,
     store: StoreDep,
+    models: TaskModelsDep,
     offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     format: Annotated[
@@ -188,7 +200,8 @@ def get_trace(
     session = _session_or_404(store, session_id)
     if format == "turtle":
         entries = store.trace(session_id)
-        return Response(trace_to_turtle(session, entries), media_type=TURTLE_MEDIA_TYPE)
+        task = models.task(session.task)
+        return Response(trace_to_turtle(task, session, entries), media_type=TURTLE_MEDIA_TYPE)
     entries = store.trace(session_id, offset, limit)
     total = session.observation_count
     following = offset + len(entries)
