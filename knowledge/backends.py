@@ -21,8 +21,13 @@ class ReasoningBackend(Protocol):
     name: str
     mode: str
 
-    def decide(self, observation: Observation) -> Decision:
-        """The next action; raises ``InconsistentObservation`` naming the conflicts."""
+    def decide(self, observation: Observation, *, deadline: float | None = None) -> Decision:
+        """The next action; raises ``InconsistentObservation`` naming the conflicts.
+
+        ``deadline`` is a ``time.monotonic()`` instant (None: no limit). The backend
+        enforces it inside the call: past it, it stops its own reasoning and raises
+        ``DecisionTimeout``, and stays usable for the next decision.
+        """
         ...
 
     def check(self, observation: Observation) -> tuple[str, ...]:
@@ -31,10 +36,6 @@ class ReasoningBackend(Protocol):
 
     def info(self) -> dict:
         """``{"name", "mode", "version", ...}``."""
-        ...
-
-    def interrupt(self) -> None:
-        """Abandon a running decision from another thread; the backend stays usable."""
         ...
 
     def close(self) -> None:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import re
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -71,7 +72,23 @@ class BackendUnavailable(RuntimeError):
 
 
 class DecisionTimeout(TimeoutError):
-    """A decision was interrupted or took longer than allowed."""
+    """A decision did not end before its deadline; the backend stopped it and stays usable."""
+
+
+def seconds_left(deadline: float | None) -> float | None:
+    """Seconds until ``deadline``, a ``time.monotonic()`` instant; None when there is none.
+
+    Raises
+    ------
+    DecisionTimeout
+        once the deadline has passed: a backend checks before each step it cannot stop.
+    """
+    if deadline is None:
+        return None
+    left = deadline - time.monotonic()
+    if left <= 0.0:
+        raise DecisionTimeout("the decision's deadline passed")
+    return left
 
 
 def to_millimetres(point: Sequence[float]) -> tuple[int, ...]:

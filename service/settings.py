@@ -50,7 +50,8 @@ class Settings(BaseSettings):
     inline_backends: Annotated[tuple[str, ...], NoDecode] = Field(
         INLINE_BACKENDS,
         description="backends that decide on the calling thread (the event loop) instead of "
-        "their own: only fast ones that stop when interrupted; empty for none",
+        "their own: only fast ones, since a decision holds the loop until it ends (at its "
+        "deadline at the latest); empty for none",
     )
     owl_mode: Literal["warm", "cold"] = Field("warm", description="`owl` backend mode")
     decision_timeout: float = Field(2.0, gt=0, description="deadline of one decision, seconds")

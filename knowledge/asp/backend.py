@@ -18,6 +18,11 @@ atoms into the Decision and English sentences.
 ``mode="warm"`` (default) parses the program once and keeps the grounded Controls of the
 last ``cache_size`` tasks; ``mode="cold"`` reads the file and grounds everything anew for
 every decision.
+
+A decision's ``deadline`` is enforced inside the call (``_solve_within``): checked before
+each step, and a solve that needs a search runs on clingo's own solving thread, cancelled
+when the deadline passes. Grounding cannot be interrupted; it is bounded by the 64 rings an
+observation may have (tens of ms). A Control whose solve was cancelled is not used again.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import logging
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -42,6 +48,7 @@ from knowledge.types import (
     DecisionTimeout,
     InconsistentObservation,
     Observation,
+    seconds_left,
     to_millimetres,
 )
 
@@ -54,6 +61,12 @@ _RULE_NAMES = {"r0": "R0", "r2": "R2", "r3": "R3", "r4": "R4", "r5": "R5", "drop
 _HOLD_ORDER = ("r0", "r2", "r3", "r4", "r5", "drop")
 _RADIUS = {"r2": GRASP_OBSTACLE_RADIUS, "r3": CARRY_OBSTACLE_RADIUS}
 _fn, _num = clingo.Function, clingo.Number
+#: clasp's ``--solve-limit`` of every Control: a solve that meets this many conflicts stops
+#: (result unknown) and is resumed on clingo's solving thread, where a deadline can cancel it.
+#: The task's rules decide every atom by propagation alone (no conflict, no search), so its
+#: solves end in the calling thread, which an asynchronous solve would cost a thread start
+#: and two hand-offs: about 0.2 ms of CPU, as much as a whole 3-ring solve.
+SEARCH_LIMIT = "1"
 
 
 class Term(NamedTuple):
@@ -256,14 +269,11 @@ class AspBackend:
         self._parts = self._parse() if mode == "warm" else None
         self._tasks: OrderedDict[Task, _GroundTask] = OrderedDict()
         self._lock = threading.Lock()
-        self._control_lock = threading.Lock()
-        self._active: clingo.Control | None = None
-        self._interrupted = False
 
     # -- the protocol --------------------------------------------------------
-    def decide(self, observation: Observation) -> Decision:
+    def decide(self, observation: Observation, *, deadline: float | None = None) -> Decision:
         start = time.perf_counter()
-        atoms = self._solve(observation)
+        atoms = self._solve(observation, deadline)
         conflicts = self._conflicts(atoms)
         if conflicts:
             raise InconsistentObservation(conflicts)
@@ -280,14 +290,9 @@ class AspBackend:
             "program": str(self.program),
         }
 
-    def interrupt(self) -> None:
-        with self._control_lock:
-            if self._active is not None:
-                self._interrupted = True
-                self._active.interrupt()
-
     def close(self) -> None:
-        self.interrupt()
+        with self._lock:
+            self._tasks.clear()
 
     def ground_size(self, observation: Observation) -> dict:
         """Atoms and rules of the task's ground program (clingo's statistics)."""
@@ -319,7 +324,10 @@ class AspBackend:
 
     @staticmethod
     def _new_control(statements: list[clingo_ast.AST], options: list[str]) -> clingo.Control:
-        ctl = clingo.Control(["--warn=none", *options], logger=lambda code, msg: logger.debug(msg))
+        ctl = clingo.Control(
+            ["--warn=none", f"--solve-limit={SEARCH_LIMIT}", *options],
+            logger=lambda code, msg: logger.debug(msg),
+        )
         with clingo_ast.ProgramBuilder(ctl) as builder:
             for statement in statements:
                 builder.add(statement)
@@ -347,57 +355,55 @@ class AspBackend:
         self._tasks.move_to_end(task)
         return ground
 
-    def _classify(self, observation: Observation, order_part: list) -> list[clingo.Symbol]:
+    def _classify(
+        self, observation: Observation, order_part: list, deadline: float | None
+    ) -> list[clingo.Symbol]:
         """Part ``order``: the ring order by distance and the nearest unplaced ring."""
         ctl = self._new_control(order_part, [])
-        self._activate(ctl)
         with ctl.backend() as backend:
             for fact in order_facts(observation):
                 backend.add_rule([backend.add_atom(fact)])
         ctl.ground([(ORDER_PART, [])])
         shown: list[clingo.Symbol] = []
-        self._check(ctl.solve(on_model=lambda m: shown.extend(m.symbols(shown=True))))
+        self._check(_solve_within(ctl, lambda m: shown.extend(m.symbols(shown=True)), deadline))
         return shown
 
-    def _activate(self, ctl: clingo.Control | None) -> None:
-        with self._control_lock:
-            self._active = ctl
-
     def _check(self, result: clingo.SolveResult) -> None:
-        if result.interrupted or self._interrupted:
-            raise DecisionTimeout("the ASP decision was interrupted")
         if not result.satisfiable:
             raise RuntimeError("the task model has no answer set (a bug in peg_and_ring.lp)")
 
-    def _solve(self, observation: Observation) -> list[Term]:
+    def _solve(self, observation: Observation, deadline: float | None = None) -> list[Term]:
         if not isinstance(observation, Observation):
             raise ValueError(
                 f"observation must be an Observation, got {type(observation).__name__}"
             )
         observation = observation.validated()
         task, true = Task.of(observation), observation_atoms(observation)
-        with self._lock:
-            self._interrupted = False
+        left = seconds_left(deadline)
+        if not self._lock.acquire(timeout=-1 if left is None else left):
+            raise DecisionTimeout("the ASP decision waited past its deadline for its turn")
+        try:
             parts = self._program_parts()
+            atoms = (
+                [] if task.sequence is not None else self._classify(observation, parts[1], deadline)
+            )
+            true |= {atom for atom in atoms if atom.name == "next_nearest"}
+            atoms = list(map(_as_term, atoms))
+            ground = self._task_control(task, parts)
+            ground.assign(true)
+
+            def on_model(model: clingo.Model) -> None:
+                atoms.extend(map(_as_term, model.symbols(shown=True)))
+
             try:
-                atoms = [] if task.sequence is not None else self._classify(observation, parts[1])
-                true |= {atom for atom in atoms if atom.name == "next_nearest"}
-                atoms = list(map(_as_term, atoms))
-                ground = self._task_control(task, parts)
-                self._activate(ground.control)
-                ground.assign(true)
-                # Control.interrupt() from another thread stops this solve.
-                result = ground.control.solve(
-                    on_model=lambda m: atoms.extend(map(_as_term, m.symbols(shown=True)))
-                )
-                self._check(result)
-                return atoms
-            finally:
-                self._activate(None)
-                if self._interrupted:
-                    # An interrupt that came between solves could stop the next one: the
-                    # Control is not used again.
-                    self._tasks.pop(task, None)
+                self._check(_solve_within(ground.control, on_model, deadline))
+            except DecisionTimeout:
+                # A cancelled solve may leave the Control halfway: it is not used again.
+                self._tasks.pop(task, None)
+                raise
+            return atoms
+        finally:
+            self._lock.release()
 
     @staticmethod
     def _conflicts(atoms: list[Term]) -> tuple[str, ...]:
@@ -449,3 +455,35 @@ class AspBackend:
             elapsed_ms=elapsed_ms,
             order=order if rule_key == "r2" else None,
         )
+
+
+def _solve_within(
+    ctl: clingo.Control, on_model: Callable[[clingo.Model], None], deadline: float | None
+) -> clingo.SolveResult:
+    """Solve ``ctl`` and stop when ``deadline`` (``time.monotonic()``; None: never) passes.
+
+    The solve first runs in the calling thread, where the Control's ``SEARCH_LIMIT``
+    bounds it: a solve that decides by propagation ends there. One that needs a search
+    is resumed without the limit on clingo's solving thread, waited for until the
+    deadline and cancelled then (``SolveHandle.cancel`` returns once the search stopped).
+
+    Raises
+    ------
+    DecisionTimeout
+        when the deadline passed before or during the solve.
+    """
+    seconds_left(deadline)
+    result = ctl.solve(on_model=on_model)
+    if not result.unknown:
+        return result
+    logger.debug("the solve needs a search: continued on clingo's thread until the deadline")
+    solve = ctl.configuration.solve
+    solve.solve_limit = "umax"
+    try:
+        with ctl.solve(on_model=on_model, async_=True) as handle:
+            if not handle.wait(seconds_left(deadline)):
+                handle.cancel()
+                raise DecisionTimeout("the ASP solve was cancelled at its deadline")
+            return handle.get()
+    finally:
+        solve.solve_limit = SEARCH_LIMIT

@@ -12,10 +12,11 @@ preconditions and any conflicts are read back (:mod:`knowledge.owl.readback`).
 - ``mode="cold"``: owlready2's ``sync_reasoner_pellet`` in a fresh World, a JVM per
   decision, as in the paper (:mod:`knowledge.owl.cold`).
 
-Both modes state the same facts and read back the same way, so they decide alike.
-Decisions are serialised on a lock; :meth:`OwlBackend.interrupt` abandons the running
-one (Pellet is interrupted, its reasoner rebuilt) and ``decide`` raises
-:class:`~knowledge.types.DecisionTimeout`.
+Both modes state the same facts and read back the same way, so they decide alike,
+one at a time. A decision's deadline is enforced inside the call: warm, by Pellet's own
+timeout (its reasoner is rebuilt after it stopped); cold, by abandoning the decision
+(``OwlBackend._cold``). Either way ``decide`` raises
+:class:`~knowledge.types.DecisionTimeout` and the backend stays usable.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
@@ -36,6 +39,7 @@ from knowledge.types import (
     DecisionTimeout,
     InconsistentObservation,
     Observation,
+    seconds_left,
 )
 
 logger = logging.getLogger(__name__)
@@ -80,10 +84,9 @@ class OwlBackend:
         if not self.ontology.is_file():
             raise ValueError(f"ontology must be an existing file, got {str(self.ontology)!r}")
         self._lock = threading.Lock()
-        self._state_lock = threading.Lock()
-        self._running = False
-        self._interrupted = False
         self._session = None
+        # cold: the one thread that runs owlready2's Pellet, one JVM at a time
+        self._cold_thread = ThreadPoolExecutor(1, "owl-cold") if mode == "cold" else None
         self._classification_ms: float | None = None
         if mode == "warm":
             from knowledge.owl.warm import PelletSession
@@ -96,12 +99,13 @@ class OwlBackend:
                 ) from exc
 
     # -- the protocol --------------------------------------------------------
-    def decide(self, observation: Observation) -> Decision:
+    def decide(self, observation: Observation, *, deadline: float | None = None) -> Decision:
         """The next action derived by the rules; raises ``InconsistentObservation``
-        (and ``InvalidObservation`` for an observation built in code with bad values)."""
+        (and ``InvalidObservation`` for an observation built in code with bad values),
+        ``DecisionTimeout`` past ``deadline`` (a ``time.monotonic()`` instant)."""
         start = time.perf_counter()
         translation = self._translation(observation)
-        decision = self._reason(translation, observation, decide=True)
+        decision = self._reason(translation, observation, decide=True, deadline=deadline)
         return replace(decision, elapsed_ms=(time.perf_counter() - start) * 1000.0)
 
     def check(self, observation: Observation) -> tuple[str, ...]:
@@ -129,21 +133,13 @@ class OwlBackend:
 
     def reasoner_timers(self) -> dict[str, tuple[float, int]] | None:
         """Pellet's timers of the warm reasoner (see ``PelletSession.timers``); None when
-        cold. The reasoner is replaced after an interrupt, which restarts them."""
+        cold. The reasoner is replaced after a timeout, which restarts them."""
         with self._lock:
             return self._session.timers() if self._session is not None else None
 
-    def interrupt(self) -> None:
-        """Abandon the running decision (from another thread); a no-op when idle."""
-        with self._state_lock:
-            if not self._running:
-                return
-            self._interrupted = True
-            if self._session is not None:
-                self._session.interrupt()
-
     def close(self) -> None:
-        self.interrupt()
+        if self._cold_thread is not None:
+            self._cold_thread.shutdown(wait=False, cancel_futures=True)
         with self._lock:
             if self._session is not None:
                 self._session.close()
@@ -160,7 +156,13 @@ class OwlBackend:
         # that is not one reaches the ontology, even as a literal
         return translate(observation.validated())
 
-    def _reason(self, translation: Translation, observation: Observation, decide: bool):
+    def _reason(
+        self,
+        translation: Translation,
+        observation: Observation,
+        decide: bool,
+        deadline: float | None = None,
+    ):
         def read(model):
             conflicts = readback.conflicts(model)
             if not decide:
@@ -169,33 +171,19 @@ class OwlBackend:
                 raise InconsistentObservation(conflicts)
             return readback.decision(model, translation, observation, self.name)
 
-        with self._lock:
-            with self._state_lock:
-                self._running, self._interrupted = True, False
-            try:
-                if self.mode == "warm":
-                    if self._session is None:
-                        raise RuntimeError("the owl backend is closed")
-                    result = self._warm(translation, read)
-                else:
-                    from knowledge.owl.cold import reason
+        if self.mode == "cold":
+            return self._cold(translation, read, deadline)
+        left = seconds_left(deadline)
+        if not self._lock.acquire(timeout=-1 if left is None else left):
+            raise DecisionTimeout("the OWL decision waited past its deadline for its turn")
+        try:
+            if self._session is None:
+                raise RuntimeError("the owl backend is closed")
+            return self._warm(translation, read, deadline)
+        finally:
+            self._lock.release()
 
-                    result = read(reason(translation.facts, self.ontology))
-            finally:
-                with self._state_lock:
-                    self._running = False
-                    interrupted, self._interrupted = self._interrupted, False
-            if interrupted:
-                # Pellet may have stopped halfway or finished just before the interrupt:
-                # in both cases the result is abandoned and the reasoner starts afresh.
-                if self._session is not None:
-                    self._session.reset()
-                raise DecisionTimeout("the OWL decision was interrupted")
-            return result
-
-    def _warm(self, translation: Translation, read):
-        from knowledge.owl.warm import ReasonerInterrupted
-
+    def _warm(self, translation: Translation, read, deadline: float | None):
         def checked(model):
             if not model.is_consistent():
                 raise readback.OntologyError(
@@ -203,13 +191,26 @@ class OwlBackend:
                 )
             return read(model)
 
+        return self._session.run(translation.facts, checked, deadline)
+
+    def _cold(self, translation: Translation, read, deadline: float | None):
+        """``read`` of owlready2's Pellet run on the cold thread, abandoned at ``deadline``.
+
+        owlready2 runs Pellet with ``subprocess.run`` and no timeout, and never shows the
+        process, so its JVM cannot be stopped from here: past the deadline the caller
+        gets ``DecisionTimeout`` at once, and the run goes on to its end on the cold
+        thread, its result dropped. Decisions queued behind it wait at most until their
+        own deadline and are cancelled then, never started.
+        """
+        from knowledge.owl.cold import reason
+
+        left = seconds_left(deadline)
+        future = self._cold_thread.submit(lambda: read(reason(translation.facts, self.ontology)))
         try:
-            return self._session.run(translation.facts, checked)
-        except ReasonerInterrupted as exc:
-            with self._state_lock:
-                self._interrupted = True
-            logger.info("decision abandoned: %s", exc)
-            return None
+            return future.result(timeout=left)
+        except FutureTimeout:  # the waiting's, or a DecisionTimeout: the same outcome
+            future.cancel()
+            raise DecisionTimeout("the cold OWL decision was abandoned at its deadline") from None
 
 
 def _java_version() -> str:

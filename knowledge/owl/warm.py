@@ -4,12 +4,14 @@ The task ontology is loaded once into an OWLAPI manager with a buffering Pellet
 reasoner. A decision replaces the previous observation's axioms by its own (only
 the difference crosses into Java), lets Pellet apply the SWRL rules (``flush``)
 and reads the inferred values. Only the translation's facts cross into Java, as
-OWLAPI objects built by the data factory; the axioms are cached by fact.
+OWLAPI objects built by the data factory; the axioms are cached by fact. A decision's
+deadline is Pellet's own timeout (``PelletSession._stop_at``).
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -18,20 +20,16 @@ from typing import TypeVar
 from knowledge.owl.facts import Fact
 from knowledge.owl.jvm import PELLET_FACTORY, start_jvm
 from knowledge.owl.vocabulary import NAMESPACE, ONTOLOGY_PATH
+from knowledge.types import DecisionTimeout, seconds_left
 
 logger = logging.getLogger(__name__)
 T = TypeVar("T")
 
 
-class ReasonerInterrupted(RuntimeError):
-    """Pellet was interrupted (``PelletSession.interrupt``) while reasoning."""
-
-
 class PelletSession:
     """One ontology and its Pellet reasoner inside the process-wide JVM.
 
-    Not thread-safe: the backend serialises calls (``interrupt`` is the exception,
-    it may come from any thread).
+    Not thread-safe: the backend serialises calls.
 
     Parameters
     ----------
@@ -50,9 +48,10 @@ class PelletSession:
         self._is_primitive = aterms.isPrimitive
         self._j_factory = jpype.JClass(PELLET_FACTORY).getInstance()
         manager_class = jpype.JClass("org.semanticweb.owlapi.apibinding.OWLManager")
-        self._interrupted_errors = (
-            jpype.JClass("org.semanticweb.owlapi.reasoner.ReasonerInterruptedException"),
-            jpype.JClass("org.mindswap.pellet.exceptions.TimerInterruptedException"),
+        # What Pellet raises when its main timer's timeout passes (the OWLAPI wraps its own).
+        self._timeout_errors = (
+            jpype.JClass("org.semanticweb.owlapi.reasoner.TimeOutException"),
+            jpype.JClass("org.mindswap.pellet.exceptions.TimeoutException"),
         )
         self._manager = manager_class.createOWLOntologyManager()
         self._data = self._manager.getOWLDataFactory()
@@ -73,14 +72,8 @@ class PelletSession:
         self._reasoner = self._j_factory.createReasoner(self.ontology)
 
     def reset(self) -> None:
-        """A fresh reasoner over the ontology (after an interrupt left the old one halfway)."""
+        """A fresh reasoner over the ontology (after a timeout left the old one halfway)."""
         self._new_reasoner()
-
-    def interrupt(self) -> None:
-        """Ask Pellet to stop the running reasoning (from any thread)."""
-        reasoner = self._reasoner
-        if reasoner is not None:
-            reasoner.interrupt()
 
     def close(self) -> None:
         if self._reasoner is not None:
@@ -115,7 +108,12 @@ class PelletSession:
         return self._task_axioms
 
     # -- one decision ----------------------------------------------------------
-    def run(self, facts: Iterable[Fact], read: Callable[[PelletModel], T]) -> T:
+    def run(
+        self,
+        facts: Iterable[Fact],
+        read: Callable[[PelletModel], T],
+        deadline: float | None = None,
+    ) -> T:
         """State exactly ``facts`` as the ABox, reason, and return ``read(model)``.
 
         The previous decision's axioms that are not among ``facts`` are removed and
@@ -125,8 +123,9 @@ class PelletSession:
 
         Raises
         ------
-        ReasonerInterrupted
-            when :meth:`interrupt` stopped Pellet.
+        DecisionTimeout
+            when Pellet stopped at ``deadline`` (a ``time.monotonic()`` instant); its
+            reasoner is then rebuilt.
         """
         wanted = dict.fromkeys(facts)
         stale = self._j_hashset()
@@ -149,10 +148,38 @@ class PelletSession:
             raise
         self._stated = wanted
         try:
+            self._stop_at(deadline)
             self._reasoner.flush()
             return read(PelletModel(self))
-        except self._interrupted_errors as exc:
-            raise ReasonerInterrupted(str(exc)) from exc
+        except self._timeout_errors as exc:
+            # Pellet stopped halfway: the next decision starts from a fresh reasoner.
+            self.reset()
+            raise DecisionTimeout("Pellet stopped at the decision's deadline") from exc
+
+    def _stop_at(self, deadline: float | None) -> None:
+        """Have Pellet stop by itself at ``deadline`` (``time.monotonic()``; None: never).
+
+        Pellet checks its main timer's timeout at each step of the tableau and of the
+        rules (``Timer.check``), so the timer, restarted now with the time left as its
+        timeout (whole ms), ends the reasoning from within. A ``threading.Timer`` calling
+        the reasoner's ``interrupt()`` would cost a thread per decision and can be lost
+        (measured, 24 rings: an interrupt 50 ms in went unnoticed and the decision ran
+        its full 6 s), since the first check that sees the interrupt flag clears it; a
+        timeout is compared again at every check (the same 50 ms stopped Pellet 0.6 s
+        in, at its first check after loading the axioms).
+
+        Raises
+        ------
+        DecisionTimeout
+            when the deadline has passed already (Pellet does not start).
+        """
+        timer = self._reasoner.getKB().timers.mainTimer
+        left = seconds_left(deadline)
+        if left is None:
+            timer.setTimeout(0)  # Timer.NO_TIMEOUT
+            return
+        timer.restart()
+        timer.setTimeout(max(1, math.ceil(1e3 * left)))
 
     def clear(self) -> None:
         """Remove the last decision's facts: the ontology is the bare task model again."""

@@ -1,13 +1,15 @@
-"""The clingo backend: rules, explanations, ordering in ASP, isolation, threads, interrupt."""
+"""The clingo backend: rules, explanations, ordering in ASP, isolation, threads, deadlines."""
 
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
-from knowledge.asp.backend import AspBackend, Task, observation_atoms, order_facts
+from knowledge.asp.backend import PROGRAM, AspBackend, Task, observation_atoms, order_facts
 from knowledge.scenarios import board_ring, exhaustive_observations, full_task
 from knowledge.types import (
     DecisionTimeout,
@@ -144,34 +146,52 @@ def test_concurrent_decisions_from_threads(asp_backend):
     assert failures == []
 
 
-def test_interrupt_cancels_a_decision_and_the_backend_stays_usable():
-    backend = AspBackend()
-    colors = [f"c{i}" for i in range(64)]
+def _many_rings(n: int) -> Observation:
+    colors = [f"c{i}" for i in range(n)]
     rings = tuple(board_ring(c, (0.3 + 0.001 * i, 0.01 * i, 0.01)) for i, c in enumerate(colors))
     pegs = tuple(Peg(c, (0.6, 0.0, 0.0), 0.1) for c in colors)
-    big = Observation(Robot(True, "open"), rings, pegs)
-    stop = threading.Event()
+    return Observation(Robot(True, "open"), rings, pegs)
+
+
+def test_a_deadline_that_passes_mid_decision_stops_it_and_the_backend_stays_usable():
+    backend = AspBackend()
+    big = _many_rings(64)  # tens of ms: grounding, then two solves
     outcomes = []
-
-    def hammer():
-        while not stop.wait(0.001):
-            backend.interrupt()
-
-    thread = threading.Thread(target=hammer)
-    thread.start()
-    try:
-        while len(outcomes) < 20 or ("interrupted" not in outcomes and len(outcomes) < 500):
-            try:
-                outcomes.append(backend.decide(big).ring)
-            except DecisionTimeout:
-                outcomes.append("interrupted")
-    finally:
-        stop.set()
-        thread.join()
-    assert set(outcomes) <= {"c0", "interrupted"} and "interrupted" in outcomes
+    # Deadlines from already past to seconds later than the decision needs: each one either
+    # decides right or stops the decision at one of its steps.
+    for seconds in [0.0] + [1e-4 * 1.3**k for k in range(42)]:
+        try:
+            outcomes.append(backend.decide(big, deadline=time.monotonic() + seconds).ring)
+        except DecisionTimeout:
+            outcomes.append("timeout")
+    assert set(outcomes) == {"c0", "timeout"}
+    assert outcomes[0] == "timeout"  # a deadline already past: nothing runs
     assert backend.decide(big).ring == "c0"
-    backend.interrupt()  # nothing running: a no-op
     assert backend.decide(start_observation()).ring == "green"
+
+
+PIGEONS = Path(__file__).with_name("pigeons.lp")
+
+
+def test_a_solve_that_needs_a_search_is_cancelled_at_its_deadline(tmp_path):
+    program = tmp_path / "pigeons.lp"
+    program.write_text(PROGRAM.read_text() + PIGEONS.read_text())
+    backend = AspBackend(program=program)
+    at_start = start_observation()
+    pigeon = replace(
+        at_start,
+        rings=(*at_start.rings, board_ring("pigeon", (0.5, 0.2, 0.01))),
+        pegs=(*at_start.pegs, Peg("pigeon", (0.6, 0.2, 0.0), 0.1)),
+    )
+    assert backend.decide(pigeon).action == "move_and_grasp"  # gripper open: no search
+    hard = replace(pigeon, robot=Robot(True, "closed"))
+    for _ in range(2):  # the second time on a Control grounded afresh
+        started = time.monotonic()
+        with pytest.raises(DecisionTimeout):
+            backend.decide(hard, deadline=time.monotonic() + 0.2)
+        assert time.monotonic() - started < 60.0  # it returned: the search takes minutes
+        # The same task with the gripper open decides as before.
+        assert backend.decide(pigeon).same_choice(AspBackend().decide(pigeon))
 
 
 def test_info_names_backend_and_version(asp_backend):

@@ -1,4 +1,4 @@
-"""The OWL backend: decisions derived by the rules, warm = cold, isolation, locking, interrupt."""
+"""The OWL backend: decisions derived by the rules, warm = cold, isolation, locking, deadlines."""
 
 from __future__ import annotations
 
@@ -127,28 +127,17 @@ def test_concurrent_decisions_are_serialised_and_correct(owl_backend):
         )
 
 
-def test_interrupt_abandons_a_running_decision_and_the_backend_stays_usable(owl_backend):
-    slow = _many_rings(24)
-    outcome: dict[str, object] = {}
-
-    def decide() -> None:
-        try:
-            outcome["decision"] = owl_backend.decide(slow)
-        except DecisionTimeout as exc:
-            outcome["timeout"] = exc
-
-    thread = threading.Thread(target=decide)
-    thread.start()
-    deadline = time.monotonic() + 10
-    while not owl_backend._running and time.monotonic() < deadline:
-        time.sleep(0.005)
-    time.sleep(0.05)
-    owl_backend.interrupt()
-    thread.join(timeout=60)
-    assert not thread.is_alive()
-    assert "timeout" in outcome, outcome
-    owl_backend.interrupt()  # idle: a no-op
+def test_pellet_stops_at_the_deadline_and_the_backend_stays_usable(owl_backend):
+    slow = _many_rings(24)  # seconds of Pellet's work; a finished decision would not raise
+    with pytest.raises(DecisionTimeout):
+        owl_backend.decide(slow, deadline=time.monotonic() + 0.2)
     step = _steps()[5]
+    assert owl_backend.decide(step.observation, deadline=time.monotonic() + 60).action == (
+        step.action
+    )
+    # A deadline already past: Pellet does not start, and the backend is as it was.
+    with pytest.raises(DecisionTimeout):
+        owl_backend.decide(slow, deadline=time.monotonic())
     assert owl_backend.decide(step.observation).action == step.action
 
 
@@ -172,12 +161,17 @@ def test_the_decision_comes_from_the_rules(tmp_path):
         backend.close()
 
 
-def test_cold_mode_decides_exactly_like_warm_mode(owl_backend):
-    """owlready2's sync_reasoner_pellet (a JVM per call, ~10 s here) on two states."""
+def test_cold_mode_decides_exactly_like_warm_mode_and_abandons_a_late_decision(owl_backend):
+    """owlready2's sync_reasoner_pellet (a JVM per call, ~10 s here) on two states, after
+    a decision abandoned at its deadline: its JVM runs to its end, the next ones wait."""
     states = [_at_start()]
     inconsistent = next(o for o in exhaustive_observations() if observation_conflicts(o))
     cold = OwlBackend(mode="cold")
     try:
+        with pytest.raises(DecisionTimeout):  # a JVM takes seconds to start
+            cold.decide(states[0], deadline=time.monotonic() + 0.2)
+        with pytest.raises(DecisionTimeout):  # queued behind it: withdrawn at its deadline
+            cold.decide(states[0], deadline=time.monotonic() + 0.2)
         assert cold.info()["mode"] == "cold"
         for observation in states:
             warm_decision = owl_backend.decide(observation)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 
 from fastapi import FastAPI
@@ -51,11 +52,13 @@ def start_observation() -> dict:
 
 
 class SlowBackend:
-    """Wraps a backend; while ``slow`` is set, ``decide`` blocks until interrupted.
+    """Wraps a backend; while ``slow`` is set, ``decide`` takes until its deadline.
 
-    Counts the interrupts it received, to show the service interrupts a stuck
-    decision instead of waiting for it. A ``stubborn`` one ignores interrupts
-    and blocks until ``release`` is set.
+    It stops itself at the deadline the service passed in and raises
+    ``DecisionTimeout``, as a backend must (``timeouts`` counts those, ``timed_out``
+    is set by the first). A ``stubborn`` one overruns its deadline: it blocks until
+    ``release`` is set. ``calls`` counts the decisions that reached the backend and
+    ``deadlines`` records what each was given.
     """
 
     def __init__(self, inner, stubborn: bool = False) -> None:
@@ -66,32 +69,31 @@ class SlowBackend:
         self.mode = "slow"
         self.slow = threading.Event()
         self.slow.set()
-        self.interrupts = 0
+        self.calls = 0
+        self.deadlines: list[float | None] = []
+        self.timeouts = 0
         self.stuck = threading.Event()  # set once a decision blocks
-        self.interrupted = threading.Event()
-        self._wake = threading.Event()
+        self.timed_out = threading.Event()
 
-    def decide(self, observation: Observation) -> Decision:
+    def decide(self, observation: Observation, *, deadline: float | None = None) -> Decision:
+        self.calls += 1
+        self.deadlines.append(deadline)
         if self.slow.is_set():
             self.stuck.set()
-        if self.slow.is_set() and self.stubborn:
-            self.release.wait(timeout=30.0)
-        elif self.slow.is_set():
-            self._wake.clear()
-            if self._wake.wait(timeout=30.0):
-                raise DecisionTimeout("interrupted")
-        return self.inner.decide(observation)
+            if self.stubborn:
+                self.release.wait(timeout=30.0)
+            else:
+                time.sleep(30.0 if deadline is None else max(0.0, deadline - time.monotonic()))
+                self.timeouts += 1
+                self.timed_out.set()
+                raise DecisionTimeout("stopped at the deadline")
+        return self.inner.decide(observation, deadline=deadline)
 
     def check(self, observation: Observation) -> tuple[str, ...]:
         return self.inner.check(observation)
 
     def info(self) -> dict:
         return {**self.inner.info(), "mode": self.mode}
-
-    def interrupt(self) -> None:
-        self.interrupts += 1
-        self.interrupted.set()
-        self._wake.set()
 
     def close(self) -> None:
         self.inner.close()
