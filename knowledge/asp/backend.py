@@ -19,10 +19,11 @@ shown relations are read into :class:`~knowledge.compiler.model.Derived` and, by
 readback both backends share, into the Decision or the conflict list.
 
 ``mode="cold"`` grounds the program anew for every decision (no grounded structure is
-kept, nothing of an earlier decision is reused but the parsed program text). The deadline is enforced inside the call: each solve runs
-asynchronously and is cancelled when the deadline passes, and a Control whose solve was
-cancelled is not used again (grounding, bounded by the observation's size, is not
-interruptible).
+kept, nothing of an earlier decision is reused but the parsed program text). The deadline
+is enforced inside the call (``_run``): checked before each step, and a solve that needs a
+search runs on clingo's own solving thread, cancelled when the deadline passes; a Control
+whose solve failed is not used again. Grounding cannot be interrupted; it is bounded by
+the 64 objects an observation may list.
 """
 
 from __future__ import annotations
@@ -40,12 +41,24 @@ from clingo import ast as clingo_ast
 from knowledge.compiler import asp
 from knowledge.compiler.model import Derived, TaskModel, conflict_texts
 from knowledge.tasks import Task, get_task
-from knowledge.types import Decision, DecisionTimeout, InconsistentObservation, Observation
+from knowledge.types import (
+    Decision,
+    DecisionTimeout,
+    InconsistentObservation,
+    Observation,
+    seconds_left,
+)
 
 logger = logging.getLogger(__name__)
 
 MODES = ("warm", "cold")
 MEASURE_PART = "measure"
+#: clasp's ``--solve-limit`` of every Control: a solve that meets this many conflicts stops
+#: (result unknown) and is resumed on clingo's solving thread, where a deadline can cancel it.
+#: A compiled task decides every atom by propagation alone (no conflict, no search), so its
+#: solves end in the calling thread, which an asynchronous solve would cost a thread start
+#: and two hand-offs: about 0.2 ms of CPU, as much as a whole 3-ring solve.
+SEARCH_LIMIT = "1"
 
 
 def _symbol(value) -> clingo.Symbol:
@@ -227,7 +240,10 @@ class AspBackend:
 
     @staticmethod
     def _control(statements, facts, options=()) -> clingo.Control:
-        ctl = clingo.Control(["--warn=none", *options], logger=lambda code, msg: logger.debug(msg))
+        ctl = clingo.Control(
+            ["--warn=none", f"--solve-limit={SEARCH_LIMIT}", *options],
+            logger=lambda code, msg: logger.debug(msg),
+        )
         with clingo_ast.ProgramBuilder(ctl) as builder:
             for statement in statements:
                 builder.add(statement)
@@ -255,21 +271,33 @@ class AspBackend:
 
     @staticmethod
     def _run(ctl: clingo.Control, deadline: float | None) -> list[clingo.Symbol]:
-        """Solve; with a deadline asynchronously, cancelled when it passes (a solve in
-        the background costs about 0.3 ms more CPU, so it is only paid for a deadline)."""
+        """Solve ``ctl``, stopping when ``deadline`` (``time.monotonic()``; None: never)
+        passes.
+
+        The solve first runs in the calling thread, where the Control's ``SEARCH_LIMIT``
+        bounds it: a solve that decides by propagation (every compiled task's does: the
+        program is stratified) ends there. One that needs a search is resumed without the
+        limit on clingo's solving thread, waited for until the deadline and cancelled then.
+        """
         symbols: list[clingo.Symbol] = []
 
         def on_model(model: clingo.Model) -> None:
             symbols.extend(model.symbols(shown=True))
 
-        if deadline is None:
-            result = ctl.solve(on_model=on_model)
-        else:
-            with ctl.solve(on_model=on_model, async_=True) as handle:
-                if not handle.wait(max(0.0, deadline - time.monotonic())):
-                    handle.cancel()
-                    raise DecisionTimeout("the ASP decision did not end before its deadline")
-                result = handle.get()
+        seconds_left(deadline)
+        result = ctl.solve(on_model=on_model)
+        if result.unknown:
+            logger.debug("the solve needs a search: continued on clingo's thread until the deadline")
+            solve = ctl.configuration.solve
+            solve.solve_limit = "umax"
+            try:
+                with ctl.solve(on_model=on_model, async_=True) as handle:
+                    if not handle.wait(seconds_left(deadline)):
+                        handle.cancel()
+                        raise DecisionTimeout("the ASP solve was cancelled at its deadline")
+                    result = handle.get()
+            finally:
+                solve.solve_limit = SEARCH_LIMIT
         if not result.satisfiable:
             raise RuntimeError("the task's program has no answer set (a bug in the compiler)")
         return symbols

@@ -13,10 +13,11 @@ into the Decision by the readback both backends share.
 - ``mode="cold"``: owlready2's ``sync_reasoner_pellet`` in a fresh World, a JVM per
   decision, as in the paper (:mod:`knowledge.owl.cold`).
 
-Decisions are serialised on a lock. The deadline is enforced inside the call: a timer
-interrupts Pellet when it passes, its reasoner is rebuilt and ``decide`` raises
-:class:`~knowledge.types.DecisionTimeout`. A cold decision runs in its own JVM and is
-not interrupted; it is reported late once it returns.
+Decisions are serialised on a lock. The deadline is enforced inside the call: Pellet's
+main timer gets the time left as its timeout, so Pellet stops itself when it passes, its
+reasoner is rebuilt and ``decide`` raises :class:`~knowledge.types.DecisionTimeout`. A
+cold decision runs in a JVM of its own and is not stopped; it is reported late once it
+returns.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from knowledge.types import (
     DecisionTimeout,
     InconsistentObservation,
     Observation,
+    seconds_left,
 )
 
 logger = logging.getLogger(__name__)
@@ -92,8 +94,6 @@ class OwlBackend:
         self.mode = mode
         self._lock = threading.Lock()
         self._ontologies: dict[str, _Ontology] = {}
-        self._interrupted = threading.Event()
-        self._running: _Ontology | None = None
         if mode == "warm":
             from knowledge.owl.jvm import start_jvm
 
@@ -167,6 +167,7 @@ class OwlBackend:
         # that is not one reaches the ontology, even as a literal
         observation = observation.validated()
         with self._lock:
+            seconds_left(deadline)  # a decision that waited past its deadline does not start
             ontology = self._ontology(get_task(observation.task))
             model = ontology.task.model
             translation = facts.translate(model, ontology.encoding, observation)
@@ -192,41 +193,13 @@ class OwlBackend:
             return self._warm(ontology, translation, read, deadline)
 
     def _warm(self, ontology: _Ontology, translation, read, deadline: float | None):
-        from knowledge.owl.warm import ReasonerInterrupted
-
-        session = ontology.session
-        self._interrupted.clear()
-        timer = None
-        if deadline is not None:
-            timer = threading.Timer(
-                max(0.0, deadline - time.monotonic()), self._interrupt, (session,)
-            )
-            timer.daemon = True
-            timer.start()
-
         def checked(model):
             if not model.is_consistent():
-                raise ModelInconsistent(
-                    "Pellet found the observation inconsistent with the task ontology"
-                )
+                raise ModelInconsistent("Pellet found the observation inconsistent with the task ontology")
             return read(model)
 
-        try:
-            return session.run(translation.facts, checked)
-        except ReasonerInterrupted:
-            if not self._interrupted.is_set():
-                raise
-            raise DecisionTimeout("the OWL decision did not end before its deadline") from None
-        finally:
-            if timer is not None:
-                timer.cancel()
-            if self._interrupted.is_set():
-                # Pellet may have stopped halfway: the next decision starts afresh
-                session.reset()
-
-    def _interrupt(self, session) -> None:
-        self._interrupted.set()
-        session.interrupt()
+        # Pellet's own timer stops it at the deadline (DecisionTimeout; the reasoner is rebuilt)
+        return ontology.session.run(translation.facts, checked, deadline)
 
 
 def _java_version() -> str:

@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import shutil
 import threading
 import time
+from pathlib import Path
 
 import pytest
-from pegring import scenarios, space, start_observation
+from pegring import TASK, scenarios, space, start_observation
 
 from knowledge.asp.backend import AspBackend
+from knowledge.compiler import write
+from knowledge.tasks import add_task_dir, reload_tasks
 from knowledge.types import DecisionTimeout, InconsistentObservation, Observation
 
 
@@ -147,13 +151,49 @@ def big_observation(n: int = 64):
     )
 
 
-def test_a_passed_deadline_raises_and_the_backend_stays_usable():
+def test_a_deadline_that_passes_mid_decision_stops_it_and_the_backend_stays_usable():
     backend = AspBackend()
-    big = big_observation()
-    with pytest.raises(DecisionTimeout):
-        backend.decide(big, deadline=time.monotonic() - 1.0)
-    assert backend.decide(big, deadline=time.monotonic() + 30.0).ring == "c0"
+    big = big_observation()  # tens of ms: grounding, then the solves
+    outcomes = []
+    # Deadlines from already past to seconds later than the decision needs: each one either
+    # decides right or stops the decision at one of its steps.
+    for seconds in [0.0] + [1e-4 * 1.3**k for k in range(42)]:
+        try:
+            outcomes.append(backend.decide(big, deadline=time.monotonic() + seconds).ring)
+        except DecisionTimeout:
+            outcomes.append("timeout")
+    assert set(outcomes) == {"c0", "timeout"}
+    assert outcomes[0] == "timeout"  # a deadline already past: nothing runs
     assert backend.decide(start_observation()).ring == "green"
+
+
+PIGEONS = Path(__file__).with_name("pigeons.lp")
+
+
+def test_a_solve_that_needs_a_search_is_cancelled_at_its_deadline(tmp_path):
+    folder = tmp_path / "pigeon_task"
+    shutil.copytree(TASK.folder, folder, ignore=shutil.ignore_patterns("__pycache__"))
+    vocabulary = folder / "vocabulary.toml"
+    vocabulary.write_text(vocabulary.read_text().replace('name = "peg_and_ring"', 'name = "pigeon_task"'))
+    write(folder)
+    (folder / "task.lp").write_text((folder / "task.lp").read_text() + PIGEONS.read_text())
+    add_task_dir(folder)
+    try:
+        backend = AspBackend()
+        at_start = start_observation().to_json()
+        at_start["rings"].append(scenarios.board_ring("pigeon", (0.5, 0.2, 0.01)))
+        at_start["pegs"].append(scenarios.peg("pigeon", (0.6, 0.2, 0.0)))
+        pigeon = Observation.from_json(at_start, task="pigeon_task")
+        assert backend.decide(pigeon).action == "move_and_grasp"  # gripper open: no search
+        hard = pigeon.updated(robot={"ee_at_start": True, "gripper": "closed"})
+        for _ in range(2):  # the second time on a Control grounded afresh
+            started = time.monotonic()
+            with pytest.raises(DecisionTimeout):
+                backend.decide(hard, deadline=time.monotonic() + 0.2)
+            assert time.monotonic() - started < 60.0  # it returned: the search takes minutes
+            assert backend.decide(pigeon).action == "move_and_grasp"
+    finally:
+        reload_tasks()
 
 
 def test_info_names_backend_and_version(asp_backend):
