@@ -894,7 +894,10 @@ def load_vocabulary(path: str | Path) -> Vocabulary:
     )
     _check_references(toml, vocabulary)
     vocabulary.predicates = _predicates(toml, vocabulary)
-    if vocabulary.progress_fact is not None and vocabulary.progress_fact not in vocabulary.predicates:
+    if (
+        vocabulary.progress_fact is not None
+        and vocabulary.progress_fact not in vocabulary.predicates
+    ):
         raise toml.fail(
             f"[task] progress names no fact: {vocabulary.progress_fact!r}", "task", "progress"
         )

@@ -24,9 +24,9 @@ from knowledge.types import DEFAULT_TASK
 from service.deps import Decider, require_token
 from service.metrics import Metrics
 from service.middleware import RequestMiddleware
+from service.observations import TaskModels
 from service.problems import install_problem_handlers, move_problem_schemas, problem_responses
 from service.reasoning import Reasoners
-from service.observations import TaskModels
 from service.routers import backends, decisions, health, sessions, tasks
 from service.settings import Settings
 from service.store import Store
@@ -172,10 +172,20 @@ def document_observations(schema: dict, models: TaskModels) -> None:
             required = ["observation", *[r for r in base.get("required", []) if r != "observation"]]
             if name != DEFAULT_TASK:
                 required.append("task")
-            variants.append({"type": "object", "properties": properties, "required": required, "additionalProperties": False})
+            variants.append(
+                {
+                    "type": "object",
+                    "properties": properties,
+                    "required": required,
+                    "additionalProperties": False,
+                }
+            )
         components[body] = {"title": body, "oneOf": variants} if len(variants) > 1 else variants[0]
     if "TraceItem" in components:
-        components["TraceItem"]["properties"]["observation"] = {**any_observation, "description": "as the reasoner saw it"}
+        components["TraceItem"]["properties"]["observation"] = {
+            **any_observation,
+            "description": "as the reasoner saw it",
+        }
     for path in schema.get("paths", {}).values():
         post = path.get("post", {})
         if post.get("operationId", "").startswith("post_observation"):

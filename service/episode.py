@@ -54,7 +54,11 @@ def with_session_order(observation: Observation, order: list[str] | None) -> Obs
     """``observation`` with the session's order, unless it names its own (or its task has
     no sequence)."""
     vocabulary = get_task(observation.task).vocabulary
-    if vocabulary.sequence is None or order is None or getattr(observation, vocabulary.sequence) is not None:
+    if (
+        vocabulary.sequence is None
+        or order is None
+        or getattr(observation, vocabulary.sequence) is not None
+    ):
         return observation
     return observation.with_sequence(order)
 
@@ -75,7 +79,11 @@ def _last_action(observation: Observation):
     if last is None:
         return None, ()
     references = tuple(
-        sorted((f.name, getattr(last, f.name)) for f in part.fields if f.type == "ref" and getattr(last, f.name) is not None)
+        sorted(
+            (f.name, getattr(last, f.name))
+            for f in part.fields
+            if f.type == "ref" and getattr(last, f.name) is not None
+        )
     )
     return last, references
 

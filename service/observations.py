@@ -29,7 +29,9 @@ from knowledge.vocabulary import IDENTIFIER, MAX_COORDINATE, MAX_ITEMS, Part, Vo
 from knowledge.vocabulary import Field as VocabularyField
 
 Identifier = Annotated[str, Strict(), Field(pattern=IDENTIFIER.pattern, examples=["red"])]
-Coordinate = Annotated[float, Strict(), Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE, allow_inf_nan=False)]
+Coordinate = Annotated[
+    float, Strict(), Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE, allow_inf_nan=False)
+]
 Length = Annotated[float, Strict(), Field(gt=0, le=MAX_COORDINATE, allow_inf_nan=False)]
 
 
@@ -66,7 +68,9 @@ def _field_type(v: Vocabulary, f: VocabularyField) -> Any:
     return Length
 
 
-def _fields(v: Vocabulary, part: Part, required: set[str] = frozenset(), forbidden: set[str] = frozenset()) -> dict:
+def _fields(
+    v: Vocabulary, part: Part, required: set[str] = frozenset(), forbidden: set[str] = frozenset()
+) -> dict:
     fields = {}
     for f in part.fields:
         kind = _field_type(v, f)
@@ -89,7 +93,9 @@ def _record_model(v: Vocabulary, part: Part) -> Any:
     action = next((f for f in part.fields if f.type == "action"), None)
     conditional = [f for f in part.fields if f.required_for is not None]
     if action is None or not conditional:
-        return create_model(_class(v, part.name), __config__=_FORBID, __doc__=part.doc or None, **_fields(v, part))
+        return create_model(
+            _class(v, part.name), __config__=_FORBID, __doc__=part.doc or None, **_fields(v, part)
+        )
     groups: dict[tuple, list[str]] = {}
     for name in v.executed_actions():
         need = tuple(f.name for f in conditional if name in f.required_for)
@@ -109,7 +115,9 @@ def _record_model(v: Vocabulary, part: Part) -> Any:
 
 def observation_model(v: Vocabulary) -> type[BaseModel]:
     """The pydantic model of task ``v``'s observation JSON."""
-    fields: dict[str, Any] = {"task": (Literal[v.name] | None, Field(None, description="this task"))}  # type: ignore[valid-type]
+    fields: dict[str, Any] = {
+        "task": (Literal[v.name] | None, Field(None, description="this task"))
+    }  # type: ignore[valid-type]
     for part in v.parts.values():
         if part.kind == "record":
             kind: Any = _record_model(v, part)
@@ -122,7 +130,11 @@ def observation_model(v: Vocabulary) -> type[BaseModel]:
         else:
             kind = StrictBool
         description = part.doc or None
-        fields[part.name] = (kind | None, Field(None, description=description)) if part.optional else (kind, Field(description=description))
+        fields[part.name] = (
+            (kind | None, Field(None, description=description))
+            if part.optional
+            else (kind, Field(description=description))
+        )
     return create_model(
         f"{_class(v, 'observation')}",
         __config__=ConfigDict(extra="forbid", title=f"{v.title} observation ({v.name})"),
@@ -148,7 +160,9 @@ class TaskModels:
         from service.problems import ProblemError
 
         if name not in self.tasks:
-            raise ProblemError(404, f"no task {name!r} is installed; installed: {', '.join(self.tasks)}")
+            raise ProblemError(
+                404, f"no task {name!r} is installed; installed: {', '.join(self.tasks)}"
+            )
         return self.tasks[name]
 
     def to_domain(self, task: str, data: Any, prefix: tuple = ()) -> Observation:
@@ -164,7 +178,10 @@ class TaskModels:
             model = self.models[task].model_validate(data)
         except ValidationError as exc:
             raise InvalidObservation(
-                [{"field": _path((*prefix, *public_location(e["loc"]))), "message": e["msg"]} for e in exc.errors()]
+                [
+                    {"field": _path((*prefix, *public_location(e["loc"]))), "message": e["msg"]}
+                    for e in exc.errors()
+                ]
             ) from None
         return Observation.from_json(model.model_dump(mode="json", exclude={"task"}), task=task)
 

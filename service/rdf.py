@@ -82,7 +82,9 @@ def _add_state(graph, ontology, local, task: Task, state: URIRef, entry: TraceEn
             graph.add((node, ontology[f"{part.name}__key"], Literal(key)))
             for f in part.fields:
                 if f.type == "point":
-                    _add_point(graph, node, f.name, URIRef(f"{node}_{f.name}"), getattr(item, f.name))
+                    _add_point(
+                        graph, node, f.name, URIRef(f"{node}_{f.name}"), getattr(item, f.name)
+                    )
     for pred, args in v.facts(observation):
         p = v.predicates[pred]
         if p.origin == "tuple":

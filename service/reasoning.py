@@ -51,7 +51,6 @@ BackendFactory = Callable[..., ReasoningBackend]
 INLINE_BACKENDS = ("asp",)
 
 
-
 class NotServed(LookupError):
     """The backend exists but this instance does not serve it."""
 
@@ -317,5 +316,7 @@ class Reasoners:
                 reasons[name] = f"{type(exc).__name__}: {exc}"
             else:
                 ok = decision.action == step.action
-                reasons[name] = None if ok else f"probe decided {decision.action}, not {step.action}"
+                reasons[name] = (
+                    None if ok else f"probe decided {decision.action}, not {step.action}"
+                )
         return reasons

@@ -10,7 +10,6 @@ installed task's schema there.
 from __future__ import annotations
 
 import enum
-from collections.abc import Sequence
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -18,7 +17,6 @@ from pydantic import (
     ConfigDict,
     Field,
     Strict,
-    StrictBool,
     WithJsonSchema,
     field_validator,
 )
@@ -215,5 +213,7 @@ class TaskSummary(BaseModel):
 
 class TaskOut(TaskSummary):
     observation_schema: dict = Field(description="JSON Schema of its observations")
-    parameters: dict[str, str] = Field(description="the Decision's parameters: name -> the list they name")
+    parameters: dict[str, str] = Field(
+        description="the Decision's parameters: name -> the list they name"
+    )
     rules_text: str = Field(description="its rule source (rules.kb), as written")

@@ -178,7 +178,16 @@ class Store:
             db.execute(
                 "INSERT INTO sessions (id, backend, task, sequence, ring_order, retry, created_at,"
                 " updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                (session_id, backend, task, _dumps(sequence), _dumps(order), _dumps(retry), now, now),
+                (
+                    session_id,
+                    backend,
+                    task,
+                    _dumps(sequence),
+                    _dumps(order),
+                    _dumps(retry),
+                    now,
+                    now,
+                ),
             )
         return SessionRecord(session_id, backend, task, sequence, order, retry, None, 0, now, now)
 

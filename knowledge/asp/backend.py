@@ -287,7 +287,9 @@ class AspBackend:
         seconds_left(deadline)
         result = ctl.solve(on_model=on_model)
         if result.unknown:
-            logger.debug("the solve needs a search: continued on clingo's thread until the deadline")
+            logger.debug(
+                "the solve needs a search: continued on clingo's thread until the deadline"
+            )
             solve = ctl.configuration.solve
             solve.solve_limit = "umax"
             try:

@@ -1118,7 +1118,11 @@ def _export_vocabulary(owl, onto, model: TaskModel, classes: dict) -> None:
     rule_class("hold", label=["no rule applies: hold"])
     v = model.vocabulary
     for pred in v.predicates.values():  # every fact, whether the rules read it or not
-        if pred.origin != "tuple" and pred.name not in onto.data_properties() and onto[pred.name] is None:
+        if (
+            pred.origin != "tuple"
+            and pred.name not in onto.data_properties()
+            and onto[pred.name] is None
+        ):
             prop = owl.types.new_class(pred.name, (owl.DataProperty,))
             prop.range = [int if pred.sorts and pred.sorts[-1] == "int" else str]
     for part in v.parts.values():

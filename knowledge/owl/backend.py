@@ -195,7 +195,9 @@ class OwlBackend:
     def _warm(self, ontology: _Ontology, translation, read, deadline: float | None):
         def checked(model):
             if not model.is_consistent():
-                raise ModelInconsistent("Pellet found the observation inconsistent with the task ontology")
+                raise ModelInconsistent(
+                    "Pellet found the observation inconsistent with the task ontology"
+                )
             return read(model)
 
         # Pellet's own timer stops it at the deadline (DecisionTimeout; the reasoner is rebuilt)

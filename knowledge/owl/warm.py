@@ -272,7 +272,11 @@ class PelletModel:
         ontology has no disjunctions, so the label holds exactly the entailed classes.
         """
         session = self._session
-        node = self._reasoner.getKB().getABox().getIndividual(session._term(session.namespace + individual))
+        node = (
+            self._reasoner.getKB()
+            .getABox()
+            .getIndividual(session._term(session.namespace + individual))
+        )
         if node is None:
             return set()
         return {

@@ -100,8 +100,12 @@ def create_session(
     decider.require(body.backend)
     task = models.task(body.task)
     if body.sequence is not None and task.vocabulary.sequence is None:
-        raise invalid_request([{"field": "sequence", "message": f"task {body.task} has no sequence"}])
-    session = store.create_session(str(body.backend), body.task, body.sequence, RetryState().to_json())
+        raise invalid_request(
+            [{"field": "sequence", "message": f"task {body.task} has no sequence"}]
+        )
+    session = store.create_session(
+        str(body.backend), body.task, body.sequence, RetryState().to_json()
+    )
     response.headers["Location"] = f"/v1/sessions/{session.id}"
     return _session_out(store, session, settings.retry_budget)
 

@@ -17,7 +17,11 @@ def list_tasks(models: TaskModelsDep) -> list[TaskSummary]:
     return [TaskSummary(**task.info()) for task in models.tasks.values()]
 
 
-@router.get("/{task}", summary="One task: its observation schema, actions and rules", responses=problem_responses(404))
+@router.get(
+    "/{task}",
+    summary="One task: its observation schema, actions and rules",
+    responses=problem_responses(404),
+)
 def get_task(task: str, models: TaskModelsDep) -> TaskOut:
     """The JSON Schema its observations must match, its actions, the Decision's parameters
     and its rule source as written (rules.kb)."""

@@ -174,7 +174,9 @@ def test_a_solve_that_needs_a_search_is_cancelled_at_its_deadline(tmp_path):
     folder = tmp_path / "pigeon_task"
     shutil.copytree(TASK.folder, folder, ignore=shutil.ignore_patterns("__pycache__"))
     vocabulary = folder / "vocabulary.toml"
-    vocabulary.write_text(vocabulary.read_text().replace('name = "peg_and_ring"', 'name = "pigeon_task"'))
+    vocabulary.write_text(
+        vocabulary.read_text().replace('name = "peg_and_ring"', 'name = "pigeon_task"')
+    )
     write(folder)
     (folder / "task.lp").write_text((folder / "task.lp").read_text() + PIGEONS.read_text())
     add_task_dir(folder)

@@ -90,17 +90,19 @@ def test_concurrent_decisions_are_serialised_and_correct(owl_backend):
         )
 
 
-def test_a_deadline_interrupts_pellet_and_the_backend_stays_usable(owl_backend):
-    slow = many_rings(24)
+def test_pellet_stops_at_the_deadline_and_the_backend_stays_usable(owl_backend):
+    slow = many_rings(40)  # seconds of Pellet's work; a finished decision would not raise
     started = time.monotonic()
     with pytest.raises(DecisionTimeout):
-        owl_backend.decide(slow, deadline=time.monotonic() + 0.05)
-    assert time.monotonic() - started < 30  # interrupted, not run to the end
+        owl_backend.decide(slow, deadline=time.monotonic() + 0.2)
+    assert time.monotonic() - started < 30  # stopped, not run to the end
     step = scenarios.episodes()[0].steps[5]
     assert owl_backend.decide(step.observation).action == step.action
-    assert (
-        owl_backend.decide(step.observation, deadline=time.monotonic() + 60).action == step.action
-    )
+    later = time.monotonic() + 60
+    assert owl_backend.decide(step.observation, deadline=later).action == step.action
+    with pytest.raises(DecisionTimeout):  # a deadline already past: Pellet does not start
+        owl_backend.decide(slow, deadline=time.monotonic())
+    assert owl_backend.decide(step.observation).action == step.action
 
 
 def test_the_decision_comes_from_the_rules(tmp_path):

@@ -37,11 +37,13 @@ def test_the_builtin_task_is_installed_and_unknown_ones_are_named():
     assert "peg_and_ring" in installed_tasks()
     info = get_task("peg_and_ring").info()
     assert info["rules"] == 6 and info["actions"][-1] == "hold"
-    with pytest.raises(UnknownTask, match="installed: .*peg_and_ring"):
+    with pytest.raises(UnknownTask, match=r"installed: .*peg_and_ring"):
         get_task("no_such_task")
 
 
-def test_a_third_party_task_is_served_by_both_backends_from_its_folder(third_party, asp_backend, owl_backend):
+def test_a_third_party_task_is_served_by_both_backends_from_its_folder(
+    third_party, asp_backend, owl_backend
+):
     assert stale(TOY) == []
     assert list(scenario_failures(third_party, asp_backend)) == []
     assert list(scenario_failures(third_party, owl_backend)) == []
@@ -62,20 +64,55 @@ def test_task_list_and_check_take_a_folder(capsys):
 def test_task_check_runs_the_scenarios_and_the_differential():
     result = subprocess.run(
         [sys.executable, "-m", "surgkb", "task", "check", str(TOY)],
-        capture_output=True, text=True, timeout=900,
+        capture_output=True,
+        text=True,
+        timeout=900,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "state space: 288 observations" in result.stdout
-    assert re.search(r'asp vs owl \(all states\): \{"states": 288, "rejected": \d+, "disagreements": 0', result.stdout)
+    assert re.search(
+        r'asp vs owl \(all states\): \{"states": 288, "rejected": \d+, "disagreements": 0',
+        result.stdout,
+    )
     assert result.stdout.strip().endswith("OK")
 
 
 BROKEN = {
-    "syntax error": ("rules.kb", "define sorted(B) :- block(B), color(B, C), in_bin(B, N), accepts(N, C).", "define sorted(B) :- block(B) color(B).", 4, "column"),
-    "unknown predicate": ("rules.kb", "define before(A, B) :- block(A), block(B), A < B.", "define before(A, B) :- block(A), blok(B), A < B.", 5, "unknown predicate 'blok'"),
-    "unsafe rule": ("rules.kb", "define goal(B, N) :- color(B, C), accepts(N, C).", "define goal(B, N) :- color(B, C), not accepts(N, C).", 8, "variable N"),
-    "SWRL cannot express": ("rules.kb", "define goal(B, N) :- color(B, C), accepts(N, C).", "define goal(B, N) :- block(B), bin(N), accepts(N, X) : color(B, X).", 8, "SWRL cannot express"),
-    "vocabulary clash": ("vocabulary.toml", 'fields.accepts = { type = "id", fact = "accepts" }', 'fields.accepts = { type = "id", fact = "color" }', None, "declared twice"),
+    "syntax error": (
+        "rules.kb",
+        "define sorted(B) :- block(B), color(B, C), in_bin(B, N), accepts(N, C).",
+        "define sorted(B) :- block(B) color(B).",
+        4,
+        "column",
+    ),
+    "unknown predicate": (
+        "rules.kb",
+        "define before(A, B) :- block(A), block(B), A < B.",
+        "define before(A, B) :- block(A), blok(B), A < B.",
+        5,
+        "unknown predicate 'blok'",
+    ),
+    "unsafe rule": (
+        "rules.kb",
+        "define goal(B, N) :- color(B, C), accepts(N, C).",
+        "define goal(B, N) :- color(B, C), not accepts(N, C).",
+        8,
+        "variable N",
+    ),
+    "SWRL cannot express": (
+        "rules.kb",
+        "define goal(B, N) :- color(B, C), accepts(N, C).",
+        "define goal(B, N) :- block(B), bin(N), accepts(N, X) : color(B, X).",
+        8,
+        "SWRL cannot express",
+    ),
+    "vocabulary clash": (
+        "vocabulary.toml",
+        'fields.accepts = { type = "id", fact = "accepts" }',
+        'fields.accepts = { type = "id", fact = "color" }',
+        None,
+        "declared twice",
+    ),
 }
 
 
@@ -112,7 +149,9 @@ def test_a_broken_package_is_refused_with_file_line_and_reason(tmp_path, case, c
 def test_stale_artefacts_are_found_and_rewritten(tmp_path):
     folder = tmp_path / "block_sorting"
     shutil.copytree(TOY, folder)
-    (folder / "rules.kb").write_text((folder / "rules.kb").read_text().replace('"the hand is empty"', '"the hand is free"', 1))
+    (folder / "rules.kb").write_text(
+        (folder / "rules.kb").read_text().replace('"the hand is empty"', '"the hand is free"', 1)
+    )
     assert sorted(p.name for p in stale(folder)) == ["task.lp", "task.owl"]
     assert main(["task", "compile", str(folder), "--check"]) == 1
     assert sorted(p.name for p in write(folder)) == ["task.lp", "task.owl"]
@@ -137,5 +176,7 @@ def test_no_task_knowledge_outside_the_task_packages():
             if (ROOT / "knowledge" / "tasks") in path.parents:
                 continue
             text = path.read_text()
-            offenders += [f"{path.relative_to(ROOT)}: {n}" for n in names if re.search(rf"\b{n}\b", text)]
+            offenders += [
+                f"{path.relative_to(ROOT)}: {n}" for n in names if re.search(rf"\b{n}\b", text)
+            ]
     assert offenders == []

@@ -7,9 +7,9 @@ import time
 from pathlib import Path
 
 from fastapi import FastAPI
+from knowledge.scenarios import full_task
 
 from knowledge.backends import create_backend
-from knowledge.scenarios import full_task
 from knowledge.types import Decision, DecisionTimeout, Observation
 from service.app import create_app
 from service.reasoning import Reasoners

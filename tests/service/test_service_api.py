@@ -8,9 +8,9 @@ import logging
 
 import pytest
 from fastapi.testclient import TestClient
+from knowledge.scenarios import full_task
 from servicekit import make_app, observation, start_observation
 
-from knowledge.scenarios import full_task
 from knowledge.types import MAX_RINGS, BackendUnavailable, Decision
 from service.logs import JsonFormatter
 from service.problems import PROBLEM_MEDIA_TYPE

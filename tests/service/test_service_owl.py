@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import pytest
 from fastapi.testclient import TestClient
-from servicekit import make_app, shared_reasoners
-
 from knowledge.scenarios import drop_and_regrasp, full_task
+from servicekit import make_app, shared_reasoners
 
 BOTH = ("asp", "owl")
 

@@ -7,8 +7,8 @@ import threading
 
 import httpx
 import pytest
-
 from knowledge.scenarios import episodes, full_task
+
 from service.process import ServerProcess
 
 ASP_ONLY = {"SURGKB_BACKENDS": "asp"}

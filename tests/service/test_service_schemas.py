@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import pytest
-
 from knowledge.scenarios import episodes, exhaustive_observations
+
 from knowledge.types import Observation
 from service.schemas import ObservationIn
 

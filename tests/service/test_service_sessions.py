@@ -6,11 +6,11 @@ from dataclasses import replace
 
 import pytest
 from fastapi.testclient import TestClient
+from knowledge.owl.vocabulary import ONTOLOGY_PATH
+from knowledge.scenarios import board_ring, full_task
 from rdflib import OWL, RDF, Graph
 from servicekit import make_app, observation
 
-from knowledge.owl.vocabulary import ONTOLOGY_PATH
-from knowledge.scenarios import board_ring, full_task
 from knowledge.types import Decision, LastAction, Observation
 from service.episode import RetryState, apply_retry_budget, next_retry_state
 from service.rdf import SERVICE, TASK
