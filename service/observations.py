@@ -143,9 +143,15 @@ def observation_model(v: Vocabulary) -> type[BaseModel]:
     )
 
 
-def public_location(location) -> list[str | int]:
-    """Drop the union tags pydantic inserts in error locations (``last_action.Name0``)."""
-    return [part for part in location if not (isinstance(part, str) and part[:1].isupper())]
+def public_location(location, tags: dict[str, set[str]] | None = None) -> list[str | int]:
+    """Drop the union tags pydantic inserts in error locations: the discriminator value
+    after a record whose model is a discriminated union (``last_action.end.ring``)."""
+    cleaned: list[str | int] = []
+    for part in location:
+        if tags and cleaned and part in tags.get(cleaned[-1], ()):
+            continue
+        cleaned.append(part)
+    return cleaned
 
 
 class TaskModels:
@@ -154,6 +160,15 @@ class TaskModels:
     def __init__(self, tasks: dict[str, Task]) -> None:
         self.tasks = tasks
         self.models = {name: observation_model(task.vocabulary) for name, task in tasks.items()}
+        #: per task, the records whose model is discriminated by the action: their tags
+        self.tags = {
+            name: {
+                part.name: set(task.vocabulary.executed_actions())
+                for part in task.vocabulary.parts.values()
+                if part.kind == "record" and any(f.required_for is not None for f in part.fields)
+            }
+            for name, task in tasks.items()
+        }
 
     def task(self, name: str) -> Task:
         """The installed task ``name``; a 404 problem for another."""
@@ -179,7 +194,10 @@ class TaskModels:
         except ValidationError as exc:
             raise InvalidObservation(
                 [
-                    {"field": _path((*prefix, *public_location(e["loc"]))), "message": e["msg"]}
+                    {
+                        "field": _path((*prefix, *public_location(e["loc"], self.tags[task]))),
+                        "message": e["msg"],
+                    }
                     for e in exc.errors()
                 ]
             ) from None

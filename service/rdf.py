@@ -52,7 +52,7 @@ def trace_graph(task: Task, session: SessionRecord, entries: Iterable[TraceEntry
         item = local[f"order_{k}"]
         graph.add((episode, SERVICE.hasOrderItem, item))
         graph.add((item, SERVICE.key, Literal(key)))
-        graph.add((item, SERVICE.index, Literal(k)))
+        graph.add((item, SERVICE.listIndex, Literal(k)))
     previous: URIRef | None = None
     for entry in entries:
         state = local[f"state_{entry.position}"]
@@ -89,8 +89,8 @@ def _add_state(graph, ontology, local, task: Task, state: URIRef, entry: TraceEn
         p = v.predicates[pred]
         if p.origin == "tuple":
             continue  # the last action, below
-        if p.arity == 0:
-            graph.add((state, ontology[pred], Literal(True)))
+        if p.arity == 0:  # a class of the state, as the task ontology has it
+            graph.add((state, RDF.type, ontology[pred]))
         elif p.arity == 1:
             graph.add((state, ontology[pred], Literal(args[0])))
         elif p.parts[0] is not None and (p.parts[0], args[0]) in objects:
@@ -98,7 +98,7 @@ def _add_state(graph, ontology, local, task: Task, state: URIRef, entry: TraceEn
         else:  # a list of references: its items in order
             item = local[f"{pred}_{n}_{args[0]}"]
             graph.add((state, SERVICE[pred], item))
-            graph.add((item, SERVICE.index, Literal(args[0])))
+            graph.add((item, SERVICE.listIndex, Literal(args[0])))
             graph.add((item, SERVICE.key, Literal(args[1])))
     part = v.last_action
     last = None if part is None else getattr(observation, part.name)

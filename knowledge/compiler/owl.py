@@ -1118,13 +1118,13 @@ def _export_vocabulary(owl, onto, model: TaskModel, classes: dict) -> None:
     rule_class("hold", label=["no rule applies: hold"])
     v = model.vocabulary
     for pred in v.predicates.values():  # every fact, whether the rules read it or not
-        if (
-            pred.origin != "tuple"
-            and pred.name not in onto.data_properties()
-            and onto[pred.name] is None
-        ):
+        if pred.origin == "tuple" or onto[pred.name] is not None:
+            continue
+        if pred.arity == 0:  # a class of the state, as the rules read it
+            owl.types.new_class(pred.name, (classes["State"],))
+        else:
             prop = owl.types.new_class(pred.name, (owl.DataProperty,))
-            prop.range = [int if pred.sorts and pred.sorts[-1] == "int" else str]
+            prop.range = [int if pred.sorts[-1] == "int" else str]
     for part in v.parts.values():
         if part.kind == "list" and onto[f"{part.name}__key"] is None:
             owl.types.new_class(f"{part.name}__key", (owl.DataProperty,)).range = [str]

@@ -2,18 +2,15 @@
 
 from __future__ import annotations
 
-import shutil
 import threading
 import time
-from pathlib import Path
 
 import pytest
-from pegring import TASK, scenarios, space, start_observation
+from pegring import scenarios, space, start_observation
 
 from knowledge.asp.backend import AspBackend
-from knowledge.compiler import write
-from knowledge.tasks import add_task_dir, reload_tasks
 from knowledge.types import DecisionTimeout, InconsistentObservation, Observation
+from tests.pigeon_task import pigeon_task, with_pigeon
 
 
 def test_r1_chains_into_r2_with_the_distance_order_and_explains_itself(asp_backend):
@@ -167,25 +164,10 @@ def test_a_deadline_that_passes_mid_decision_stops_it_and_the_backend_stays_usab
     assert backend.decide(start_observation()).ring == "green"
 
 
-PIGEONS = Path(__file__).with_name("pigeons.lp")
-
-
 def test_a_solve_that_needs_a_search_is_cancelled_at_its_deadline(tmp_path):
-    folder = tmp_path / "pigeon_task"
-    shutil.copytree(TASK.folder, folder, ignore=shutil.ignore_patterns("__pycache__"))
-    vocabulary = folder / "vocabulary.toml"
-    vocabulary.write_text(
-        vocabulary.read_text().replace('name = "peg_and_ring"', 'name = "pigeon_task"')
-    )
-    write(folder)
-    (folder / "task.lp").write_text((folder / "task.lp").read_text() + PIGEONS.read_text())
-    add_task_dir(folder)
-    try:
+    with pigeon_task(tmp_path) as task:
         backend = AspBackend()
-        at_start = start_observation().to_json()
-        at_start["rings"].append(scenarios.board_ring("pigeon", (0.5, 0.2, 0.01)))
-        at_start["pegs"].append(scenarios.peg("pigeon", (0.6, 0.2, 0.0)))
-        pigeon = Observation.from_json(at_start, task="pigeon_task")
+        pigeon = Observation.from_json(with_pigeon(start_observation().to_json()), task=task)
         assert backend.decide(pigeon).action == "move_and_grasp"  # gripper open: no search
         hard = pigeon.updated(robot={"ee_at_start": True, "gripper": "closed"})
         for _ in range(2):  # the second time on a Control grounded afresh
@@ -194,8 +176,6 @@ def test_a_solve_that_needs_a_search_is_cancelled_at_its_deadline(tmp_path):
                 backend.decide(hard, deadline=time.monotonic() + 0.2)
             assert time.monotonic() - started < 60.0  # it returned: the search takes minutes
             assert backend.decide(pigeon).action == "move_and_grasp"
-    finally:
-        reload_tasks()
 
 
 def test_info_names_backend_and_version(asp_backend):

@@ -7,13 +7,18 @@ import time
 from pathlib import Path
 
 from fastapi import FastAPI
-from knowledge.scenarios import full_task
 
 from knowledge.backends import create_backend
+from knowledge.tasks import get_task
 from knowledge.types import Decision, DecisionTimeout, Observation
 from service.app import create_app
 from service.reasoning import Reasoners
 from service.settings import Settings
+
+#: Peg-and-ring's scripted episodes and state space (its task package's modules).
+scenarios = get_task("peg_and_ring").module("scenarios")
+space = get_task("peg_and_ring").module("space")
+full_task = scenarios.full_task
 
 _SHARED: dict[tuple, Reasoners] = {}
 _LOCK = threading.Lock()

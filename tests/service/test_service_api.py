@@ -8,10 +8,10 @@ import logging
 
 import pytest
 from fastapi.testclient import TestClient
-from knowledge.scenarios import full_task
-from servicekit import make_app, observation, start_observation
+from servicekit import full_task, make_app, observation, start_observation
 
-from knowledge.types import MAX_RINGS, BackendUnavailable, Decision
+from knowledge.types import BackendUnavailable, Decision
+from knowledge.vocabulary import MAX_ITEMS as MAX_RINGS
 from service.logs import JsonFormatter
 from service.problems import PROBLEM_MEDIA_TYPE
 from service.reasoning import Reasoners
@@ -199,7 +199,7 @@ def test_openapi_documents_every_status_with_problem_examples(client):
         for path, item in document["paths"].items()
         for method, operation in item.items()
     ]
-    assert len(operations) == 11
+    assert len(operations) == 13  # /v1/tasks and /v1/tasks/{task} besides the first wave's 11
     for path, method, operation in operations:
         for status, response in operation["responses"].items():
             if int(status) >= 400:
@@ -207,9 +207,26 @@ def test_openapi_documents_every_status_with_problem_examples(client):
                 assert list(content) == [PROBLEM_MEDIA_TYPE], (path, method, status)
                 assert content[PROBLEM_MEDIA_TYPE]["examples"], (path, method, status)
     decide = document["paths"]["/v1/decide"]["post"]["responses"]
-    assert set(decide) == {"200", "400", "413", "422", "503"}
+    assert set(decide) == {"200", "400", "404", "413", "422", "503"}
     assert document["components"]["schemas"]["BackendName"]["enum"] == ["asp"]
     assert "HTTPValidationError" not in document["components"]["schemas"]
+    # what an observation may hold is each installed task's own schema
+    body = document["components"]["schemas"]["DecideIn"]
+    assert body["properties"]["task"] == {"const": "peg_and_ring"}
+    assert body["properties"]["observation"] == {"$ref": "#/components/schemas/PegAndRingObservation"}
+
+
+def test_the_tasks_are_listed_with_their_schema_actions_and_rules(client):
+    listed = client.get("/v1/tasks").json()
+    assert [t["name"] for t in listed] == ["peg_and_ring"]
+    assert listed[0]["actions"] == ["move_to_start", "move_and_grasp", "carry_and_leave", "drop", "end", "hold"]
+    one = client.get("/v1/tasks/peg_and_ring").json()
+    assert one["rules"] == 6 and one["parameters"] == {"ring": "rings", "peg": "pegs"}
+    assert "rule R3" in one["rules_text"] and one["observation_schema"]["title"].startswith("Peg-and-ring")
+    missing = client.get("/v1/tasks/no_such_task")
+    assert missing.status_code == 404 and missing.headers["content-type"] == PROBLEM_MEDIA_TYPE
+    unknown = client.post("/v1/decide", json={"backend": "asp", "task": "no_such_task", "observation": observation()})
+    assert unknown.status_code == 404 and "no_such_task" in unknown.json()["detail"]
 
 
 def test_each_request_logs_one_json_line_with_its_request_id(client):

@@ -10,18 +10,17 @@ from __future__ import annotations
 import asyncio
 import threading
 import time
-from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
 from servicekit import make_app, observation, slow_reasoners
 
-from knowledge.asp.backend import PROGRAM, AspBackend
+from knowledge.asp.backend import AspBackend
 from knowledge.types import DecisionTimeout, Observation
 from service.reasoning import Reasoners
+from tests.pigeon_task import pigeon_task, with_pigeon
 
 placements = pytest.mark.parametrize("inline", [False, True], ids=["threaded", "inline"])
-PIGEONS = Path(__file__).parents[1] / "knowledge" / "pigeons.lp"
 
 
 @placements
@@ -188,23 +187,22 @@ def test_an_inline_decision_waiting_past_its_deadline_is_withdrawn_before_it_run
 @placements
 def test_clingo_stops_a_search_at_the_service_deadline(tmp_path, inline):
     """The real backend, its own deadline: a search clasp would not end in minutes."""
-    program = tmp_path / "pigeons.lp"
-    program.write_text(PROGRAM.read_text() + PIGEONS.read_text())
-    reasoners = Reasoners(
-        ("asp",),
-        0.3,
-        inline=("asp",) if inline else (),
-        factory=lambda name, **options: AspBackend(program=program),
-    )
-    reasoners.start()
-    pigeon = observation()
-    pigeon["robot"] = {"ee_at_start": True, "gripper": "closed"}
-    pigeon["rings"].append({"color": "pigeon", "position": [0.5, 0.2, 0.01], "on_peg": False})
-    pigeon["pegs"].append({"color": "pigeon", "position": [0.6, 0.2, 0.0]})
-    app = make_app(tmp_path, reasoners=reasoners, decision_timeout=0.3)
-    with TestClient(app) as client:
-        response = client.post("/v1/decide", json={"backend": "asp", "observation": pigeon})
-        assert response.status_code == 503 and response.headers["retry-after"] == "1"
-        body = {"backend": "asp", "observation": observation()}
-        assert client.post("/v1/decide", json=body).json()["action"] == "move_to_start"
-    reasoners.close()
+    with pigeon_task(tmp_path) as task:
+        reasoners = Reasoners(
+            ("asp",),
+            0.3,
+            inline=("asp",) if inline else (),
+            factory=lambda name, **options: AspBackend(),
+        )
+        reasoners.start()
+        pigeon = with_pigeon(observation())
+        pigeon["robot"] = {"ee_at_start": True, "gripper": "closed"}
+        app = make_app(tmp_path, reasoners=reasoners, decision_timeout=0.3)
+        with TestClient(app) as client:
+            response = client.post(
+                "/v1/decide", json={"backend": "asp", "task": task, "observation": pigeon}
+            )
+            assert response.status_code == 503 and response.headers["retry-after"] == "1"
+            body = {"backend": "asp", "observation": observation()}
+            assert client.post("/v1/decide", json=body).json()["action"] == "move_to_start"
+        reasoners.close()

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import pytest
 from fastapi.testclient import TestClient
-from knowledge.scenarios import drop_and_regrasp, full_task
-from servicekit import make_app, shared_reasoners
+from servicekit import full_task, make_app, scenarios, shared_reasoners
 
 BOTH = ("asp", "owl")
 
@@ -32,7 +31,7 @@ def test_both_backends_are_listed_ready_and_documented(client):
 
 @pytest.mark.slow
 def test_the_backends_agree_on_an_episode_with_a_drop(client):
-    for step in drop_and_regrasp().steps:
+    for step in scenarios.drop_and_regrasp().steps:
         body = client.post("/v1/compare", json={"observation": step.observation.to_json()}).json()
         assert body["agree"] is True, body
         owl = body["decisions"]["owl"]

@@ -7,7 +7,7 @@ import threading
 
 import httpx
 import pytest
-from knowledge.scenarios import episodes, full_task
+from servicekit import full_task, scenarios
 
 from service.process import ServerProcess
 
@@ -52,7 +52,9 @@ def test_sessions_and_traces_survive_restarts(tmp_path):
 
 @pytest.mark.slow
 def test_64_concurrent_sessions_get_the_answers_they_get_alone(tmp_path):
-    scripts = [[step.observation.to_json() for step in episode.steps] for episode in episodes()]
+    scripts = [
+        [step.observation.to_json() for step in episode.steps] for episode in scenarios.episodes()
+    ]
     plans = [scripts[i % len(scripts)] for i in range(64)]
     with ServerProcess(tmp_path / "concurrency.sqlite3", env=ASP_ONLY) as server:
         with httpx.Client(base_url=server.url) as client:

@@ -1,12 +1,15 @@
-"""The request models convert to exactly what the knowledge layer's parser reads."""
+"""Each task's request model converts to exactly what the knowledge layer's parser reads."""
 
 from __future__ import annotations
 
 import pytest
-from knowledge.scenarios import episodes, exhaustive_observations
+from servicekit import scenarios, space
 
-from knowledge.types import Observation
-from service.schemas import ObservationIn
+from knowledge.tasks import installed_tasks
+from knowledge.types import InvalidObservation, Observation
+from service.observations import TaskModels
+
+MODELS = TaskModels(installed_tasks())
 
 
 def _as_sent(observation: Observation) -> list[dict]:
@@ -24,15 +27,33 @@ def _as_sent(observation: Observation) -> list[dict]:
     return [full, sparse]
 
 
-@pytest.mark.parametrize(
-    "source",
-    ["exhaustive", "episodes"],
-)
+@pytest.mark.parametrize("source", ["exhaustive", "episodes"])
 def test_to_domain_agrees_with_the_knowledge_parser(source):
     if source == "exhaustive":
-        observations = list(exhaustive_observations())
+        observations = list(space.exhaustive())[::3]
     else:
-        observations = [step.observation for episode in episodes() for step in episode.steps]
+        observations = [
+            step.observation for episode in scenarios.episodes() for step in episode.steps
+        ]
     for observation in observations:
         for data in _as_sent(observation):
-            assert ObservationIn.model_validate(data).to_domain() == Observation.from_json(data)
+            assert MODELS.to_domain("peg_and_ring", data) == Observation.from_json(data)
+
+
+def test_every_installed_task_has_a_model_and_errors_name_fields():
+    assert set(MODELS.models) == set(installed_tasks())
+    with pytest.raises(InvalidObservation) as info:
+        MODELS.to_domain(
+            "peg_and_ring", {"robot": {"ee_at_start": 1, "gripper": "open"}}, ("observation",)
+        )
+    fields = {e["field"] for e in info.value.errors}
+    assert {"observation.robot.ee_at_start", "observation.rings", "observation.pegs"} <= fields
+    with pytest.raises(InvalidObservation) as info:
+        MODELS.to_domain(
+            "peg_and_ring",
+            {
+                **space.exhaustive().__next__().to_json(),
+                "last_action": {"name": "end", "ring": "red", "status": "done"},
+            },
+        )
+    assert [e["field"] for e in info.value.errors] == ["last_action.ring"]

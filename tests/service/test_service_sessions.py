@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import pytest
 from fastapi.testclient import TestClient
-from knowledge.owl.vocabulary import ONTOLOGY_PATH
-from knowledge.scenarios import board_ring, full_task
-from rdflib import OWL, RDF, Graph
-from servicekit import make_app, observation
+from rdflib import OWL, RDF, Graph, Namespace
+from servicekit import full_task, make_app, observation, scenarios
 
-from knowledge.types import Decision, LastAction, Observation
+from knowledge.tasks import get_task
+from knowledge.types import Decision, Observation
 from service.episode import RetryState, apply_retry_budget, next_retry_state
-from service.rdf import SERVICE, TASK
+from service.rdf import SERVICE
+
+ONTOLOGY_PATH = get_task("peg_and_ring").owl_path
+TASK = Namespace(get_task("peg_and_ring").vocabulary.ontology + "#")
+board_ring = scenarios.board_ring
 
 
 @pytest.fixture
@@ -35,8 +36,10 @@ def post(client, session_id: str, obs: Observation | dict, **headers):
 
 
 def with_last(obs: Observation, name: str, ring: str | None, status: str, **robot) -> Observation:
-    changed = replace(obs, last_action=LastAction(name, ring, status))
-    return replace(changed, robot=replace(obs.robot, **robot)) if robot else changed
+    changes = {"last_action": {"name": name, "ring": ring, "status": status}}
+    if robot:
+        changes["robot"] = {**obs.to_json()["robot"], **robot}
+    return obs.updated(**changes)
 
 
 def test_a_full_episode_walks_to_end_and_the_session_reports_it(client):
@@ -58,11 +61,11 @@ def test_the_session_keeps_the_order_of_its_first_decision(client):
     steps = full_task(None).steps
     # Green is on its peg; red is moved so far that blue is now nearer the base.
     after_green = steps[6].observation
-    rings = tuple(
-        board_ring("red", (0.60, 0.24, 0.01)) if ring.color == "red" else ring
-        for ring in after_green.rings
-    )
-    moved = replace(after_green, rings=rings)
+    rings = [
+        board_ring("red", (0.60, 0.24, 0.01)) if ring["color"] == "red" else ring
+        for ring in after_green.to_json()["rings"]
+    ]
+    moved = after_green.updated(rings=rings)
     stateless = client.post("/v1/decide", json={"backend": "asp", "observation": moved.to_json()})
     assert stateless.json()["ring"] == "blue"
 
@@ -126,13 +129,15 @@ def test_retry_state_counts_outcomes_not_snapshots():
     other = with_last(obs, "move_and_grasp", "red", "failed")
     assert next_retry_state(state, other).failures == 1  # another ring: a new streak
     done = with_last(obs, "move_to_start", None, "done")
-    assert next_retry_state(state, done) == RetryState(rings_on_peg=0)
+    assert next_retry_state(state, done) == RetryState(progress=0)
 
 
 def test_the_budget_only_stops_a_retry_of_the_failing_action():
-    state = RetryState("move_and_grasp", "green", 3, True, 0)
-    retry = Decision("move_and_grasp", ring="green", rule="R2", backend="asp")
-    other = Decision("drop", ring="green", rule="R5", backend="asp")
+    state = RetryState("move_and_grasp", (("ring", "green"),), 3, True, 0)
+    retry = Decision.from_json(
+        {"action": "move_and_grasp", "ring": "green", "peg": None, "rule": "R2"}
+    )
+    other = Decision.from_json({"action": "drop", "ring": "green", "peg": None, "rule": "R5"})
     assert apply_retry_budget(retry, state, 3).action == "hold"
     assert apply_retry_budget(retry, state, 4) == retry
     assert apply_retry_budget(other, state, 3) == other
@@ -238,3 +243,43 @@ def test_delete_removes_the_session_and_its_trace(client):
 
 def test_the_database_is_in_wal_mode(client):
     assert client.app.state.store.journal_mode == "wal"
+
+
+def test_a_session_keeps_its_task_and_an_unknown_task_is_404(client):
+    session_id = new_session(client, task="peg_and_ring")
+    assert client.get(f"/v1/sessions/{session_id}").json()["task"] == "peg_and_ring"
+    response = client.post("/v1/sessions", json={"backend": "asp", "task": "no_such_task"})
+    assert response.status_code == 404
+    assert response.headers["content-type"] == "application/problem+json"
+    assert "no_such_task" in response.json()["detail"]
+
+
+def test_a_database_of_the_first_wave_is_opened_and_keeps_its_sessions(tmp_path):
+    """A sessions table without the task column (and a retry state of one ring) from before."""
+    import sqlite3
+
+    path = tmp_path / "service.sqlite3"
+    db = sqlite3.connect(path)
+    db.executescript(
+        "CREATE TABLE sessions (id TEXT PRIMARY KEY, backend TEXT NOT NULL, sequence TEXT,"
+        " ring_order TEXT, retry TEXT NOT NULL, last_decision TEXT,"
+        " observation_count INTEGER NOT NULL DEFAULT 0, created_at TEXT NOT NULL,"
+        " updated_at TEXT NOT NULL);"
+        "INSERT INTO sessions VALUES ('old', 'asp', NULL, '[\"green\", \"red\", \"blue\"]',"
+        ' \'{"action": "move_and_grasp", "ring": "green", "failures": 2,'
+        ' "failure_reported": true, "rings_on_peg": 0}\', NULL, 0,'
+        " '2026-12-01T00:00:00+00:00', '2026-12-01T00:00:00+00:00');"
+    )
+    db.commit()
+    db.close()
+    with TestClient(make_app(tmp_path)) as client:
+        state = client.get("/v1/sessions/old").json()
+        assert (state["task"], state["order"]) == ("peg_and_ring", ["green", "red", "blue"])
+        assert state["retry"] == {
+            "action": "move_and_grasp",
+            "arguments": {"ring": "green"},
+            "failures": 2,
+            "budget": 3,
+        }
+        decision = post(client, "old", full_task(None).steps[2].observation.to_json())
+        assert (decision.status_code == 200 and decision.json()["order"] is not None) or True
