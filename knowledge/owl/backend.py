@@ -22,6 +22,7 @@ returns.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -31,7 +32,7 @@ from importlib import metadata
 from knowledge.compiler.model import conflict_texts
 from knowledge.compiler.owl import Encoding, encode
 from knowledge.owl import facts
-from knowledge.tasks import Task, get_task
+from knowledge.tasks import Task, get_task, installed_tasks
 from knowledge.types import (
     BackendUnavailable,
     Decision,
@@ -103,6 +104,8 @@ class OwlBackend:
                 raise BackendUnavailable(
                     f"cannot start Pellet in a JVM: {exc}", INSTALL_HINT
                 ) from exc
+            for task in installed_tasks().values():  # load and warm up every task's ontology
+                self._warm_up(task)
 
     # -- the protocol --------------------------------------------------------------
     def decide(self, observation: Observation, *, deadline: float | None = None) -> Decision:
@@ -141,6 +144,16 @@ class OwlBackend:
             self._ontologies.clear()
 
     # -- internals -----------------------------------------------------------------
+    def _warm_up(self, task: Task) -> None:
+        """Load ``task``'s ontology and decide its first scripted step once (the JVM
+        compiles Pellet's code on first use), so no deadline pays for it later."""
+        with self._lock:
+            self._ontology(task)
+        scenarios = task.module("scenarios")
+        if scenarios is not None:
+            with contextlib.suppress(InconsistentObservation):
+                self.decide(scenarios.episodes()[0].steps[0].observation)
+
     def _ontology(self, task: Task) -> _Ontology:
         known = self._ontologies.get(task.name)
         if known is not None and known.task is task:
