@@ -4,6 +4,9 @@ The file holds four kinds of statement (``%`` starts a comment):
 
 ``define head :- body.``
     a named condition (clingo syntax); several ``define`` s of one head are alternatives.
+``functional pred.``
+    the last argument of defined ``pred`` is determined by the others (the ring's target
+    peg): the OWL compiler may then split a negated existential on it.
 ``order pred.``
     the derived relation ``pred(C, D)`` ("C comes before D") that a decision reports as
     its order (``Decision.order``) and that a sentence's ``{order}`` renders.
@@ -12,9 +15,10 @@ The file holds four kinds of statement (``%`` starts a comment):
 ``rule NAME "title": action(param=Var, ...) [target point(Var) | target point] [radius R] [with order]``
     followed by its preconditions, one per ``if`` or ``after`` line, in the order ``hold``
     checks them; ``or`` lines add alternatives to the precondition above; after a condition
-    come the sentences that explain it when it holds, and an ``else`` line gives the
-    sentence ``hold`` reports when the precondition fails. ``after`` marks the precondition
-    about what ran last, which a decision's ``because`` explains first.
+    come the sentences that explain it when it holds (and ``with order`` when the decision
+    reports the order if it is this alternative that explains it), and an ``else`` line
+    gives the sentence ``hold`` reports when the precondition fails. ``after`` marks the
+    precondition about what ran last, which a decision's ``because`` explains first.
 
 Conditions are clingo rule bodies: literals over the vocabulary's facts and the defined
 conditions, ``not``, comparisons (tuples compare lexicographically), pools
@@ -153,6 +157,7 @@ class Alternative:
     body: Body
     sentences: tuple[str, ...]
     line: int
+    order: bool = False  # the decision reports the order when this alternative explains it
 
 
 @dataclass(frozen=True)
@@ -188,6 +193,7 @@ class RuleSource:
     conflicts: list[ConflictRule] = field(default_factory=list)
     rules: list[Rule] = field(default_factory=list)
     order: tuple[str, int] | None = None  # (predicate, line)
+    functional: dict[str, int] = field(default_factory=dict)  # predicate -> line
 
     def fail(self, line: int | None, reason: str) -> TaskFileError:
         return TaskFileError(self.path, line, reason)
@@ -235,7 +241,7 @@ def parse_rules(path: str | Path) -> RuleSource:
         if not text:
             continue
         keyword = text.split(None, 1)[0]
-        if keyword in ("define", "conflict", "order"):
+        if keyword in ("define", "conflict", "order", "functional"):
             # a statement runs on until a line that ends with a full stop
             while not text.endswith(".") and number < len(lines):
                 text += " " + lines[number].strip()
@@ -256,7 +262,8 @@ def parse_rules(path: str | Path) -> RuleSource:
             source.rules.append(_rule(source, text, start, block))
         else:
             raise source.fail(
-                start, f"expected `define`, `order`, `conflict` or `rule`, got {keyword!r}"
+                start,
+                f"expected `define`, `functional`, `order`, `conflict` or `rule`, got {keyword!r}",
             )
     names = [rule.name for rule in source.rules]
     for name in names:
@@ -267,7 +274,11 @@ def parse_rules(path: str | Path) -> RuleSource:
 
 
 def _statement(source: RuleSource, keyword: str, text: str, line: int) -> None:
-    if keyword == "order":
+    if keyword == "functional":
+        if not re.fullmatch(r"[a-z][a-z0-9_]*", text):
+            raise source.fail(line, f"`functional` names a predicate, got {text!r}")
+        source.functional[text] = line
+    elif keyword == "order":
         if not re.fullmatch(r"[a-z][a-z0-9_]*", text):
             raise source.fail(line, f"`order` names a predicate, got {text!r}")
         if source.order is not None:
@@ -340,6 +351,8 @@ def _rule(source: RuleSource, text: str, line: int, block: list[tuple[int, str]]
 
 
 def _alternatives(source: RuleSource, text: str, line: int) -> list[Alternative]:
+    order = re.search(r"\s+with\s+order\s*$", text) is not None
+    text = re.sub(r"\s+with\s+order\s*$", "", text)
     quote = text.find('"')
     body_text = text if quote < 0 else text[:quote]
     sentences = tuple(_STRING.findall(text[quote:])) if quote >= 0 else ()
@@ -348,7 +361,8 @@ def _alternatives(source: RuleSource, text: str, line: int) -> list[Alternative]
     if not body_text.strip():
         raise source.fail(line, "a condition is missing")
     return [
-        Alternative(body, sentences, line) for body in parse_body(source, body_text.strip(), line)
+        Alternative(body, sentences, line, order)
+        for body in parse_body(source, body_text.strip(), line)
     ]
 
 

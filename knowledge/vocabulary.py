@@ -69,6 +69,7 @@ class Field:
     fact: str | None = None
     required_for: tuple[str, ...] | None = None
     unknown: str | None = None
+    repeated: str | None = None  # a list of references that names one twice (a conflict)
 
 
 @dataclass(frozen=True)
@@ -169,7 +170,7 @@ class Predicate:
 class Constraint:
     """An integrity constraint the vocabulary implies; ``template`` names the conflict."""
 
-    kind: str  # duplicate | unknown | unknown_item | repeated | omitted | exact | nonempty
+    kind: str  # duplicate | unknown | unknown_item | repeated | repeated_item | omitted | exact | nonempty
     part: str
     template: str
     field: str | None = None
@@ -288,6 +289,12 @@ class Vocabulary:
         emitted = set()
         for c in self.constraints:
             if c.kind in ("duplicate", "exact"):
+                continue
+            if c.kind == "repeated_item":  # each reference with its position in the list
+                for item in getattr(observation, c.part) or ():
+                    key = getattr(item, self.parts[c.part].key)
+                    for j, ref in enumerate(getattr(item, c.field) or ()):
+                        yield (f"_entry_{c.part}_{c.field}", (key, j, ref))
                 continue
             name = f"_val_{c.part}" + (f"_{c.field}" if c.field else "")
             if name in emitted:
@@ -718,6 +725,7 @@ _FIELD_KEYS = {
     "fact",
     "required_for",
     "unknown",
+    "repeated",
     "executed",
 }
 _PART_KEYS = {
@@ -767,6 +775,7 @@ def _load_field(toml: _Toml, part: str, name: str, raw: Any) -> Field:
         fact=None if raw.get("fact") is None else _identifier(toml, raw["fact"], *keys, "fact"),
         required_for=None if required_for is None else tuple(required_for),
         unknown=raw.get("unknown"),
+        repeated=raw.get("repeated"),
     )
 
 
@@ -1152,6 +1161,8 @@ def _constraints(v: Vocabulary) -> list[Constraint]:
             for f in part.fields:
                 if f.type in ("ref", "refs") and f.unknown:
                     found.append(Constraint("unknown_item", part.name, f.unknown, f.name, f.to))
+                if f.type == "refs" and f.repeated:
+                    found.append(Constraint("repeated_item", part.name, f.repeated, f.name, f.to))
                 if f.type == "refs" and part.nonempty:
                     found.append(Constraint("nonempty", part.name, part.nonempty, f.name))
         elif part.kind == "record":

@@ -31,7 +31,6 @@ from knowledge.types import Decision
 logger = logging.getLogger(__name__)
 
 RETRYABLE_STATUS = frozenset({502, 503, 504})
-_DECISION_FIELDS = frozenset(Decision.__dataclass_fields__)
 
 
 class ServiceError(RuntimeError):
@@ -163,8 +162,8 @@ class ServiceClient:
         """``POST /v1/sessions/{id}/observations``; return the Decision."""
         response = self.request("POST", f"/v1/sessions/{session_id}/observations", json=observation)
         body = response.json()
-        # The service may add fields of its own (ids, links); the Decision keeps its own.
-        return Decision.from_json({k: v for k, v in body.items() if k in _DECISION_FIELDS})
+        # A session's answer adds the decision's place in the trace; the Decision keeps the rest.
+        return Decision.from_json({k: v for k, v in body.items() if k != "position"})
 
     def trace(self, session_id: str) -> list[dict]:
         """All items of ``GET /v1/sessions/{id}/trace``, following pagination."""

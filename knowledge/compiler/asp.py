@@ -316,7 +316,8 @@ def _rule(plan: RulePlan) -> list[str]:
         before, after = bound_after(plan, k - 1), bound_after(plan, k)
         for a, alt in enumerate(item.alternatives):
             held = atom(held_name(plan, item, a), item.held_vars[a])
-            lines.append(rule_text(held, map(element, alt.body.elements)))
+            context = [atom(ok_name(plan, k - 1), before)] if item.in_context[a] else []
+            lines.append(rule_text(held, [*context, *map(element, alt.body.elements)]))
             lines.append(
                 rule_text(atom(ok_name(plan, k), after), [atom(ok_name(plan, k - 1), before), held])
             )
@@ -348,6 +349,10 @@ def val_name(constraint: Constraint) -> str:
     return f"_val_{constraint.part}" + (f"_{constraint.field}" if constraint.field else "")
 
 
+def entry_name(constraint: Constraint) -> str:
+    return f"_entry_{constraint.part}_{constraint.field}"
+
+
 def given_name(part: str) -> str:
     return f"_given_{part}"
 
@@ -373,6 +378,10 @@ def internal_facts(model: TaskModel) -> list[InternalFact]:
         if c is None or c.kind in ("duplicate", "exact"):
             continue
         part = v.parts[c.part]
+        if c.kind == "repeated_item":
+            name = entry_name(c)
+            found[name] = InternalFact(name, False, [f"{key_name(c.part)}(_, X0)", "X1 = 0..63", "_universe(X2)"])
+            continue
         name = val_name(c)
         if part.kind == "record":
             found[name] = InternalFact(name, False, ["_universe(X0)"])
@@ -406,6 +415,9 @@ def _conflict_rules(plan: ConflictPlan) -> list[str]:
         return [f"{name}(K, V) :- {val}(K, V); not {member}(V)."]
     if c.kind == "repeated":
         return [f"{name}(V) :- {val}(I, V); {val}(J, V); I < J."]
+    if c.kind == "repeated_item":
+        entry = entry_name(c)
+        return [f"{name}(K, V) :- {entry}(K, I, V); {entry}(K, J, V); I < J."]
     if c.kind == "omitted":
         listed = f"_listed_{c.part}"
         return [

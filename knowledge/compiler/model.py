@@ -53,6 +53,7 @@ CONSTRAINT_VARIABLES = {
     "duplicate": lambda c: ("key",),
     "unknown": lambda c: ("value",),
     "unknown_item": lambda c: ("key", "value"),
+    "repeated_item": lambda c: ("key", "value"),
     "repeated": lambda c: ("value",),
     "omitted": lambda c: ("key",),
     "exact": lambda c: (),
@@ -78,6 +79,7 @@ class Defined:
     definitions: list[Definition]
     sorts: list[Sort | None]
     line: int
+    functional: bool = False  # its last argument is determined by the others
 
 
 @dataclass
@@ -95,6 +97,9 @@ class ItemPlan:
     held_vars: list[tuple[str, ...]] = field(default_factory=list)
     #: the counterexample variables the `else` sentence names (a conditional's own)
     witness: tuple[str, ...] = ()
+    #: per alternative: it uses variables of earlier preconditions that it does not bind,
+    #: so its held fact is derived where those preconditions hold
+    in_context: list[bool] = field(default_factory=list)
 
 
 @dataclass
@@ -406,6 +411,10 @@ def analyse(vocabulary: Vocabulary, source: RuleSource) -> TaskModel:
             )
     checker.acyclic()
     checker.infer()
+    for name, line in source.functional.items():
+        if name not in checker.defined or checker.defined[name].arity < 2:
+            raise checker.fail(line, f"`functional` names a defined predicate of 2 or more arguments, got {name!r}")
+        checker.defined[name].functional = True
     order = None
     if source.order is not None:
         order, line = source.order
@@ -481,7 +490,7 @@ def _plan_rule(checker: _Checker, rule: Rule, index: int, order: str | None) -> 
                     else "needs the key of the object it belongs to"
                 ),
             )
-    if decision.order and order is None:
+    if (decision.order or any(a.order for p in rule.preconditions for a in p.alternatives)) and order is None:
         raise checker.fail(
             rule.line, f"rule {rule.name}: `with order` needs an `order` declaration"
         )
@@ -525,21 +534,16 @@ def _plan_rule(checker: _Checker, rule: Rule, index: int, order: str | None) -> 
             carried += [n for n in sentence_vars if n in own_binds and n not in carried]
             held_vars.append(tuple(sorted(set(carried), key=lambda n: (n not in shared, n))))
             checker.body_sorts(alt.body)
+        in_context = []
+        for alt in p.alternatives:
+            own = positive_binders(e for e in alt.body.elements if not isinstance(e, Conditional))
+            used = set().union(set(), *(variables(e) for e in alt.body.elements))
+            in_context.append(bool((used & set(before)) - own))
         binds_here = tuple(sorted(new or ()))
         bound += [n for n in binds_here if n not in bound]
         witness = _witness(checker, rule, p, before)
         items.append(
-            ItemPlan(
-                k,
-                p.event,
-                list(p.alternatives),
-                p.failed,
-                p.line,
-                binds_here,
-                before,
-                held_vars,
-                witness,
-            )
+            ItemPlan(k, p.event, list(p.alternatives), p.failed, p.line, binds_here, before, held_vars, witness, in_context)
         )
         if "{order}" in p.failed:
             raise checker.fail(p.line, "an else sentence cannot name {order}")
@@ -641,12 +645,11 @@ def read_decision(
         spec = plan.rule.decision
         items = sorted(plan.items, key=lambda item: not item.event)
         because: list[str] = []
+        reports_order = spec.order
         for item in items:
-            sentences = _held_sentences(plan, item, derived, values)
-            because += [
-                _format(s.replace("{order}", ", ".join(order)), values_with)
-                for s, values_with in sentences
-            ]
+            alt, binding = _held_alternative(plan, item, derived, values)
+            reports_order |= alt.order
+            because += [_format(s.replace("{order}", ", ".join(order)), binding) for s in alt.sentences]
         params = {name: _value(term, values) for name, term in spec.params}
         target = None
         if spec.target is not None:
@@ -660,7 +663,7 @@ def read_decision(
             rule=plan.name,
             because=tuple(because),
             backend=backend,
-            order=order if spec.order else None,
+            order=order if reports_order else None,
         )
     if not derived.hold:
         raise ModelError("no rule fired and hold was not derived")
@@ -690,13 +693,15 @@ def _value(term, values: dict):
     return term.value if isinstance(term, Const) else values[term.name]
 
 
-def _held_sentences(plan: RulePlan, item: ItemPlan, derived: Derived, values: dict):
+def _held_alternative(plan: RulePlan, item: ItemPlan, derived: Derived, values: dict):
+    """The first alternative of ``item`` that held for the fired binding ``values``, and the
+    values its sentences name."""
     for a, alt in enumerate(item.alternatives):
         names = item.held_vars[a]
         for held in sorted(derived.held.get((plan.index, item.index, a), ())):
             binding = dict(zip(names, held, strict=True))
             if all(values.get(n, binding[n]) == binding[n] for n in names if n in values):
-                return [(s, {**binding, **values}) for s in alt.sentences]
+                return alt, {**binding, **values}
     raise ModelError(
         f"rule {plan.name} fired, but no alternative of precondition {item.index} held"
     )

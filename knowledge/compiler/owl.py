@@ -395,6 +395,8 @@ class _Compiler:
         mapping: dict = {}
         extra: list[Element] = []
         for head, arg in zip(d.head.args, args, strict=True):
+            if isinstance(head, Const) and head == arg:
+                continue
             if isinstance(head, Var) and head.name not in mapping:
                 mapping[head.name] = arg
             else:  # a constant in the head, or a variable repeated
@@ -433,10 +435,12 @@ class _Compiler:
             return None
         ints = tuple(self.sort_of(pred, i)[0] == "int" for i in range(defined.arity))
         self.relation(pred, defined.arity, kind, first if kind == "item" else None, ints)
-        head = self.head_terms(pred, defined.arity)
         saved = self.label, self.line
         for d in defined.definitions:
             self.label, self.line = f"define {pred}", d.line
+            # the head as written (a constant stays one), its variables renamed apart
+            head = self.head_terms(pred, defined.arity)
+            head = tuple(t if isinstance(t, Const) else h for t, h in zip(d.head.args, head, strict=True))
             self.emit(A(pred, head), self.definition(d, head, set()))
         self.label, self.line = saved
         return pred
@@ -597,15 +601,31 @@ class _Compiler:
             if fixed:
                 rest = [o for o in dependent if o is not e]
                 inner = And((self.positive(e.atom), self.neg_exists(rest, bound | fixed)))
-                if self.v.predicates[e.atom.pred].total:
+                fact = self.v.predicates.get(e.atom.pred)
+                if fact is not None and fact.total:
                     return inner
-                return Or((self.co_fact(e.atom, bound), inner))
-        # otherwise: for every value of a free variable that names an object
-        return self.forall(sorted(free), dependent, bound, implication=False)
+                return Or((self.neg_literal(e.atom, bound), inner))
+        # otherwise: for every value of one free variable that names an object (a key of a
+        # list), the rest with it given
+        candidates = [n for n in sorted(free) if n in self.var_part]
+        if not candidates:
+            raise self.fail(f"variables {', '.join(sorted(free))} range over no list (no fact names them as keys)")
+        z = candidates[0]
+        inner = self.neg_exists(dependent, bound | {z})
+        probes = sorted((free_values(inner) - {z}) & bound)
+        return self.tree_walk(z, self.var_part[z], inner, probes)
 
     def fixes(self, e: Element, bound: set[str], free: set[str]) -> set[str]:
         """The free variables that functional fact ``e`` determines from the bound ones."""
-        if not (isinstance(e, Literal) and e.positive and e.atom.pred in self.v.predicates):
+        if not (isinstance(e, Literal) and e.positive):
+            return set()
+        defined = self.model.defined.get(e.atom.pred)
+        if defined is not None:  # declared `functional`: the last argument by the others
+            names = [t.name if isinstance(t, Var) else None for t in e.atom.args]
+            if defined.functional and names[-1] in free and all(n not in free for n in names[:-1]):
+                return {names[-1]}
+            return set()
+        if e.atom.pred not in self.v.predicates:
             return set()
         p = self.v.predicates[e.atom.pred]
         names = [t.name if isinstance(t, Var) else None for t in e.atom.args]
@@ -869,7 +889,10 @@ def _encode_rule(c: _Compiler, plan: RulePlan) -> None:
                 ("held", (plan.index, item.index, a)),
                 _int_vars(c, alt.body.elements),
             )
-            c.emit(head, c.conjunction(alt.body.elements, set(), keep=set(names)))
+            body = c.conjunction(alt.body.elements, set(item.bound_before) if item.in_context[a] else set(), keep=set(names))
+            if item.in_context[a]:  # where the earlier preconditions bind its variables
+                body = And((_items(c, plan, item.index - 1), body))
+            c.emit(head, body)
     c.label, c.line = f"rule {plan.name} fires", plan.rule.line
     ints = {
         n: True
@@ -981,6 +1004,25 @@ def _constraint(c: _Compiler, plan: ConflictPlan) -> Formula:
                 A(f"{k.part}__value", (y, value)),
                 A(f"{k.part}__index", (x, i)),
                 A(f"{k.part}__index", (y, j)),
+                B("<", i, j),
+            )
+        )
+    if k.kind == "repeated_item":
+        entry = f"_entry_{k.part}_{k.field}"
+        c.manifest.items.add(k.part)
+        c.manifest.structure.add(f"entries:{k.part}:{k.field}")
+        for suffix in ("owner", "value"):
+            c.relation(f"{entry}__{suffix}", 2, "node")
+        c.relation(f"{entry}__index", 2, "node", ints=(False, True))
+        c.var_part["key"] = k.part
+        return And(
+            (
+                A(f"{entry}__owner", (x, key)),
+                A(f"{entry}__value", (x, value)),
+                A(f"{entry}__owner", (y, key)),
+                A(f"{entry}__value", (y, value)),
+                A(f"{entry}__index", (x, i)),
+                A(f"{entry}__index", (y, j)),
                 B("<", i, j),
             )
         )

@@ -204,6 +204,15 @@ def _structure(
             for other in universe:
                 if other not in listed:
                     t.value(STATE, f"co___listed_{part_name}", other)
+        elif kind == "entries":  # each reference of a list field, with its position
+            (field_name,) = rest
+            name = f"_entry_{part_name}_{field_name}"
+            for i, item in enumerate(value or ()):
+                for j, ref in enumerate(getattr(item, field_name) or ()):
+                    entry = f"obs_{part_name}_{i}_{field_name}_{j}"
+                    t.value(entry, f"{name}__owner", getattr(item, part.key))
+                    t.value(entry, f"{name}__index", j)
+                    t.value(entry, f"{name}__value", ref)
         elif kind == "co_has":
             (field_name,) = rest
             for item in value or ():
