@@ -38,9 +38,10 @@ from perception.pointcloud import (
     camera_center,
     check_intrinsics,
     check_pose,
-    crop_box,
-    depth_to_points,
     occluded,
+    pixel_rays,
+    points_along_rays,
+    ray_box_depths,
     voxel_downsample,
 )
 from perception.segmentation import cluster_euclidean, plane_distances, segment_plane
@@ -63,15 +64,17 @@ STAGES = ("color", "cloud", "plane", "voxels", "pegs", "clusters", "rings", "tra
 
 @dataclasses.dataclass(frozen=True)
 class PerceptionConfig:
-    """Parameters of the pipeline; the defaults suit the scene's D415-class 640x480 camera.
+    """Parameters of the pipeline; the defaults suit the scene's D415-class camera
+    rendered at 320x240.
 
     Lengths are metres in the base frame unless they say pixels.
     """
 
     colors: ColorTable = dataclasses.field(default_factory=ColorTable)
-    pixel_stride: int = 2
-    """Every n-th row and column of the depth image (1.4 mm per pixel at 0.9 m: 2 loses
-    nothing a 3 mm voxel grid keeps)."""
+    pixel_stride: int = 1
+    """Every n-th row and column of the depth image. The scene's 320x240 frame has 2.8 mm
+    per pixel at 0.9 m, what a 3 mm voxel grid keeps; for a full 640x480 frame (1.4 mm per
+    pixel) 2 gives the same cloud."""
     depth_range: tuple[float, float] = (0.10, 3.0)
     workspace_lower: tuple[float, float, float] = (0.25, -0.38, -0.05)
     workspace_upper: tuple[float, float, float] = (0.80, 0.38, 0.45)
@@ -99,6 +102,10 @@ class PerceptionConfig:
     robot_clearance: float = 0.15
     """Uncolored clusters this close to the end-effector are the hand, not a diagnostic."""
     tracking_radius_px: float = 70.0
+    """The paper's threshold, in pixels of a frame with focal length ``tracking_focal_px``;
+    a frame with another focal length scales it (35 px in the scene's 320x240 frame)."""
+    tracking_focal_px: float = 659.4
+    """fx of the D415's 640x480 mode, the frame the paper's 70 px are pixels of."""
     tracking_gate: float = 0.08
     """The carried ring's blob: its color pixels within this of the end-effector in 3-D."""
     tracking_min_pixels: int = 10
@@ -117,6 +124,7 @@ class PerceptionConfig:
             "peg_min_height",
             "peg_max_diameter",
             "tracking_radius_px",
+            "tracking_focal_px",
             "tracking_gate",
             "occlusion_margin",
             "settled_tolerance",
@@ -272,7 +280,7 @@ def _check_robot(robot: Mapping, needs_ee: bool) -> tuple[dict, np.ndarray | Non
 
 
 class Perceiver:
-    """Turns RGB-D frames into Observations; locates the pegs once and caches them.
+    """Turns RGB-D frames into Observations; locates the pegs and the board once.
 
     Parameters
     ----------
@@ -283,15 +291,17 @@ class Perceiver:
 
     def __init__(self, config: PerceptionConfig | None = None) -> None:
         self.config = config or PerceptionConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget what was cached for one scene: pegs, board, rings last seen, settled and
+        fitted, and the camera's rays."""
         self._pegs: dict[str, PegDetection] = {}
         self._last_seen: dict[str, RingDetection] = {}
         self._settled: dict[str, RingDetection] = {}
-
-    def reset(self) -> None:
-        """Forget the cached pegs and the rings last seen or settled (a new scene)."""
-        self._pegs = {}
-        self._last_seen = {}
-        self._settled = {}
+        self._board: np.ndarray | None = None
+        self._ring_fits: dict[str, tuple[np.ndarray, RingPose]] = {}
+        self._camera_rays: tuple[tuple, np.ndarray] | None = None
 
     @property
     def pegs(self) -> tuple[PegDetection, ...]:
@@ -390,12 +400,12 @@ class Perceiver:
     ) -> _Points | None:
         """The strided, cropped cloud with each point's pixel and colorID (``labels`` strided)."""
         config = self.config
-        points, pixels = depth_to_points(depth, K, T, config.pixel_stride, config.depth_range)
-        if len(points) == 0:
-            diagnostics.append("depth: no valid pixel (the depth image is empty or all NaN)")
-            return None
-        inside = crop_box(points, config.workspace_lower, config.workspace_upper)
-        points, pixels = points[inside], pixels[inside]
+        with np.errstate(invalid="ignore"):
+            if not np.any(depth > 0):
+                diagnostics.append("depth: no valid pixel (the depth image is empty or all NaN)")
+                return None
+        rays, near, far = self._rays(K, T, depth.shape)
+        points, pixels = points_along_rays(depth, rays, T[:3, 3], near, far, config.pixel_stride)
         if len(points) < 3:
             diagnostics.append(
                 f"depth: {len(points)} valid points inside the workspace box "
@@ -404,6 +414,23 @@ class Perceiver:
             return None
         strided = pixels // config.pixel_stride
         return _Points(points, pixels, labels[strided[:, 0], strided[:, 1]])
+
+    def _rays(
+        self, K: np.ndarray, T: np.ndarray, shape: tuple[int, int]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The camera's pixel rays and the depths between which each is inside the depth
+        range and the workspace box; computed again only when the camera changes."""
+        key = (K.tobytes(), T.tobytes(), shape)
+        if self._camera_rays is None or self._camera_rays[0] != key:
+            config = self.config
+            rays = pixel_rays(K, T, shape, config.pixel_stride)
+            near, far = ray_box_depths(
+                rays, T[:3, 3], config.workspace_lower, config.workspace_upper
+            )
+            near = np.maximum(near, config.depth_range[0])
+            far = np.minimum(far, config.depth_range[1])
+            self._camera_rays = (key, (rays, near, far))
+        return self._camera_rays[1]
 
     def _objects(self, scan: _Points, plane: np.ndarray) -> _Points:
         """What stands on the board, on a voxel grid.
@@ -422,14 +449,24 @@ class Perceiver:
         return _Points(voxels, chosen.pixels, chosen.labels)
 
     def _plane(self, cloud: np.ndarray, T: np.ndarray, diagnostics: list[str]) -> np.ndarray | None:
+        """The board: the plane of the last frame while it still holds enough of the cloud.
+
+        The board and the camera do not move, so RANSAC (most of a frame's time) runs only
+        for the first frame and whenever the kept plane no longer holds
+        ``min_plane_fraction`` of the cloud within the threshold.
+        """
         config = self.config
+        needed = config.min_plane_fraction * len(cloud)
+        if self._board is not None:
+            support = np.abs(plane_distances(cloud, self._board)) <= config.plane_distance_threshold
+            if np.count_nonzero(support) >= needed:
+                return self._board
         plane, inliers = segment_plane(
             cloud,
             config.plane_distance_threshold,
             num_iterations=config.plane_iterations,
             rng=np.random.default_rng(config.seed),
         )
-        needed = config.min_plane_fraction * len(cloud)
         if len(inliers) < needed:
             diagnostics.append(
                 f"plane: no supporting plane found (the best holds {len(inliers)} of "
@@ -438,6 +475,7 @@ class Perceiver:
             return None
         if plane_distances(camera_center(T), plane) < 0:
             plane = -plane  # heights are measured towards the camera
+        self._board = plane
         return plane
 
     def _color_clusters(self, cloud: _Points) -> list[Cluster]:
@@ -525,7 +563,7 @@ class Perceiver:
             candidate = self._ring_candidate(color, by_color.get(color, []), others, diagnostics)
             if candidate is None:
                 continue
-            pose = fit_ring(candidate.points)
+            pose = self._fit_ring(color, candidate.points)
             grasp = rim_grasp_point(pose.center, pose.axis, pose.radius)
             around = [p.color for p in self.pegs if ring_around_peg(pose, p.pose)]
             around_peg = around[0] if around else None
@@ -538,6 +576,19 @@ class Perceiver:
             if color not in self._pegs:
                 diagnostics.append(f"peg: no {color} peg located")
         return tuple(rings), tuple(others)
+
+    def _fit_ring(self, color: str, points: np.ndarray) -> RingPose:
+        """``fit_ring``, or the last frame's fit when the ring's points are the same.
+
+        A ring at rest that nothing passes in front of gives the very same points in every
+        frame of the fixed camera; only a ring that moved, or whose view changed, is fitted.
+        """
+        last = self._ring_fits.get(color)
+        if last is not None and np.array_equal(last[0], points):
+            return last[1]
+        pose = fit_ring(points)
+        self._ring_fits[color] = (points, pose)
+        return pose
 
     def _with_hidden(
         self,
@@ -695,7 +746,7 @@ class Perceiver:
             ee_position,
             K,
             T,
-            radius_px=config.tracking_radius_px,
+            radius_px=config.tracking_radius_px * K[0, 0] / config.tracking_focal_px,
             min_pixels=config.tracking_min_pixels,
         )
 
