@@ -290,11 +290,9 @@ class Vocabulary:
         for c in self.constraints:
             if c.kind in ("duplicate", "exact"):
                 continue
-            if c.kind == "repeated_item":  # each reference with its position in the list
-                for item in getattr(observation, c.part) or ():
-                    key = getattr(item, self.parts[c.part].key)
-                    for j, ref in enumerate(getattr(item, c.field) or ()):
-                        yield (f"_entry_{c.part}_{c.field}", (key, j, ref))
+            if c.kind == "repeated_item":
+                for _, key, ref in self.listed_again(observation, c.part, c.field):
+                    yield (f"_again_{c.part}_{c.field}", (key, ref))
                 continue
             name = f"_val_{c.part}" + (f"_{c.field}" if c.field else "")
             if name in emitted:
@@ -316,6 +314,18 @@ class Vocabulary:
                     refs = getattr(item, c.field)
                     refs = (refs,) if isinstance(refs, str) else refs or ()
                     yield from ((name, (getattr(item, part.key), ref)) for ref in refs)
+
+    def listed_again(self, observation: Observation, part: str, field: str) -> list[tuple]:
+        """``(index, key, ref)`` of each reference that an item's list ``field`` names more
+        than once. A fact of the encoding, like an item's key, so the programs never ground
+        pairs of list positions (which made the repeated-reach check of a four-peg task
+        120,000 ground rules)."""
+        found = []
+        for i, item in enumerate(getattr(observation, part) or ()):
+            refs = list(getattr(item, field) or ())
+            key = getattr(item, self.parts[part].key)
+            found += [(i, key, ref) for ref in dict.fromkeys(refs) if refs.count(ref) > 1]
+        return found
 
     def _measure_origin(self, measure: Measure, obs: Observation) -> tuple[int, int]:
         if isinstance(measure.to, str):

@@ -40,11 +40,14 @@ REQUESTS = {"asp": (300, 3000), "owl": (40, 300)}
 OBSERVATIONS = 300
 
 
-def _requests(host: str, backend: str) -> list[bytes]:
-    """Raw ``POST /v1/decide`` requests, one per random consistent observation."""
+def _requests(host: str, backend: str, task: str) -> list[bytes]:
+    """Raw ``POST /v1/decide`` requests, one per random consistent observation of the
+    task's first benchmark size."""
     requests = []
-    for observation in consistent_sample(get_task(DEFAULT_TASK), 3, OBSERVATIONS, SEED):
-        body = json.dumps({"backend": backend, "observation": observation.to_json()})
+    package = get_task(task)
+    size = package.module("space").BENCH_SIZES[0]
+    for observation in consistent_sample(package, size, OBSERVATIONS, SEED):
+        body = json.dumps({"task": task, "backend": backend, "observation": observation.to_json()})
         data = body.encode()
         head = (
             f"POST /v1/decide HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json\r\n"
@@ -112,14 +115,21 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def measure(url: str, backend: str, clients: int, total: int, pid: int | None = None) -> dict:
+def measure(
+    url: str,
+    backend: str,
+    clients: int,
+    total: int,
+    pid: int | None = None,
+    task: str = DEFAULT_TASK,
+) -> dict:
     """Decisions/s and client p50/p99 (ms) of ``total`` requests over ``clients`` connections.
 
     Only answered decisions (200) count; ``failed`` counts the other answers.
     With the server's ``pid``, ``server_cpu_ms`` is its CPU time per request.
     """
     host, port = url.removeprefix("http://").split(":")
-    requests = _requests(host, backend)
+    requests = _requests(host, backend, task)
     per_client = max(1, total // clients)
     asyncio.run(_load(host, int(port), requests, clients, min(per_client, 20)))  # warm up
     cpu_before = cpu_seconds(pid) if pid is not None else float("nan")
@@ -148,7 +158,7 @@ def server_stack() -> str:
     return f"{loop} + {http}"
 
 
-def run(quick: bool) -> dict:
+def run(quick: bool, task: str = DEFAULT_TASK) -> dict:
     """The benchmark table (see the module docstring)."""
     rows: list[dict] = []
     notes = [
@@ -156,7 +166,8 @@ def run(quick: bool) -> dict:
         f"`surgkb serve` (uvicorn on {server_stack()}, 1 process, default settings: "
         "2 s decision deadline) on "
         "loopback; the clients share the machine's cores with the server. Requests cycle "
-        "through random consistent 3-ring observations (seeded, a new layout each) over keep-alive connections, "
+        f"through random consistent observations of task {task} (seeded, a new layout each, "
+        "of the task's first benchmark size) over keep-alive connections, "
         "once the server is ready and every backend has decided half as many requests "
         "as warm-up; `failed` counts answers other than 200 (503: deadline missed while "
         "queued behind a saturated backend), excluded from the latencies. `server_cpu_ms`: "
@@ -182,10 +193,10 @@ def run(quick: bool) -> dict:
             # Warm every backend before measuring any (the JVM compiles Pellet's hot paths
             # over many calls, and in the background).
             for name, _, total in served:
-                measure(server.url, name, 1, total // 2)
+                measure(server.url, name, 1, total // 2, task=task)
             for name, mode, total in served:
                 for clients in CONCURRENCY:
-                    row = measure(server.url, name, clients, total, pid=server.pid)
+                    row = measure(server.url, name, clients, total, pid=server.pid, task=task)
                     rows.append({"backend": name, "mode": mode, **row})
                     logger.info("%s", row)
     return {"title": "Service: POST /v1/decide over HTTP", "rows": rows, "notes": notes}

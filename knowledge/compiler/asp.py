@@ -349,8 +349,8 @@ def val_name(constraint: Constraint) -> str:
     return f"_val_{constraint.part}" + (f"_{constraint.field}" if constraint.field else "")
 
 
-def entry_name(constraint: Constraint) -> str:
-    return f"_entry_{constraint.part}_{constraint.field}"
+def again_name(constraint: Constraint) -> str:
+    return f"_again_{constraint.part}_{constraint.field}"
 
 
 def given_name(part: str) -> str:
@@ -379,8 +379,8 @@ def internal_facts(model: TaskModel) -> list[InternalFact]:
             continue
         part = v.parts[c.part]
         if c.kind == "repeated_item":
-            name = entry_name(c)
-            found[name] = InternalFact(name, False, [f"{key_name(c.part)}(_, X0)", "X1 = 0..63", "_universe(X2)"])
+            name = again_name(c)
+            found[name] = InternalFact(name, False, [f"{key_name(c.part)}(_, X0)", "_universe(X1)"])
             continue
         name = val_name(c)
         if part.kind == "record":
@@ -416,8 +416,7 @@ def _conflict_rules(plan: ConflictPlan) -> list[str]:
     if c.kind == "repeated":
         return [f"{name}(V) :- {val}(I, V); {val}(J, V); I < J."]
     if c.kind == "repeated_item":
-        entry = entry_name(c)
-        return [f"{name}(K, V) :- {entry}(K, I, V); {entry}(K, J, V); I < J."]
+        return [f"{name}(K, V) :- {again_name(c)}(K, V)."]
     if c.kind == "omitted":
         listed = f"_listed_{c.part}"
         return [

@@ -861,13 +861,16 @@ def _renamed_alternative(c: _Compiler, plan: RulePlan, alt) -> tuple[Element, ..
 
 
 def _items(c: _Compiler, plan: RulePlan, upto: int) -> Formula:
-    """Preconditions 1..upto hold (each through one of its alternatives)."""
+    """Preconditions 1..upto hold (each through one of its alternatives, with the
+    variables the earlier ones bind given)."""
     keep = set(plan.variables)
     return And(
         tuple(
             Or(
                 tuple(
-                    c.conjunction(_renamed_alternative(c, plan, alt), set(), keep=keep)
+                    c.conjunction(
+                        _renamed_alternative(c, plan, alt), set(item.bound_before), keep=keep
+                    )
                     for alt in item.alternatives
                 )
             )
@@ -1008,24 +1011,12 @@ def _constraint(c: _Compiler, plan: ConflictPlan) -> Formula:
             )
         )
     if k.kind == "repeated_item":
-        entry = f"_entry_{k.part}_{k.field}"
+        again = f"_again_{k.part}_{k.field}"
         c.manifest.items.add(k.part)
-        c.manifest.structure.add(f"entries:{k.part}:{k.field}")
-        for suffix in ("owner", "value"):
-            c.relation(f"{entry}__{suffix}", 2, "node")
-        c.relation(f"{entry}__index", 2, "node", ints=(False, True))
+        c.manifest.structure.add(f"again:{k.part}:{k.field}")
+        c.relation(again, 2, "item", k.part)
         c.var_part["key"] = k.part
-        return And(
-            (
-                A(f"{entry}__owner", (x, key)),
-                A(f"{entry}__value", (x, value)),
-                A(f"{entry}__owner", (y, key)),
-                A(f"{entry}__value", (y, value)),
-                A(f"{entry}__index", (x, i)),
-                A(f"{entry}__index", (y, j)),
-                B("<", i, j),
-            )
-        )
+        return A(again, (key, value))
     if k.kind == "omitted":
         c.manifest.structure.update({f"given:{k.part}", f"co_listed:{k.part}"})
         given = c.relation(f"_given_{k.part}", 0, "state").name

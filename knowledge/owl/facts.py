@@ -204,15 +204,10 @@ def _structure(
             for other in universe:
                 if other not in listed:
                     t.value(STATE, f"co___listed_{part_name}", other)
-        elif kind == "entries":  # each reference of a list field, with its position
+        elif kind == "again":  # a reference an item's list names more than once
             (field_name,) = rest
-            name = f"_entry_{part_name}_{field_name}"
-            for i, item in enumerate(value or ()):
-                for j, ref in enumerate(getattr(item, field_name) or ()):
-                    entry = f"obs_{part_name}_{i}_{field_name}_{j}"
-                    t.value(entry, f"{name}__owner", getattr(item, part.key))
-                    t.value(entry, f"{name}__index", j)
-                    t.value(entry, f"{name}__value", ref)
+            for i, _, ref in v.listed_again(obs, part_name, field_name):
+                t.value(f"obs_{part_name}_{i}", f"_again_{part_name}_{field_name}", ref)
         elif kind == "co_has":
             (field_name,) = rest
             for item in value or ():

@@ -52,6 +52,16 @@ _URL = re.compile(r"^https?://[^/\s:]+(:\d{1,5})?(/\S*)?$")
 _HOST_PORT = re.compile(r"^[^/\s:]+:\d{1,5}$")
 
 
+def task_name(text: str) -> str:
+    """The name of an installed task (``surgkb task list``)."""
+    from knowledge.tasks import installed_tasks
+
+    names = sorted(installed_tasks())
+    if text not in names:
+        raise argparse.ArgumentTypeError(f"no installed task {text!r}; installed: {names}")
+    return text
+
+
 def service_url(text: str) -> str:
     """``http(s)://host[:port][/path]`` of a running ``surgkb serve``."""
     if not _URL.match(text):

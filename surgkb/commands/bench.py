@@ -1,7 +1,7 @@
-"""``surgkb bench [AREA ...] [--quick] [--out DIR]``: one entry for every benchmark.
+"""``surgkb bench [AREA ...] [--quick] [--task T] [--out DIR]``: one entry for every benchmark.
 
 Each area keeps its benchmark in ``<package>/bench.py`` with a function
-``run(quick: bool) -> dict`` returning ``{"title": str, "rows": [dict, ...],
+``run(quick: bool) -> dict`` (the areas of one task also take ``task``) returning ``{"title": str, "rows": [dict, ...],
 "notes": [str, ...]}``; the rows of one area share their keys. This command
 runs the chosen areas, prints each as a markdown table and writes
 ``bench.json`` and ``bench.md`` together with a description of the machine;
@@ -23,7 +23,8 @@ from concurrent.futures import ProcessPoolExecutor
 from importlib import metadata
 from pathlib import Path
 
-from surgkb.commands._args import output_folder
+from knowledge.tasks import DEFAULT_TASK
+from surgkb.commands._args import output_folder, task_name
 
 BENCHMARKS = {
     "knowledge": "knowledge.bench",
@@ -114,18 +115,23 @@ def replace_readme_section(readme: Path, markdown: str, command: str) -> None:
     readme.write_text(text[:start] + body + text[end:])
 
 
-def _run_area(area: str, quick: bool) -> dict:
-    return importlib.import_module(BENCHMARKS[area]).run(quick=quick)
+#: The areas that benchmark one task (``--task``); the others measure peg-and-ring's scene.
+TASK_AREAS = ("knowledge", "service")
 
 
-def run_benchmarks(areas: list[str], quick: bool) -> dict:
+def _run_area(area: str, quick: bool, task: str) -> dict:
+    options = {"task": task} if area in TASK_AREAS else {}
+    return importlib.import_module(BENCHMARKS[area]).run(quick=quick, **options)
+
+
+def run_benchmarks(areas: list[str], quick: bool, task: str = DEFAULT_TASK) -> dict:
     """Each area in a fresh process, so no area measures what an earlier one left running
     (the knowledge benchmark's JVM slowed the service benchmark after it by a third)."""
     context = multiprocessing.get_context("spawn")
     results = {}
     for area in areas:
         with ProcessPoolExecutor(max_workers=1, mp_context=context) as pool:
-            results[area] = pool.submit(_run_area, area, quick).result()
+            results[area] = pool.submit(_run_area, area, quick, task).result()
     return results
 
 
@@ -138,7 +144,7 @@ def _handle(args: argparse.Namespace) -> int:
         )
         return 2
     machine = machine_description()
-    results = run_benchmarks(areas, args.quick)
+    results = run_benchmarks(areas, args.quick, args.task)
     markdown = render_markdown(results, machine)
     print(markdown)
     out = Path(args.out)
@@ -149,7 +155,8 @@ def _handle(args: argparse.Namespace) -> int:
     (out / "bench.md").write_text(markdown)
     print(f"wrote {out / 'bench.json'} and {out / 'bench.md'}")
     if args.readme:
-        command = "surgkb bench " + " ".join([*areas, *(["--quick"] if args.quick else [])])
+        options = [*(["--quick"] if args.quick else []), *(["--task", args.task] if args.task != DEFAULT_TASK else [])]
+        command = "surgkb bench " + " ".join([*areas, *options])
         try:
             replace_readme_section(Path(args.readme), markdown, command)
         except (OSError, ValueError) as exc:
@@ -165,6 +172,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "areas", nargs="*", metavar="AREA", help=f"any of {list(BENCHMARKS)}; default all"
     )
     parser.add_argument("--quick", action="store_true", help="fewer repetitions, for a smoke run")
+    parser.add_argument(
+        "--task",
+        type=task_name,
+        default=DEFAULT_TASK,
+        help=f"the installed task of the {' and '.join(TASK_AREAS)} benchmarks (default %(default)s)",
+    )
     parser.add_argument(
         "--out", type=output_folder, default="out/bench", help="folder for bench.json and bench.md"
     )

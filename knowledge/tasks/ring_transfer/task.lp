@@ -25,8 +25,8 @@
 #external last_ring(X0) : _universe(X0).
 #external last_to_arm(X0) : _universe(X0).
 #external last(X0,X1) : X0 = (move_to_start; move_and_grasp; extract; carry_and_leave; handover; drop; end); X1 = (running; done; failed).
-#external _entry_pegs_reach(X0,X1,X2) : _key_pegs(_, X0); X1 = 0..63; _universe(X2).
-#external _entry_rings_reach(X0,X1,X2) : _key_rings(_, X0); X1 = 0..63; _universe(X2).
+#external _again_pegs_reach(X0,X1) : _key_pegs(_, X0); _universe(X1).
+#external _again_rings_reach(X0,X1) : _key_rings(_, X0); _universe(X1).
 #external _val_last_action_arm(X0) : _universe(X0).
 #external _val_last_action_ring(X0) : _universe(X0).
 #external _val_last_action_to_arm(X0) : _universe(X0).
@@ -90,12 +90,12 @@ _conflict_v1 :- _allowed_arms(K); not _member_arms(K).
 _conflict_v2(K) :- _key_rings(I, K); _key_rings(J, K); I < J.
 _conflict_v3(K, V) :- _val_rings_on_peg(K, V); not _member_pegs(V).
 _conflict_v4(K, V) :- _val_rings_reach(K, V); not _member_arms(V).
-_conflict_v5(K, V) :- _entry_rings_reach(K, I, V); _entry_rings_reach(K, J, V); I < J.
+_conflict_v5(K, V) :- _again_rings_reach(K, V).
 _has_rings_reach(K) :- _val_rings_reach(K, _).
 _conflict_v6(K) :- _member_rings(K); not _has_rings_reach(K).
 _conflict_v7(K) :- _key_pegs(I, K); _key_pegs(J, K); I < J.
 _conflict_v8(K, V) :- _val_pegs_reach(K, V); not _member_arms(V).
-_conflict_v9(K, V) :- _entry_pegs_reach(K, I, V); _entry_pegs_reach(K, J, V); I < J.
+_conflict_v9(K, V) :- _again_pegs_reach(K, V).
 _has_pegs_reach(K) :- _val_pegs_reach(K, _).
 _conflict_v10(K) :- _member_pegs(K); not _has_pegs_reach(K).
 _conflict_v11(V) :- _val_sequence(_, V); not _member_rings(V).
