@@ -413,7 +413,9 @@ def analyse(vocabulary: Vocabulary, source: RuleSource) -> TaskModel:
     checker.infer()
     for name, line in source.functional.items():
         if name not in checker.defined or checker.defined[name].arity < 2:
-            raise checker.fail(line, f"`functional` names a defined predicate of 2 or more arguments, got {name!r}")
+            raise checker.fail(
+                line, f"`functional` names a defined predicate of 2 or more arguments, got {name!r}"
+            )
         checker.defined[name].functional = True
     order = None
     if source.order is not None:
@@ -490,7 +492,9 @@ def _plan_rule(checker: _Checker, rule: Rule, index: int, order: str | None) -> 
                     else "needs the key of the object it belongs to"
                 ),
             )
-    if (decision.order or any(a.order for p in rule.preconditions for a in p.alternatives)) and order is None:
+    if (
+        decision.order or any(a.order for p in rule.preconditions for a in p.alternatives)
+    ) and order is None:
         raise checker.fail(
             rule.line, f"rule {rule.name}: `with order` needs an `order` declaration"
         )
@@ -543,7 +547,18 @@ def _plan_rule(checker: _Checker, rule: Rule, index: int, order: str | None) -> 
         bound += [n for n in binds_here if n not in bound]
         witness = _witness(checker, rule, p, before)
         items.append(
-            ItemPlan(k, p.event, list(p.alternatives), p.failed, p.line, binds_here, before, held_vars, witness, in_context)
+            ItemPlan(
+                k,
+                p.event,
+                list(p.alternatives),
+                p.failed,
+                p.line,
+                binds_here,
+                before,
+                held_vars,
+                witness,
+                in_context,
+            )
         )
         if "{order}" in p.failed:
             raise checker.fail(p.line, "an else sentence cannot name {order}")
@@ -649,7 +664,9 @@ def read_decision(
         for item in items:
             alt, binding = _held_alternative(plan, item, derived, values)
             reports_order |= alt.order
-            because += [_format(s.replace("{order}", ", ".join(order)), binding) for s in alt.sentences]
+            because += [
+                _format(s.replace("{order}", ", ".join(order)), binding) for s in alt.sentences
+            ]
         params = {name: _value(term, values) for name, term in spec.params}
         target = None
         if spec.target is not None:

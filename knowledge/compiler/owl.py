@@ -440,7 +440,9 @@ class _Compiler:
             self.label, self.line = f"define {pred}", d.line
             # the head as written (a constant stays one), its variables renamed apart
             head = self.head_terms(pred, defined.arity)
-            head = tuple(t if isinstance(t, Const) else h for t, h in zip(d.head.args, head, strict=True))
+            head = tuple(
+                t if isinstance(t, Const) else h for t, h in zip(d.head.args, head, strict=True)
+            )
             self.emit(A(pred, head), self.definition(d, head, set()))
         self.label, self.line = saved
         return pred
@@ -609,7 +611,9 @@ class _Compiler:
         # list), the rest with it given
         candidates = [n for n in sorted(free) if n in self.var_part]
         if not candidates:
-            raise self.fail(f"variables {', '.join(sorted(free))} range over no list (no fact names them as keys)")
+            raise self.fail(
+                f"variables {', '.join(sorted(free))} range over no list (no fact names them as keys)"
+            )
         z = candidates[0]
         inner = self.neg_exists(dependent, bound | {z})
         probes = sorted((free_values(inner) - {z}) & bound)
@@ -892,7 +896,11 @@ def _encode_rule(c: _Compiler, plan: RulePlan) -> None:
                 ("held", (plan.index, item.index, a)),
                 _int_vars(c, alt.body.elements),
             )
-            body = c.conjunction(alt.body.elements, set(item.bound_before) if item.in_context[a] else set(), keep=set(names))
+            body = c.conjunction(
+                alt.body.elements,
+                set(item.bound_before) if item.in_context[a] else set(),
+                keep=set(names),
+            )
             if item.in_context[a]:  # where the earlier preconditions bind its variables
                 body = And((_items(c, plan, item.index - 1), body))
             c.emit(head, body)

@@ -155,7 +155,10 @@ def _handle(args: argparse.Namespace) -> int:
     (out / "bench.md").write_text(markdown)
     print(f"wrote {out / 'bench.json'} and {out / 'bench.md'}")
     if args.readme:
-        options = [*(["--quick"] if args.quick else []), *(["--task", args.task] if args.task != DEFAULT_TASK else [])]
+        options = [
+            *(["--quick"] if args.quick else []),
+            *(["--task", args.task] if args.task != DEFAULT_TASK else []),
+        ]
         command = "surgkb bench " + " ".join([*areas, *options])
         try:
             replace_readme_section(Path(args.readme), markdown, command)

@@ -213,19 +213,32 @@ def test_openapi_documents_every_status_with_problem_examples(client):
     # what an observation may hold is each installed task's own schema
     body = document["components"]["schemas"]["DecideIn"]
     assert body["properties"]["task"] == {"const": "peg_and_ring"}
-    assert body["properties"]["observation"] == {"$ref": "#/components/schemas/PegAndRingObservation"}
+    assert body["properties"]["observation"] == {
+        "$ref": "#/components/schemas/PegAndRingObservation"
+    }
 
 
 def test_the_tasks_are_listed_with_their_schema_actions_and_rules(client):
     listed = client.get("/v1/tasks").json()
     assert [t["name"] for t in listed] == ["peg_and_ring"]
-    assert listed[0]["actions"] == ["move_to_start", "move_and_grasp", "carry_and_leave", "drop", "end", "hold"]
+    assert listed[0]["actions"] == [
+        "move_to_start",
+        "move_and_grasp",
+        "carry_and_leave",
+        "drop",
+        "end",
+        "hold",
+    ]
     one = client.get("/v1/tasks/peg_and_ring").json()
     assert one["rules"] == 6 and one["parameters"] == {"ring": "rings", "peg": "pegs"}
-    assert "rule R3" in one["rules_text"] and one["observation_schema"]["title"].startswith("Peg-and-ring")
+    assert "rule R3" in one["rules_text"] and one["observation_schema"]["title"].startswith(
+        "Peg-and-ring"
+    )
     missing = client.get("/v1/tasks/no_such_task")
     assert missing.status_code == 404 and missing.headers["content-type"] == PROBLEM_MEDIA_TYPE
-    unknown = client.post("/v1/decide", json={"backend": "asp", "task": "no_such_task", "observation": observation()})
+    unknown = client.post(
+        "/v1/decide", json={"backend": "asp", "task": "no_such_task", "observation": observation()}
+    )
     assert unknown.status_code == 404 and "no_such_task" in unknown.json()["detail"]
 
 

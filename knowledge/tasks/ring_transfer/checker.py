@@ -10,6 +10,7 @@ by hand from TASKS.md, never generated from ``rules.kb``; the backends never cal
 from __future__ import annotations
 
 from collections import Counter
+from itertools import pairwise
 
 from knowledge.types import Decision, Observation, to_millimetres
 
@@ -64,7 +65,7 @@ def conflicts(obs: Observation) -> list[str]:
                 if n > 1:
                     found.add(f"{kind} {name}'s reach names arm {arm} twice")
     on = sorted((r.on_peg, r.color) for r in obs.rings if r.on_peg is not None)
-    for (peg, c), (peg2, d) in zip(on, on[1:], strict=False):
+    for (peg, c), (peg2, d) in pairwise(on):
         if peg == peg2:
             found.add(f"rings {c} and {d} are on one peg")
     if obs.sequence is not None:
@@ -76,7 +77,10 @@ def conflicts(obs: Observation) -> list[str]:
     closed = {a.name for a in obs.arms if a.gripper == "closed"}
     if set(ARMS) <= closed and not (
         last is not None
-        and ((last.name == "handover" and last.status in ("running", "failed")) or (last.name, last.status) == ("drop", "running"))
+        and (
+            (last.name == "handover" and last.status in ("running", "failed"))
+            or (last.name, last.status) == ("drop", "running")
+        )
     ):
         found.add("both grippers are closed")
     if last is not None:
@@ -103,11 +107,21 @@ def conflicts(obs: Observation) -> list[str]:
                 found.add("last_action handover names no to_arm")
             elif last.to_arm == last.arm:
                 found.add(f"last_action handover gives to its own arm {last.arm}")
-        if obs.tracking is True and last.name in ("carry_and_leave", "handover") and last.status in ("running", "failed"):
+        if (
+            obs.tracking is True
+            and last.name in ("carry_and_leave", "handover")
+            and last.status in ("running", "failed")
+        ):
             ring = next((r for r in obs.rings if r.color == last.ring), None)
             target = None if ring is None else target_peg(obs, ring.color)
-            if ring is not None and ring.on_peg is not None and (target is None or ring.on_peg != target.id):
-                found.add(f"ring {ring.color} is tracked while on peg {ring.on_peg}, not its target")
+            if (
+                ring is not None
+                and ring.on_peg is not None
+                and (target is None or ring.on_peg != target.id)
+            ):
+                found.add(
+                    f"ring {ring.color} is tracked while on peg {ring.on_peg}, not its target"
+                )
     return sorted(found)
 
 
@@ -150,31 +164,62 @@ def _rows(obs: Observation) -> dict[str, dict | None]:
     grippers = {a.name: a.gripper for a in obs.arms}
     both_open = all(g == "open" for g in grippers.values())
     no_ring_action = last is None or last.name == "move_to_start"
-    ring = None if last is None or last.ring is None else next((r for r in obs.rings if r.color == last.ring), None)
+    ring = (
+        None
+        if last is None or last.ring is None
+        else next((r for r in obs.rings if r.color == last.ring), None)
+    )
     rows: dict[str, dict | None] = {}
 
-    q0 = (last is None or state == ("move_to_start", "running")) and any(not a.at_start for a in obs.arms) and both_open
+    q0 = (
+        (last is None or state == ("move_to_start", "running"))
+        and any(not a.at_start for a in obs.arms)
+        and both_open
+    )
     rows["Q0"] = {"action": "move_to_start"} if q0 else None
 
     q1 = all(a.at_start for a in obs.arms) and both_open and no_ring_action
     nxt = next_ring(obs)
-    trigger = q1 or state in (("carry_and_leave", "done"), ("handover", "done"), ("drop", "done")) or (
-        last is not None and last.name == "move_and_grasp" and last.status in ("running", "failed") and nxt is not None and last.ring == nxt.color
+    trigger = (
+        q1
+        or state in (("carry_and_leave", "done"), ("handover", "done"), ("drop", "done"))
+        or (
+            last is not None
+            and last.name == "move_and_grasp"
+            and last.status in ("running", "failed")
+            and nxt is not None
+            and last.ring == nxt.color
+        )
     )
     rows["Q2"] = None
     if both_open and nxt is not None and trigger:
-        rows["Q2"] = {"action": "move_and_grasp", "arm": grasping_arm(obs, nxt), "ring": nxt.color,
-                      "target": nxt.grasp_point, "radius": GRASP_RADIUS, "order": order(obs) if q1 else None}
+        rows["Q2"] = {
+            "action": "move_and_grasp",
+            "arm": grasping_arm(obs, nxt),
+            "ring": nxt.color,
+            "target": nxt.grasp_point,
+            "radius": GRASP_RADIUS,
+            "order": order(obs) if q1 else None,
+        }
 
     def off_target(r) -> bool:
         target = target_peg(obs, r.color)
         return r.on_peg is not None and (target is None or r.on_peg != target.id)
 
     rows["Q3"] = None
-    if ring is not None and last.arm is not None and grippers.get(last.arm) == "closed":
-        if (state == ("move_and_grasp", "done") and off_target(ring)) or (last.name == "extract" and last.status in ("running", "failed")) or (state == ("extract", "done") and off_target(ring)):
-            x, y, z = ring.grasp_point
-            rows["Q3"] = {"action": "extract", "arm": last.arm, "ring": ring.color, "target": (x, y, z + LIFT), "radius": GRASP_RADIUS}
+    holding = ring is not None and last.arm is not None and grippers.get(last.arm) == "closed"
+    if holding and (
+        (state in (("move_and_grasp", "done"), ("extract", "done")) and off_target(ring))
+        or (last.name == "extract" and last.status in ("running", "failed"))
+    ):
+        x, y, z = ring.grasp_point
+        rows["Q3"] = {
+            "action": "extract",
+            "arm": last.arm,
+            "ring": ring.color,
+            "target": (x, y, z + LIFT),
+            "radius": GRASP_RADIUS,
+        }
 
     def carry(arm) -> dict | None:
         target = target_peg(obs, ring.color)
@@ -185,12 +230,18 @@ def _rows(obs: Observation) -> dict[str, dict | None]:
     rows["Q4"] = rows["leaving"] = rows["Q5"] = rows["Q6"] = rows["dropping"] = None
     if ring is not None and last.arm is not None:
         holder = None
-        if state in (("move_and_grasp", "done"), ("extract", "done")) and ring.on_peg is None:
-            holder = last.arm
-        elif last.name == "carry_and_leave" and last.status in ("running", "failed") and obs.tracking is True:
+        lifted = state in (("move_and_grasp", "done"), ("extract", "done")) and ring.on_peg is None
+        carrying = (
+            last.name == "carry_and_leave"
+            and last.status in ("running", "failed")
+            and obs.tracking is True
+        )
+        if lifted or carrying:
             holder = last.arm
         elif state == ("handover", "done") or (
-            state == ("handover", "failed") and obs.tracking is True and grippers.get(last.arm) == "open"
+            state == ("handover", "failed")
+            and obs.tracking is True
+            and grippers.get(last.arm) == "open"
         ):
             holder = last.to_arm
         if holder is not None:
@@ -199,21 +250,44 @@ def _rows(obs: Observation) -> dict[str, dict | None]:
             rows["leaving"] = _carry_fields(obs, ring, last.arm)
         if not reaches_target(obs, last.arm, ring):
             handing = (
-                state in (("move_and_grasp", "done"), ("extract", "done")) and ring.on_peg is None
-                and grippers.get(last.arm) == "closed" and grippers.get(_other(last.arm)) == "open"
+                state in (("move_and_grasp", "done"), ("extract", "done"))
+                and ring.on_peg is None
+                and grippers.get(last.arm) == "closed"
+                and grippers.get(_other(last.arm)) == "open"
             )
             to = _other(last.arm) if handing else last.to_arm
-            handing = handing or (state == ("handover", "running") and obs.tracking is True) or (
-                state == ("handover", "failed") and obs.tracking is True and grippers.get(last.arm) == "closed"
+            handing = (
+                handing
+                or (state == ("handover", "running") and obs.tracking is True)
+                or (
+                    state == ("handover", "failed")
+                    and obs.tracking is True
+                    and grippers.get(last.arm) == "closed"
+                )
             )
             if handing:
-                rows["Q5"] = {"action": "handover", "arm": last.arm, "to_arm": to, "ring": ring.color,
-                              "target": obs.handover_point, "radius": CARRY_RADIUS}
-        if last.name in ("carry_and_leave", "handover") and last.status in ("running", "failed") and obs.tracking is False and not placed(obs, ring):
+                rows["Q5"] = {
+                    "action": "handover",
+                    "arm": last.arm,
+                    "to_arm": to,
+                    "ring": ring.color,
+                    "target": obs.handover_point,
+                    "radius": CARRY_RADIUS,
+                }
+        if (
+            last.name in ("carry_and_leave", "handover")
+            and last.status in ("running", "failed")
+            and obs.tracking is False
+            and not placed(obs, ring)
+        ):
             rows["Q6"] = {"action": "drop", "arm": last.arm, "ring": ring.color}
         if state == ("drop", "running"):
             rows["dropping"] = {"action": "drop", "arm": last.arm, "ring": ring.color}
-    q7 = state == ("carry_and_leave", "done") and both_open and all(placed(obs, r) for r in obs.rings)
+    q7 = (
+        state == ("carry_and_leave", "done")
+        and both_open
+        and all(placed(obs, r) for r in obs.rings)
+    )
     rows["Q7"] = {"action": "end"} if q7 else None
     return rows
 
@@ -223,8 +297,14 @@ def _carry_fields(obs: Observation, ring, arm: str) -> dict:
     target = target_peg(obs, ring.color)
     x, y, z = target.position
     height = DEFAULT_PEG_HEIGHT if target.height is None else target.height
-    return {"action": "carry_and_leave", "arm": arm, "ring": ring.color, "peg": target.id,
-            "target": (x, y, z + height + RELEASE_CLEARANCE), "radius": CARRY_RADIUS}
+    return {
+        "action": "carry_and_leave",
+        "arm": arm,
+        "ring": ring.color,
+        "peg": target.id,
+        "target": (x, y, z + height + RELEASE_CLEARANCE),
+        "radius": CARRY_RADIUS,
+    }
 
 
 def check(obs: Observation, decision: Decision) -> list[str]:
@@ -252,4 +332,8 @@ def check(obs: Observation, decision: Decision) -> list[str]:
     if got["target"] is not None:
         got["target"] = tuple(round(v, 9) for v in got["target"])
         wanted["target"] = tuple(round(v, 9) for v in wanted["target"])
-    return [f"{decision.rule}: {k} should be {wanted[k]!r}, got {got[k]!r}" for k in wanted if got[k] != wanted[k]]
+    return [
+        f"{decision.rule}: {k} should be {wanted[k]!r}, got {got[k]!r}"
+        for k in wanted
+        if got[k] != wanted[k]
+    ]

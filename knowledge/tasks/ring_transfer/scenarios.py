@@ -72,7 +72,9 @@ class _Script:
     def __init__(self, colors: Sequence[str], sequence: Sequence[str] | None = None):
         self.colors = tuple(colors)
         self.sequence = None if sequence is None else list(sequence)
-        self.arms = {a: {"name": a, "at_start": False, "gripper": "open"} for a in ("left", "right")}
+        self.arms = {
+            a: {"name": a, "at_start": False, "gripper": "open"} for a in ("left", "right")
+        }
         self.rings = {}
         for c in self.colors:
             peg, (x, y, _) = GREY[c]
@@ -83,17 +85,39 @@ class _Script:
         found = []
         for c in self.colors:
             peg, place = GREY[c]
-            found.append({"id": peg, "color": "grey", "position": list(place), "height": PEG_HEIGHT, "reach": reach_of(place)})
+            found.append(
+                {
+                    "id": peg,
+                    "color": "grey",
+                    "position": list(place),
+                    "height": PEG_HEIGHT,
+                    "reach": reach_of(place),
+                }
+            )
         for c in self.colors:
             place = TARGETS[c]
-            found.append({"id": f"{c}_peg", "color": c, "position": list(place), "height": PEG_HEIGHT, "reach": reach_of(place)})
+            found.append(
+                {
+                    "id": f"{c}_peg",
+                    "color": c,
+                    "position": list(place),
+                    "height": PEG_HEIGHT,
+                    "reach": reach_of(place),
+                }
+            )
         return found
 
     def observe(self, action: str, expect: dict | None = None, tracking=None, last=None) -> None:
         rings = []
         for c in self.colors:
             ring = self.rings[c]
-            rings.append({**ring, "grasp_point": grasp_point(ring["position"]), "reach": reach_of(ring["position"])})
+            rings.append(
+                {
+                    **ring,
+                    "grasp_point": grasp_point(ring["position"]),
+                    "reach": reach_of(ring["position"]),
+                }
+            )
         observation = Observation.from_json(
             {
                 "task": "ring_transfer",
@@ -103,7 +127,9 @@ class _Script:
                 "handover_point": list(HANDOVER),
                 "sequence": self.sequence,
                 "tracking": tracking,
-                "last_action": None if last is None else dict(zip(("name", "arm", "ring", "to_arm", "status"), last, strict=True)),
+                "last_action": None
+                if last is None
+                else dict(zip(("name", "arm", "ring", "to_arm", "status"), last, strict=True)),
             }
         )
         self.steps.append(Step(observation, action, dict(expect or {})))
@@ -114,28 +140,53 @@ class _Script:
         self.observe("move_to_start", last=("move_to_start", None, None, None, "running"))
         for a in self.arms.values():
             a["at_start"] = True
-        self.observe("move_and_grasp", {"arm": arm, "ring": first}, last=("move_to_start", None, None, None, "done"))
+        self.observe(
+            "move_and_grasp",
+            {"arm": arm, "ring": first},
+            last=("move_to_start", None, None, None, "done"),
+        )
         for a in self.arms.values():
             a["at_start"] = False
 
     def grasp(self, color: str, arm: str) -> None:
-        self.observe("move_and_grasp", {"arm": arm, "ring": color}, last=("move_and_grasp", arm, color, None, "running"))
+        self.observe(
+            "move_and_grasp",
+            {"arm": arm, "ring": color},
+            last=("move_and_grasp", arm, color, None, "running"),
+        )
         self.arms[arm]["gripper"] = "closed"
 
     def extract(self, color: str, arm: str) -> None:
-        self.observe("extract", {"arm": arm, "ring": color}, last=("move_and_grasp", arm, color, None, "done"))
-        self.observe("extract", {"arm": arm, "ring": color}, last=("extract", arm, color, None, "running"))
+        self.observe(
+            "extract",
+            {"arm": arm, "ring": color},
+            last=("move_and_grasp", arm, color, None, "done"),
+        )
+        self.observe(
+            "extract", {"arm": arm, "ring": color}, last=("extract", arm, color, None, "running")
+        )
         ring = self.rings[color]
         ring["on_peg"] = None
         ring["position"] = [ring["position"][0], ring["position"][1], BOARD_Z + 0.14]
 
     def carry(self, color: str, arm: str, after: tuple, following: tuple | None) -> None:
         """From ``after`` (the last action that gave ``arm`` the ring) to the ring placed."""
-        self.observe("carry_and_leave", {"arm": arm, "ring": color, "peg": f"{color}_peg"}, last=after)
+        self.observe(
+            "carry_and_leave", {"arm": arm, "ring": color, "peg": f"{color}_peg"}, last=after
+        )
         x, y, _ = TARGETS[color]
         ring = self.rings[color]
-        ring["position"] = [round((ring["position"][0] + x) / 2, 4), round((ring["position"][1] + y) / 2, 4), 0.15]
-        self.observe("carry_and_leave", {"arm": arm, "ring": color, "peg": f"{color}_peg"}, tracking=True, last=("carry_and_leave", arm, color, None, "running"))
+        ring["position"] = [
+            round((ring["position"][0] + x) / 2, 4),
+            round((ring["position"][1] + y) / 2, 4),
+            0.15,
+        ]
+        self.observe(
+            "carry_and_leave",
+            {"arm": arm, "ring": color, "peg": f"{color}_peg"},
+            tracking=True,
+            last=("carry_and_leave", arm, color, None, "running"),
+        )
         ring["position"], ring["on_peg"] = [x, y, BOARD_Z], f"{color}_peg"
         self.arms[arm]["gripper"] = "open"
         done = ("carry_and_leave", arm, color, None, "done")
@@ -146,9 +197,18 @@ class _Script:
 
     def handover(self, color: str, giver: str, receiver: str) -> tuple:
         """From the giver holding the extracted ring to the receiver holding it."""
-        self.observe("handover", {"arm": giver, "to_arm": receiver, "ring": color}, last=("extract", giver, color, None, "done"))
+        self.observe(
+            "handover",
+            {"arm": giver, "to_arm": receiver, "ring": color},
+            last=("extract", giver, color, None, "done"),
+        )
         self.rings[color]["position"] = list(HANDOVER)
-        self.observe("handover", {"arm": giver, "to_arm": receiver, "ring": color}, tracking=True, last=("handover", giver, color, receiver, "running"))
+        self.observe(
+            "handover",
+            {"arm": giver, "to_arm": receiver, "ring": color},
+            tracking=True,
+            last=("handover", giver, color, receiver, "running"),
+        )
         self.arms[receiver]["gripper"], self.arms[giver]["gripper"] = "closed", "open"
         return ("handover", giver, color, receiver, "done")
 
@@ -186,7 +246,9 @@ def full_task(colors: Sequence[str], sequence: Sequence[str] | None = None) -> E
     for i, color in enumerate(order):
         following = None if i + 1 == len(order) else (order[i + 1], grasping_arm(order[i + 1]))
         script.place(color, grasping_arm(color), following)
-    name = f"full task, {len(colors)} rings, " + ("distance order" if sequence is None else "order " + "-".join(order))
+    name = f"full task, {len(colors)} rings, " + (
+        "distance order" if sequence is None else "order " + "-".join(order)
+    )
     return Episode(name, tuple(script.steps))
 
 
@@ -197,14 +259,31 @@ def drop_during_carry() -> Episode:
     script.start("blue", "right")
     script.grasp("blue", "right")
     script.extract("blue", "right")
-    script.observe("carry_and_leave", {"arm": "right", "ring": "blue", "peg": "blue_peg"}, last=("extract", "right", "blue", None, "done"))
-    script.observe("drop", {"arm": "right", "ring": "blue"}, tracking=False, last=("carry_and_leave", "right", "blue", None, "running"))
+    script.observe(
+        "carry_and_leave",
+        {"arm": "right", "ring": "blue", "peg": "blue_peg"},
+        last=("extract", "right", "blue", None, "done"),
+    )
+    script.observe(
+        "drop",
+        {"arm": "right", "ring": "blue"},
+        tracking=False,
+        last=("carry_and_leave", "right", "blue", None, "running"),
+    )
     script.arms["right"]["gripper"] = "open"
     script.rings["blue"]["position"] = [0.52, 0.02, BOARD_Z]  # fell near the centre: both reach it
-    script.observe("drop", {"arm": "right", "ring": "blue"}, last=("drop", "right", "blue", None, "running"))
-    script.observe("move_and_grasp", {"arm": "right", "ring": "blue"}, last=("drop", "right", "blue", None, "done"))
+    script.observe(
+        "drop", {"arm": "right", "ring": "blue"}, last=("drop", "right", "blue", None, "running")
+    )
+    script.observe(
+        "move_and_grasp",
+        {"arm": "right", "ring": "blue"},
+        last=("drop", "right", "blue", None, "done"),
+    )
     script.grasp("blue", "right")
-    script.carry("blue", "right", ("move_and_grasp", "right", "blue", None, "done"), ("green", "right"))
+    script.carry(
+        "blue", "right", ("move_and_grasp", "right", "blue", None, "done"), ("green", "right")
+    )
     return Episode("drop during carry, re-grasped where it fell", tuple(script.steps))
 
 
@@ -215,23 +294,48 @@ def drop_during_handover() -> Episode:
     script.start("green", "right")
     script.grasp("green", "right")
     script.extract("green", "right")
-    script.observe("handover", {"arm": "right", "to_arm": "left", "ring": "green"}, last=("extract", "right", "green", None, "done"))
-    script.observe("drop", {"arm": "right", "ring": "green"}, tracking=False, last=("handover", "right", "green", "left", "running"))
+    script.observe(
+        "handover",
+        {"arm": "right", "to_arm": "left", "ring": "green"},
+        last=("extract", "right", "green", None, "done"),
+    )
+    script.observe(
+        "drop",
+        {"arm": "right", "ring": "green"},
+        tracking=False,
+        last=("handover", "right", "green", "left", "running"),
+    )
     script.arms["right"]["gripper"] = "open"
     script.rings["green"]["position"] = [0.55, 0.12, BOARD_Z]  # the left side: only left reaches
-    script.observe("drop", {"arm": "right", "ring": "green"}, last=("drop", "right", "green", None, "running"))
-    script.observe("move_and_grasp", {"arm": "left", "ring": "green"}, last=("drop", "right", "green", None, "done"))
+    script.observe(
+        "drop", {"arm": "right", "ring": "green"}, last=("drop", "right", "green", None, "running")
+    )
+    script.observe(
+        "move_and_grasp",
+        {"arm": "left", "ring": "green"},
+        last=("drop", "right", "green", None, "done"),
+    )
     script.grasp("green", "left")
     script.carry("green", "left", ("move_and_grasp", "left", "green", None, "done"), None)
-    return Episode("drop during hand-over, re-grasped by the arm that reaches it", tuple(script.steps))
+    return Episode(
+        "drop during hand-over, re-grasped by the arm that reaches it", tuple(script.steps)
+    )
 
 
 def missed_grasp() -> Episode:
     """Red's grasp fails: the same ring again, by the arm chosen afresh."""
     script = _Script(("red",))
     script.start("red", "left")
-    script.observe("move_and_grasp", {"arm": "left", "ring": "red"}, last=("move_and_grasp", "left", "red", None, "running"))
-    script.observe("move_and_grasp", {"arm": "left", "ring": "red"}, last=("move_and_grasp", "left", "red", None, "failed"))
+    script.observe(
+        "move_and_grasp",
+        {"arm": "left", "ring": "red"},
+        last=("move_and_grasp", "left", "red", None, "running"),
+    )
+    script.observe(
+        "move_and_grasp",
+        {"arm": "left", "ring": "red"},
+        last=("move_and_grasp", "left", "red", None, "failed"),
+    )
     script.place("red", "left", None)
     return Episode("missed grasp", tuple(script.steps))
 
@@ -241,11 +345,23 @@ def running_extraction() -> Episode:
     script = _Script(("yellow",))
     script.start("yellow", "left")
     script.grasp("yellow", "left")
-    script.observe("extract", {"arm": "left", "ring": "yellow"}, last=("move_and_grasp", "left", "yellow", None, "done"))
-    script.observe("extract", {"arm": "left", "ring": "yellow"}, last=("extract", "left", "yellow", None, "running"))
+    script.observe(
+        "extract",
+        {"arm": "left", "ring": "yellow"},
+        last=("move_and_grasp", "left", "yellow", None, "done"),
+    )
+    script.observe(
+        "extract",
+        {"arm": "left", "ring": "yellow"},
+        last=("extract", "left", "yellow", None, "running"),
+    )
     script.rings["yellow"]["on_peg"] = None
     script.rings["yellow"]["position"][2] = 0.12
-    script.observe("extract", {"arm": "left", "ring": "yellow"}, last=("extract", "left", "yellow", None, "running"))
+    script.observe(
+        "extract",
+        {"arm": "left", "ring": "yellow"},
+        last=("extract", "left", "yellow", None, "running"),
+    )
     script.rings["yellow"]["position"][2] = BOARD_Z + 0.14
     script.carry("yellow", "left", ("extract", "left", "yellow", None, "done"), None)
     return Episode("extraction still running", tuple(script.steps))

@@ -55,7 +55,13 @@ def _ring(color: str, place: int) -> dict:
     else:
         peg, (x, y) = None, LOOSE[place - 2]
     position = [x, y, s.BOARD_Z]
-    return {"color": color, "position": position, "grasp_point": s.grasp_point(position), "on_peg": peg, "reach": s.reach_of((x, y))}
+    return {
+        "color": color,
+        "position": position,
+        "grasp_point": s.grasp_point(position),
+        "on_peg": peg,
+        "reach": s.reach_of((x, y)),
+    }
 
 
 def _pegs(colors) -> list[dict]:
@@ -67,13 +73,18 @@ def observation(colors, grippers, at_start, tracking, last, places, sequence) ->
     return Observation.from_json(
         {
             "task": "ring_transfer",
-            "arms": [{"name": a, "at_start": st, "gripper": g} for a, st, g in zip(ARMS, at_start, grippers, strict=True)],
+            "arms": [
+                {"name": a, "at_start": st, "gripper": g}
+                for a, st, g in zip(ARMS, at_start, grippers, strict=True)
+            ],
             "rings": [_ring(c, p) for c, p in zip(colors, places, strict=True)],
             "pegs": _pegs(colors),
             "handover_point": list(s.HANDOVER),
             "sequence": sequence,
             "tracking": tracking,
-            "last_action": None if last is None else dict(zip(("name", "arm", "ring", "to_arm", "status"), last, strict=True)),
+            "last_action": None
+            if last is None
+            else dict(zip(("name", "arm", "ring", "to_arm", "status"), last, strict=True)),
         }
     )
 
@@ -92,7 +103,9 @@ def exhaustive(size: int = 2) -> Iterator[Observation]:
         yield observation(colors, grippers, at_start, tracking, last, places, sequence)
 
 
-def sample(rng: np.random.Generator, n_objects: int, count: int, *, one_task: bool = False) -> list[Observation]:
+def sample(
+    rng: np.random.Generator, n_objects: int, count: int, *, one_task: bool = False
+) -> list[Observation]:
     """``count`` random observations of an ``n_objects``-ring task (at most 4), each on
     its own layout: rings on their grey peg, their target peg or anywhere on the board;
     the grippers, start flags, tracking, sequence and last action drawn uniformly."""
@@ -109,22 +122,44 @@ def sample(rng: np.random.Generator, n_objects: int, count: int, *, one_task: bo
             else:
                 x, y = rng.uniform((0.32, -0.28), (0.68, 0.28)).round(4)
                 ring = {**_ring(c, 2), "position": [float(x), float(y), s.BOARD_Z]}
-                ring["grasp_point"], ring["reach"] = s.grasp_point(ring["position"]), s.reach_of((x, y))
+                ring["grasp_point"], ring["reach"] = (
+                    s.grasp_point(ring["position"]),
+                    s.reach_of((x, y)),
+                )
             rings.append(ring)
         name = names[rng.integers(len(names))]
         last = None
         if name in ("move_to_start", "end"):
-            last = {"name": name, "arm": None, "ring": None, "to_arm": None, "status": STATUSES[rng.integers(3)]}
+            last = {
+                "name": name,
+                "arm": None,
+                "ring": None,
+                "to_arm": None,
+                "status": STATUSES[rng.integers(3)],
+            }
         elif name is not None:
             arm = ARMS[rng.integers(2)]
             to = ("right" if arm == "left" else "left") if name == "handover" else None
-            last = {"name": name, "arm": arm, "ring": colors[rng.integers(n_objects)], "to_arm": to, "status": STATUSES[rng.integers(3)]}
+            last = {
+                "name": name,
+                "arm": arm,
+                "ring": colors[rng.integers(n_objects)],
+                "to_arm": to,
+                "status": STATUSES[rng.integers(3)],
+            }
         drawn = task_sequence if one_task else list(rng.permutation(colors))
         found.append(
             Observation.from_json(
                 {
                     "task": "ring_transfer",
-                    "arms": [{"name": a, "at_start": bool(rng.random() < 0.5), "gripper": ("open", "closed")[rng.integers(2)]} for a in ARMS],
+                    "arms": [
+                        {
+                            "name": a,
+                            "at_start": bool(rng.random() < 0.5),
+                            "gripper": ("open", "closed")[rng.integers(2)],
+                        }
+                        for a in ARMS
+                    ],
                     "rings": rings,
                     "pegs": _pegs(colors),
                     "handover_point": list(s.HANDOVER),
