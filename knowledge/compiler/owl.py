@@ -576,7 +576,18 @@ class _Compiler:
             for n in variables(e)
             if is_anonymous(n)
         }
-        free = set().union(set(), *(variables(e) for e in elements)) - bound - inside_negation
+        # a conditional's own variables are bound inside it, never by this existential
+        globals_ = body_globals(elements) | bound
+        conditional_own = set().union(
+            set(),
+            *(conditional_locals(e, globals_) for e in elements if isinstance(e, Conditional)),
+        )
+        free = (
+            set().union(set(), *(variables(e) for e in elements))
+            - bound
+            - inside_negation
+            - conditional_own
+        )
         if not free:
             return Or(tuple(self.neg_element(e, bound) for e in elements))
         independent = [e for e in elements if not (variables(e) & free)]
