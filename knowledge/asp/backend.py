@@ -81,6 +81,8 @@ class _Program:
     structural: frozenset[str]
     readers: dict[str, tuple]
     guards: list[tuple[tuple[str, bool], ...]]
+    #: (name, arity) of every ``#external`` atom of part ``base``
+    externals: tuple[tuple[str, int], ...]
 
     @classmethod
     def load(cls, task: Task) -> _Program:
@@ -112,7 +114,19 @@ class _Program:
         if model.order:
             readers[model.order] = ("order", None)
         readers["_hold"] = ("hold", None)
-        return cls(model, base, measure, frozenset(structural), readers, asp.measure_guards(model))
+        externals = tuple((name, len(domains)) for name, domains in asp.dynamic(model))
+        externals += tuple(
+            (asp.measured_name(name), model.defined[name].arity) for name in asp.measured(model)
+        )
+        return cls(
+            model,
+            base,
+            measure,
+            frozenset(structural),
+            readers,
+            asp.measure_guards(model),
+            externals,
+        )
 
     def needs_measure(self, structure: frozenset) -> bool:
         """Whether part ``measure`` can derive anything for this structure."""
@@ -158,9 +172,17 @@ class _Program:
 class _Grounded:
     """Part ``base`` grounded for one structure; each decision assigns its externals."""
 
-    def __init__(self, control: clingo.Control) -> None:
+    def __init__(self, control: clingo.Control, externals) -> None:
         self.control = control
-        self.literal = {a.symbol: a.literal for a in control.symbolic_atoms if a.is_external}
+        # looked up by signature: the whole ground program has some 100 times more atoms
+        # (iterating all of them cost more than grounding, 4 rings of ring_transfer)
+        atoms = control.symbolic_atoms
+        self.literal = {
+            a.symbol: a.literal
+            for name, arity in externals
+            for a in atoms.by_signature(name, arity)
+            if a.is_external
+        }
         self.true: set[clingo.Symbol] = set()
 
     def assign(self, atoms: set[clingo.Symbol]) -> None:
@@ -260,10 +282,12 @@ class AspBackend:
     def _grounded_for(self, program: _Program, structure: frozenset) -> _Grounded:
         key = (program.model.name, structure)
         if self.mode == "cold":
-            return _Grounded(self._ground(program, structure))
+            return _Grounded(self._ground(program, structure), program.externals)
         grounded = self._grounded.get(key)
         if grounded is None:
-            grounded = self._grounded[key] = _Grounded(self._ground(program, structure))
+            grounded = self._grounded[key] = _Grounded(
+                self._ground(program, structure), program.externals
+            )
             while len(self._grounded) > self.cache_size:
                 self._grounded.popitem(last=False)
         self._grounded.move_to_end(key)
