@@ -272,6 +272,10 @@ class Manifest:
     trees: set[str] = field(default_factory=set)  # list parts with a tree over their objects
     structure: set[str] = field(default_factory=set)  # the constraints' internal facts
     constants: set[str] = field(default_factory=set)  # identifiers the rules name
+    #: (complement, value position) -> what the rules bind there: ("keys", list part),
+    #: ("value", constant) or ("any",); the translator states a complement only for those
+    #: values (a position no rule binds to a list's keys gets the whole universe)
+    domains: dict[tuple[str, int], set[tuple]] = field(default_factory=dict)
 
 
 @dataclass
@@ -297,6 +301,7 @@ class _Compiler:
         self.var_part: dict[str, str] = {}
         self.functional: set[str] = set()  # state relations with at most one value
         self.walks_done: dict[tuple, Formula] = {}
+        self.complement_facts: set[str] = set()  # the translator's co__<fact>__<mask>
         self.label = ""
         self.line: int | None = None
         for name, part in self.v.parts.items():
@@ -554,6 +559,7 @@ class _Compiler:
             return Or(tuple(parts))
         self.manifest.complements.add((atom.pred, mask))
         name = co_fact_name(atom.pred, mask)
+        self.complement_facts.add(name)
         if len(given) <= 1:
             self.relation(name, len(given), "state")
         else:
@@ -755,7 +761,36 @@ class _Compiler:
         }
         if used - bound:  # Pellet would silently ignore the rule
             raise AssertionError(f"{self.label}: not DL-safe, unbound {sorted(used - bound)}")
+        self.note_domains(body)
         self.rules.append((self.label, render(self.relations, body, heads)))
+
+    def note_domains(self, body: Sequence) -> None:
+        """For each translator's complement in ``body``, what the rule binds its value
+        positions to (see ``Manifest.domains``): a constant, or the keys of a list when
+        another atom of the body makes the variable an object's key."""
+        keys: dict[str, str] = {}  # variable -> the list part whose key it is
+        for a in body:
+            if not isinstance(a, A):
+                continue
+            relation = self.relations[a.pred]
+            if relation.kind == "node" and a.pred.endswith("__key") and isinstance(a.args[1], Var):
+                keys.setdefault(a.args[1].name, a.pred[: -len("__key")])
+            elif relation.kind == "item" and isinstance(a.args[0], Var):
+                keys.setdefault(a.args[0].name, relation.part)
+            elif relation.kind == "state" and len(a.args) == 1 and isinstance(a.args[0], Var):
+                fact = self.v.predicates.get(a.pred)
+                if fact is not None and fact.origin == "member":  # ring(C): a key of rings
+                    keys.setdefault(a.args[0].name, fact.part)
+        for a in body:
+            if not isinstance(a, A) or a.pred not in self.complement_facts:
+                continue
+            first = 1 if self.relations[a.pred].kind == "item" else 0
+            for position, t in enumerate(a.args[first:], start=first):
+                if isinstance(t, Const):
+                    entry = ("value", t.value)
+                else:
+                    entry = ("keys", keys[t.name]) if t.name in keys else ("any",)
+                self.manifest.domains.setdefault((a.pred, position), set()).add(entry)
 
     def output(
         self, name: str, names: Sequence[str], field_key: tuple, ints: dict[str, bool] | None = None

@@ -108,11 +108,11 @@ def translate(model: TaskModel, encoding: Encoding, observation: Observation) ->
         domains = []
         for n, i in enumerate(positions):
             if relation.kind == "item" and n == 0:
-                domains.append(
-                    sorted({k for _, k in (t.objects[x] for x in by_part[relation.part])})
-                )
+                domains.append(_keys(t, by_part, relation.part))
+            elif p.values[i] is not None:
+                domains.append(list(p.values[i]))
             else:
-                domains.append(list(p.values[i]) if p.values[i] is not None else universe)
+                domains.append(_domain(t, by_part, manifest.domains.get((name, n)), universe))
         for combo in itertools.product(*domains):
             if combo not in actual:
                 _state(t, relation, name, combo)
@@ -129,6 +129,21 @@ def translate(model: TaskModel, encoding: Encoding, observation: Observation) ->
             t.type(STATE, f"co__{pred}")
     _structure(t, model, manifest.structure, observation, universe)
     return t
+
+
+def _keys(t: Translation, by_part: dict[str, list[str]], part: str) -> list[str]:
+    return sorted({t.objects[x][1] for x in by_part[part]})
+
+
+def _domain(t: Translation, by_part, bound: set[tuple] | None, universe: list[str]) -> list[str]:
+    """The values a complement's position needs: those the rules bind there (the keys of
+    a list, constants), or the whole universe when some rule binds it to anything."""
+    if not bound or ("any",) in bound:
+        return universe
+    values = set()
+    for entry in bound:
+        values |= set(_keys(t, by_part, entry[1])) if entry[0] == "keys" else {entry[1]}
+    return sorted(values)
 
 
 def _uses_list(encoding: Encoding, part: str) -> bool:
@@ -199,9 +214,11 @@ def _structure(
         elif kind == "given":
             if value is not None:
                 t.type(STATE, f"_given_{part_name}")
-        elif kind == "co_listed":
+        elif kind == "co_listed":  # read for the keys of the part listed (compiler._constraint)
             listed = set(value or ())
-            for other in universe:
+            for other in sorted(
+                {getattr(item, v.parts[part.to].key) for item in getattr(obs, part.to) or ()}
+            ):
                 if other not in listed:
                     t.value(STATE, f"co___listed_{part_name}", other)
         elif kind == "again":  # a reference an item's list names more than once
