@@ -748,6 +748,10 @@ class _Compiler:
             self.rule(conjunction, heads)
 
     def rule(self, body: Sequence, heads: Sequence[A]) -> None:
+        unified = self.unify(body, heads)
+        if unified is None:
+            return  # two different constants equal: the rule never fires
+        body, heads = unified
         bound = _value_atoms(body) | {
             t.name for a in body if isinstance(a, A) for t in a.args if isinstance(t, Ind)
         }
@@ -763,6 +767,49 @@ class _Compiler:
             raise AssertionError(f"{self.label}: not DL-safe, unbound {sorted(used - bound)}")
         self.note_domains(body)
         self.rules.append((self.label, render(self.relations, body, heads)))
+
+    def unify(self, body: Sequence, heads: Sequence[A]) -> tuple[tuple, tuple] | None:
+        """``body`` and ``heads`` with each ``equal`` builtin of a variable and an
+        identifier (or of two identifier variables) applied as a substitution: Pellet
+        matches a rule's atoms in its Rete network, but a builtin only afterwards, one
+        binding of the other atoms at a time (``equal(?N, "drop")`` after every value of
+        ``last__name``). None when the rule equates two different constants."""
+        ints = {
+            t.name
+            for a in body
+            if isinstance(a, A)
+            for t, is_int in zip(a.args, self.relations[a.pred].ints, strict=False)
+            if isinstance(t, Var) and is_int
+        }
+
+        def identifier(t) -> bool:
+            return isinstance(t, Const) and isinstance(t.value, str)
+
+        body, heads = tuple(body), tuple(heads)
+        while True:
+            for e in body:
+                if not (isinstance(e, B) and e.op == "="):
+                    continue
+                left, right = e.left, e.right
+                if isinstance(right, Var) and not isinstance(left, Var):
+                    left, right = right, left
+                if identifier(left) and identifier(right):
+                    if left != right:
+                        return None
+                    mapping = {}
+                elif isinstance(left, Var) and (
+                    identifier(right)
+                    or (isinstance(right, Var) and not {left.name, right.name} & ints)
+                ):
+                    mapping = {left.name: right}
+                else:
+                    continue
+                rest = tuple(x for x in body if x is not e)
+                body = tuple(dict.fromkeys(_rename_terms(x, mapping) for x in rest))
+                heads = tuple(_rename_terms(h, mapping) for h in heads)
+                break
+            else:
+                return body, heads
 
     def note_domains(self, body: Sequence) -> None:
         """For each translator's complement in ``body``, what the rule binds its value
@@ -816,14 +863,20 @@ class _Compiler:
 
 
 def _rename(formula: Formula, names: dict[str, str]) -> Formula:
+    return _rename_terms(formula, {old: Var(new) for old, new in names.items()})
+
+
+def _rename_terms(formula: Formula, mapping: dict[str, Term]) -> Formula:
+    """``formula`` with variables replaced by the terms ``mapping`` gives them."""
+
     def term(t):
-        return Var(names[t.name]) if isinstance(t, Var) and t.name in names else t
+        return mapping.get(t.name, t) if isinstance(t, Var) else t
 
     if isinstance(formula, A):
         return A(formula.pred, tuple(map(term, formula.args)))
     if isinstance(formula, B):
         return B(formula.op, term(formula.left), term(formula.right))
-    return type(formula)(tuple(_rename(p, names) for p in formula.parts))
+    return type(formula)(tuple(_rename_terms(p, mapping) for p in formula.parts))
 
 
 def _value_atoms(atoms: Sequence) -> set[str]:

@@ -1,14 +1,41 @@
-"""What the OWL compiler emits to keep Pellet's work small: complements stated only for
-the values the rules bind."""
+"""What the OWL compiler emits to keep Pellet's work small: equalities applied as
+substitutions, complements stated only for the values the rules bind."""
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 import pytest
 
-from knowledge.compiler.owl import encode
+from knowledge.compiler.owl import A, B, Ind, _Compiler, encode
 from knowledge.owl import facts
+from knowledge.rules import Const, Var
 from knowledge.tasks import get_task
+
+TASKS = ("peg_and_ring", "ring_transfer")
+#: ``equal`` of a variable and an identifier, in a rule body
+EQUAL_IDENTIFIER = re.compile(r'(?<![A-Za-z])equal\((\?\w+, "[^"]*"|"[^"]*", \?\w+)\)')
+
+
+@pytest.mark.parametrize("name", TASKS)
+def test_no_rule_tests_a_variable_against_an_identifier(name):
+    """Such a test is a constant in the atom that binds the variable (Pellet matches atoms
+    in its Rete network, builtins one binding at a time afterwards)."""
+    rules = encode(get_task(name).model).rules
+    found = [text for _, text in rules if EQUAL_IDENTIFIER.search(text.split(" -> ")[0])]
+    assert found == []
+
+
+def test_unify_substitutes_identifiers_and_drops_contradictions():
+    c = _Compiler(get_task("ring_transfer").model)
+    n, m, o, p = Var("N"), Var("M"), Ind("o"), Ind("p")
+    body = (A("rings__key", (o, n)), B("=", n, Const("red")), A("arms__key", (p, m)))
+    new_body, heads = c.unify(body, (A("arms__key", (p, n)),))
+    assert new_body == (A("rings__key", (o, Const("red"))), A("arms__key", (p, m)))
+    assert heads == (A("arms__key", (p, Const("red"))),)
+    clash = (A("rings__key", (o, n)), B("=", n, Const("red")), B("=", n, Const("blue")))
+    assert c.unify(clash, ()) is None
 
 
 @pytest.mark.parametrize(("name", "size"), [("peg_and_ring", 3), ("ring_transfer", 4)])
