@@ -20,7 +20,7 @@ and the board (a box whose top is z = 0).
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -297,6 +297,9 @@ class PandaKinematics:
             pin.computeCollisions(self.model, self.data, self.geometry, self.geometry_data, q, True)
         )
 
+    def _collides(self, q: np.ndarray, reject: Callable[[np.ndarray], bool] | None) -> bool:
+        return self.in_collision(q) or (reject is not None and bool(reject(q)))
+
     def sample_ik(
         self,
         position: Sequence[float],
@@ -306,6 +309,7 @@ class PandaKinematics:
         spread: float = 0.6,
         rng: np.random.Generator | None = None,
         max_iterations: int = 100,
+        reject: Callable[[np.ndarray], bool] | None = None,
     ) -> IKResult:
         """Collision-free IK by random sampling of seeds, nearest to ``q_prev`` wins.
 
@@ -316,6 +320,8 @@ class PandaKinematics:
         if it converged and no link collides with the pegs or the board. Sampling
         stops early once the ``q_prev`` seed itself gives a valid solution that moved
         less than ``spread / 2`` (nothing random can be nearer in practice).
+        ``reject(q)``, when given, is one more collision test a solution must pass (another
+        arm's links, which this model does not hold).
 
         Returns
         -------
@@ -346,7 +352,7 @@ class PandaKinematics:
             budget = max_iterations if k % 2 or k == 0 else max(max_iterations // 3, 1)
             result = self.ik(target, orientation, seed, max_iterations=budget)
             total_iterations += result.iterations
-            if result.success and not self.in_collision(result.q):
+            if result.success and not self._collides(result.q, reject):
                 valid.append(result)
                 if k == 0 and np.abs(result.q - previous).max() < spread / 2:
                     break
@@ -359,7 +365,7 @@ class PandaKinematics:
                 best_failure.error,
                 total_iterations,
                 best_failure.orientation_error,
-                collision_free=not self.in_collision(best_failure.q),
+                collision_free=not self._collides(best_failure.q, reject),
             )
         nearest = min(valid, key=lambda r: float(np.linalg.norm(r.q - previous)))
         return IKResult(

@@ -24,12 +24,7 @@ Grasping a ring (how the worker should do it): the fingers close along the hand'
 for a rim grasp the gripper points down with its y axis along the ring's radius at the grasp
 point (a pinch turned by pi is the same grasp: pick the wrist yaw nearer ``START_Q``'s), with
 ``panda_grasptarget`` at ``RIM_GRASP_HEIGHT`` above the board, then ``close_gripper()``.
-The hold is a pure friction grasp, no constraint: the fingers are coupled by a gear constraint
-(pybullet ignores the URDF's ``<mimic>``, and two independent finger motors let the pinch
-drift sideways), squeeze with ``FINGER_FORCE`` each, and their pads carry lateral, spinning
-and rolling friction. Rolling friction matters most: a ring pinched at its rim hangs from a
-round tube, and only rolling friction stops it from swinging about the tube's own axis.
-Measured with tests/sim/test_scene.py's helpers: carried at up to 0.8 m/s (min-jerk, about
+The hold is a pure friction grasp, no constraint (:mod:`sim.arm`). Measured with tests/sim/test_scene.py's helpers: carried at up to 0.8 m/s (min-jerk, about
 2 m/s^2) the ring keeps its pose in the hand to 0.1 mm and stays level to 3 degrees.
 
 Faults: ``inject_drop()`` lets the grip force fail until the ring has left the fingers (it
@@ -52,6 +47,8 @@ import numpy as np
 import pybullet
 import pybullet_data
 from pybullet_utils.bullet_client import BulletClient
+
+from sim.arm import PandaArm
 
 logger = logging.getLogger(__name__)
 
@@ -107,17 +104,6 @@ _MAX_PLACEMENT_DRAWS = 10000
 _HAND_HALF_EXTENTS = (0.032, 0.104)
 _HAND_CLEARANCE = 0.01
 
-ARM_JOINTS = (0, 1, 2, 3, 4, 5, 6)
-FINGER_JOINTS = (9, 10)
-_FINGER_LINKS = (9, 10)
-_GRASPTARGET_LINK = 11
-_ARM_FORCES = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # the Panda's joint torque limits, N m
-# Gains of pybullet's position motor (a velocity constraint: kp on the position error, kd on
-# the velocity error). Given the path's velocity with each target position, they track a
-# 0.3 m/s minimum-jerk path of the grasp frame within 4 mrad per joint (measured), without
-# overshoot.
-_ARM_POSITION_GAIN = 0.3
-_ARM_VELOCITY_GAIN = 1.0
 FINGER_OPEN = 0.03
 """Finger joint position when open (each finger), metres: a 6 cm opening.
 
@@ -126,10 +112,6 @@ thick and 21 mm wide) lands on the far side of the ring's hole, which is 5 to 6.
 grasp point. At 6 cm the inner finger keeps 5 mm from the far side and both fingers keep 22 mm
 from the tube being grasped, room for the approach's error.
 """
-_FINGER_SPEED = 0.1  # m/s per finger: the hand closes in about a third of a second
-FINGER_FORCE = 40.0
-"""Newtons per finger: the Panda hand's continuous grasp force is 70 N in total."""
-_FINGER_FRICTION = {"lateralFriction": 1.5, "spinningFriction": 1.0, "rollingFriction": 1.0}
 _RING_FRICTION = {"lateralFriction": 1.0, "spinningFriction": 0.002, "rollingFriction": 0.002}
 
 # START_Q puts panda_grasptarget at (0.40, 0.00, 0.30) with the gripper pointing straight down
@@ -356,34 +338,15 @@ class PegRingScene:
         )
         c.setGravity(0.0, 0.0, -9.81)
         self._steps = 0
-        self._gripper_command = "open"
-        self._slipping: int | None = None  # the ring whose grasp inject_drop made fail
-        self._finger_target = FINGER_OPEN
         self._layout = sample_layout(self._rng)
         self._board = self._make_board()
-        self.robot = c.loadURDF(
-            "franka_panda/panda.urdf", basePosition=(0.0, 0.0, 0.0), useFixedBase=True
-        )
-        for link in _FINGER_LINKS:
-            c.changeDynamics(self.robot, link, frictionAnchor=True, **_FINGER_FRICTION)
-        # The URDF's <mimic> is ignored by pybullet: a gear constraint keeps the fingers
-        # symmetric, so the pinch cannot drift sideways in the hand under inertial loads.
-        gear = c.createConstraint(
-            self.robot,
-            FINGER_JOINTS[0],
-            self.robot,
-            FINGER_JOINTS[1],
-            jointType=pybullet.JOINT_GEAR,
-            jointAxis=(1.0, 0.0, 0.0),
-            parentFramePosition=(0.0, 0.0, 0.0),
-            childFramePosition=(0.0, 0.0, 0.0),
-        )
-        c.changeConstraint(gear, gearRatio=-1.0, erp=0.1, maxForce=2.0 * FINGER_FORCE)
+        self.arm = PandaArm(c, FINGER_OPEN)
+        self.robot = self.arm.body
         self.pegs = {color: self._make_peg(color) for color in COLORS}
         self.rings = {color: self._make_ring(color) for color in COLORS}
         self.reset_arm(START_Q)
         self.open_gripper()
-        self._reset_fingers(FINGER_OPEN)
+        self.arm.reset_fingers(FINGER_OPEN)
         logger.debug(
             "scene seed %d: pegs %s rings %s", seed, self._layout.peg_xy, self._layout.ring_xy
         )
@@ -465,88 +428,48 @@ class PegRingScene:
         for _ in range(n):
             self._client.stepSimulation()
             self._steps += 1
-            if self._slipping is not None:
-                self._end_slip()
+            self.arm.after_step()
 
-    # -- arm -----------------------------------------------------------------------------
+    # -- arm (the Panda's own behaviour lives in sim.arm.PandaArm) ---------------------------
 
     def reset_arm(self, q: Sequence[float]) -> None:
         """Put the arm at ``q`` (7,) at rest, without simulating, and hold it there."""
-        q = _joint_vector(q, "q")
-        for joint, value in zip(ARM_JOINTS, q, strict=True):
-            self._client.resetJointState(self.robot, joint, float(value), 0.0)
-        self.set_arm_targets(q)
+        self.arm.reset(q)
 
     def set_arm_targets(self, q: Sequence[float], qd: Sequence[float] | None = None) -> None:
         """Command joint positions ``q`` (7,) and, optionally, the path's velocities ``qd`` (7,)."""
-        q = _joint_vector(q, "q")
-        qd = np.zeros(7) if qd is None else _joint_vector(qd, "qd")
-        self._client.setJointMotorControlArray(
-            self.robot,
-            ARM_JOINTS,
-            pybullet.POSITION_CONTROL,
-            targetPositions=q.tolist(),
-            targetVelocities=qd.tolist(),
-            forces=_ARM_FORCES,
-            positionGains=[_ARM_POSITION_GAIN] * 7,
-            velocityGains=[_ARM_VELOCITY_GAIN] * 7,
-        )
+        self.arm.set_arm_targets(q, qd)
 
     def arm_positions(self) -> np.ndarray:
         """Measured joint positions, shape (7,)."""
-        states = self._client.getJointStates(self.robot, ARM_JOINTS)
-        return np.array([s[0] for s in states])
+        return self.arm.arm_positions()
 
     def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Pose of ``panda_grasptarget``: position (3,) and quaternion xyzw (4,)."""
-        state = self._client.getLinkState(
-            self.robot, _GRASPTARGET_LINK, computeForwardKinematics=True
-        )
-        return np.array(state[4]), np.array(state[5])
+        return self.arm.ee_pose()
 
     # -- gripper -------------------------------------------------------------------------
 
     def open_gripper(self) -> None:
         """Command the fingers open (``2 * FINGER_OPEN`` = 6 cm)."""
-        self._gripper_command = "open"
-        self._command_fingers(FINGER_OPEN)
+        self.arm.open_gripper()
 
     def close_gripper(self) -> None:
         """Command the fingers shut; they stop on what is between them, squeezing it."""
-        self._gripper_command = "closed"
-        self._command_fingers(0.0)
+        self.arm.close_gripper()
 
     def gripper_state(self) -> str:
         """The last gripper command: ``"open"`` or ``"closed"``."""
-        return self._gripper_command
+        return self.arm.gripper_state()
 
     def gripper_width(self) -> float:
         """Measured distance between the fingers, metres."""
-        states = self._client.getJointStates(self.robot, FINGER_JOINTS)
-        return float(sum(s[0] for s in states))
-
-    def _command_fingers(self, position: float) -> None:
-        self._finger_target = position
-        force = 0.0 if self._slipping is not None else FINGER_FORCE
-        for joint in FINGER_JOINTS:
-            self._client.setJointMotorControl2(
-                self.robot,
-                joint,
-                pybullet.POSITION_CONTROL,
-                targetPosition=position,
-                force=force,
-                positionGain=0.2,
-                maxVelocity=_FINGER_SPEED,
-            )
-
-    def _reset_fingers(self, position: float) -> None:
-        for joint in FINGER_JOINTS:
-            self._client.resetJointState(self.robot, joint, position, 0.0)
+        return self.arm.gripper_width()
 
     def held_ring(self) -> str | None:
         """Color of the ring touching both fingers, or None."""
         for color, ring in self.rings.items():
-            if all(self._client.getContactPoints(self.robot, ring, link) for link in _FINGER_LINKS):
+            if self.arm.pinches(ring):
                 return color
         return None
 
@@ -564,19 +487,9 @@ class PegRingScene:
         if color is None:
             logger.info("inject_drop: no ring in the hand")
             return None
-        self._slipping = self.rings[color]
-        self._command_fingers(self._finger_target)
+        self.arm.inject_slip(self.rings[color])
         logger.info("inject_drop: %s ring slips out of the hand", color)
         return color
-
-    def _end_slip(self) -> None:
-        touching = any(
-            self._client.getContactPoints(self.robot, self._slipping, link)
-            for link in _FINGER_LINKS
-        )
-        if not touching:
-            self._slipping = None
-            self._command_fingers(self._finger_target)
 
     def move_ring(self, color: str, xy: Sequence[float] | None = None) -> np.ndarray:
         """An external agent moves a ring lying on the board to ``xy`` (2,) or a free place.
@@ -762,12 +675,3 @@ def look_at_pose(eye: Sequence[float], target: Sequence[float]) -> np.ndarray:
 def _check_seed(seed: object) -> None:
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
         raise ValueError(f"seed must be an int, got {seed!r}")
-
-
-def _joint_vector(values: Sequence[float], name: str) -> np.ndarray:
-    array = np.asarray(values, dtype=float)
-    if array.shape != (7,):
-        raise ValueError(f"{name} must have shape (7,), got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite, got {array.tolist()}")
-    return array
