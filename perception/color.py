@@ -2,7 +2,9 @@
 
 OpenCV's 8-bit HSV has hue in ``[0, 180)`` (degrees / 2) and saturation and value in
 ``[0, 255]``. A pixel gets a color when its saturation and value are high enough (grey board,
-white robot, black shadows get none) and its hue falls in one of the color's ranges.
+white robot, black shadows get none) and its hue falls in one of the color's ranges. An
+achromatic color (ring_transfer's dark grey start pegs) is a value range of the unsaturated
+pixels instead: darker than the board, lighter than black.
 """
 
 from __future__ import annotations
@@ -40,6 +42,9 @@ class ColorTable:
         ``[low, high)`` within ``[0, 180]`` and must not overlap between colors.
     min_saturation, min_value : int
         0..255.
+    achromatic : mapping of color name to (low, high)
+        Colors without a hue: the ``[low, high)`` value range of the pixels whose saturation
+        is below ``min_saturation``. Their labels follow the hue colors'.
     """
 
     hue_ranges: Mapping[str, tuple[tuple[int, int], ...]] = dataclasses.field(
@@ -47,14 +52,22 @@ class ColorTable:
     )
     min_saturation: int = 90
     min_value: int = 40
+    achromatic: Mapping[str, tuple[int, int]] = dataclasses.field(default_factory=dict)
     _lut: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.hue_ranges:
             raise ValueError("hue_ranges must name at least one color")
-        for name in self.hue_ranges:
+        for name in (*self.hue_ranges, *self.achromatic):
             if not _COLOR_ID.match(name):
-                raise ValueError(f"hue_ranges: color name {name!r} is not an identifier")
+                raise ValueError(f"color name {name!r} is not an identifier")
+        if set(self.hue_ranges) & set(self.achromatic):
+            raise ValueError(f"colors {set(self.hue_ranges) & set(self.achromatic)} twice")
+        values = np.zeros(256, dtype=bool)
+        for name, (low, high) in self.achromatic.items():
+            if not 0 <= low < high <= 256 or values[low:high].any():
+                raise ValueError(f"achromatic[{name!r}]: bad or overlapping range ({low}, {high})")
+            values[low:high] = True
         for name, value in (("min_saturation", self.min_saturation), ("min_value", self.min_value)):
             if not 0 <= value <= 255:
                 raise ValueError(f"{name} must be in [0, 255], got {value}")
@@ -63,7 +76,7 @@ class ColorTable:
     @property
     def names(self) -> tuple[str, ...]:
         """Color names; label ``i`` is ``names[i]``."""
-        return tuple(self.hue_ranges)
+        return (*self.hue_ranges, *self.achromatic)
 
     def _hue_lookup(self) -> np.ndarray:
         lut = np.full(256, UNKNOWN, dtype=np.int8)
@@ -93,8 +106,11 @@ class ColorTable:
             raise ValueError(f"rgb must be a (height, width, 3) uint8 image, got {rgb.shape}")
         hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
         labels = self._lut[hsv[:, :, 0]]
-        dull = (hsv[:, :, 1] < self.min_saturation) | (hsv[:, :, 2] < self.min_value)
-        labels[dull] = UNKNOWN
+        unsaturated = hsv[:, :, 1] < self.min_saturation
+        labels[unsaturated | (hsv[:, :, 2] < self.min_value)] = UNKNOWN
+        for offset, (low, high) in enumerate(self.achromatic.values()):
+            value = hsv[:, :, 2]
+            labels[unsaturated & (value >= low) & (value < high)] = len(self.hue_ranges) + offset
         return labels
 
     def name(self, label: int) -> str | None:

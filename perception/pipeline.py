@@ -92,6 +92,15 @@ class PerceptionConfig:
     fragment_distance: float = 0.08
     """Clusters of one color this close (centroids) are pieces of one ring cut by the hand."""
     peg_min_height: float = 0.04
+    start_peg_colors: tuple[str, ...] = ()
+    """Colors that mark start pegs, several of them and never a ring (ring_transfer's grey).
+    Their pegs are located together in the first frame that shows any, with the ids
+    ``<color>1``, ``<color>2``, ... in order of x, then y; the other colors' pegs have their
+    color as id."""
+    start_peg_min_height: float = 0.02
+    """Start-peg evidence: points this high above the board (no ring shares their color, so
+    only the thinness of the column tells a peg; a short peg shows little above the ring
+    lying around it)."""
     """Peg evidence: points this high above the board (a lying ring reaches 16 mm)."""
     peg_max_diameter: float = 0.04
     peg_clearance: float = 0.005
@@ -115,6 +124,7 @@ class PerceptionConfig:
             "max_ring_radius",
             "fragment_distance",
             "peg_min_height",
+            "start_peg_min_height",
             "peg_max_diameter",
             "tracking_radius_px",
             "tracking_gate",
@@ -126,8 +136,16 @@ class PerceptionConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if int(self.pixel_stride) != self.pixel_stride or self.pixel_stride < 1:
             raise ValueError(f"pixel_stride must be a positive int, got {self.pixel_stride!r}")
+        unknown = [c for c in self.start_peg_colors if c not in self.colors.names]
+        if unknown:
+            raise ValueError(f"start_peg_colors {unknown} are not in colors {self.colors.names}")
         if not 0 < self.min_plane_fraction <= 1:
             raise ValueError(f"min_plane_fraction must be in (0, 1], got {self.min_plane_fraction}")
+
+    @property
+    def ring_colors(self) -> tuple[str, ...]:
+        """The colors a ring can have: all but the start pegs' colors."""
+        return tuple(c for c in self.colors.names if c not in self.start_peg_colors)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -185,11 +203,13 @@ class RingDetection:
 
 @dataclasses.dataclass(frozen=True)
 class PegDetection:
-    """A peg located (once) and cached: its pose and the cluster it was found in."""
+    """A peg located (once) and cached: its pose, the cluster it was found in and its id (its
+    color, or ``<color><k>`` for a start peg)."""
 
     color: str
     pose: PegPose
     cluster: Cluster
+    id: str
 
 
 @dataclasses.dataclass(frozen=True)
@@ -295,8 +315,22 @@ class Perceiver:
 
     @property
     def pegs(self) -> tuple[PegDetection, ...]:
-        """The cached pegs, in the color table's order."""
-        return tuple(self._pegs[c] for c in self.config.colors.names if c in self._pegs)
+        """The cached pegs, in the color table's order (start pegs by their number)."""
+        order = {color: i for i, color in enumerate(self.config.colors.names)}
+        return tuple(
+            sorted(
+                self._pegs.values(),
+                key=lambda p: (order[p.color], int(p.id[len(p.color) :] or 0)),
+            )
+        )
+
+    def _start_peg_ids(self) -> set[str]:
+        return {p.id for p in self._pegs.values() if p.color in self.config.start_peg_colors}
+
+    def _pegs_missing(self) -> bool:
+        """Whether a ring color has no peg cached yet, or no start peg was located yet."""
+        located = {peg.color for peg in self._pegs.values()}
+        return any(c not in located for c in self.config.colors.names)
 
     def perceive(self, frame: object, robot: Mapping, carried: str | None = None) -> Perception:
         """Perceive one frame.
@@ -327,8 +361,8 @@ class Perceiver:
                 f"frame.rgb (H, W, 3) and frame.depth (H, W) must agree, got "
                 f"{rgb.shape} and {depth.shape}"
             )
-        if carried is not None and carried not in config.colors.names:
-            raise ValueError(f"carried must be one of {config.colors.names}, got {carried!r}")
+        if carried is not None and carried not in config.ring_colors:
+            raise ValueError(f"carried must be one of {config.ring_colors}, got {carried!r}")
         robot_fact, ee_position = _check_robot(robot, needs_ee=carried is not None)
 
         diagnostics: list[str] = []
@@ -355,7 +389,7 @@ class Perceiver:
         objects = self._objects(scan, plane)
         watch.lap("voxels")
 
-        if len(self._pegs) < len(config.colors.names):
+        if self._pegs_missing():
             result.clusters += self._locate_pegs(objects, plane, diagnostics)
         watch.lap("pegs")
 
@@ -459,27 +493,37 @@ class Perceiver:
     def _locate_pegs(
         self, objects: _Points, plane: np.ndarray, diagnostics: list[str]
     ) -> tuple[Cluster, ...]:
-        """Pegs not cached yet: colored clusters with a thin column above ``peg_min_height``."""
+        """Pegs not cached yet: colored clusters with a thin column above ``peg_min_height``
+        (``start_peg_min_height`` for a start color, whose every such cluster is a peg)."""
         config = self.config
         basis = plane_basis(plane[:3])
+        located = {peg.color for peg in self._pegs.values()}
         found: dict[str, list[tuple[int, Cluster, np.ndarray]]] = {}
         for cluster in self._color_clusters(objects):
-            if cluster.color is None or cluster.color in self._pegs:
+            if cluster.color is None or cluster.color in located:
                 continue
+            evidence = (
+                config.start_peg_min_height
+                if cluster.color in config.start_peg_colors
+                else config.peg_min_height
+            )
             heights = plane_distances(cluster.points, plane)
-            upper = cluster.points[heights >= config.peg_min_height]
-            if len(upper) < 5 or heights.min() > config.peg_min_height:
+            upper = cluster.points[heights >= evidence]
+            if len(upper) < 5 or heights.min() > evidence:
                 continue
             if np.ptp(upper @ basis.T, axis=0).max() > config.peg_max_diameter:
                 continue
             found.setdefault(cluster.color, []).append((len(upper), cluster, upper))
         drawn = []
         for color, candidates in found.items():
+            if color in config.start_peg_colors:
+                drawn += self._keep_start_pegs(color, candidates, plane)
+                continue
             candidates.sort(key=lambda c: -c[0])
             _, cluster, upper = candidates[0]
             pose = fit_peg(upper, plane, top_margin=2.0 * config.voxel_size)
             peg_cluster = dataclasses.replace(cluster, kind="peg")
-            self._pegs[color] = PegDetection(color, pose, peg_cluster)
+            self._pegs[color] = PegDetection(color, pose, peg_cluster, color)
             drawn.append(peg_cluster)
             if len(candidates) > 1:
                 diagnostics.append(
@@ -488,6 +532,23 @@ class Perceiver:
                 )
             logger.debug("located the %s peg at %s", color, pose.position)
         return tuple(drawn)
+
+    def _keep_start_pegs(
+        self, color: str, candidates: list[tuple[int, Cluster, np.ndarray]], plane: np.ndarray
+    ) -> list[Cluster]:
+        """Every candidate of a start color is a peg; ids by position (x, then y, in mm)."""
+        poses = [
+            (fit_peg(upper, plane, top_margin=2.0 * self.config.voxel_size), cluster)
+            for _, cluster, upper in candidates
+        ]
+        poses.sort(key=lambda item: tuple(np.round(item[0].position[:2] * 1000.0)))
+        drawn = []
+        for k, (pose, cluster) in enumerate(poses, start=1):
+            peg_cluster = dataclasses.replace(cluster, kind="peg")
+            self._pegs[f"{color}{k}"] = PegDetection(color, pose, peg_cluster, f"{color}{k}")
+            drawn.append(peg_cluster)
+            logger.debug("located start peg %s%d at %s", color, k, pose.position)
+        return drawn
 
     def _inside_pegs(self, points: np.ndarray) -> np.ndarray:
         """Mask (n,) of the points inside a cached peg's cylinder (radius + clearance)."""
@@ -521,20 +582,20 @@ class Perceiver:
             elif len(cluster.points) >= config.min_ring_points:
                 by_color.setdefault(cluster.color, []).append(cluster)
         rings = []
-        for color in config.colors.names:
+        for color in config.ring_colors:
             candidate = self._ring_candidate(color, by_color.get(color, []), others, diagnostics)
             if candidate is None:
                 continue
             pose = fit_ring(candidate.points)
             grasp = rim_grasp_point(pose.center, pose.axis, pose.radius)
-            around = [p.color for p in self.pegs if ring_around_peg(pose, p.pose)]
+            around = [p.id for p in self.pegs if ring_around_peg(pose, p.pose)]
             around_peg = around[0] if around else None
-            if around_peg not in (None, color):
+            if around_peg not in (None, color) and around_peg not in self._start_peg_ids():
                 diagnostics.append(f"ring: the {color} ring is around the {around_peg} peg")
             rings.append(
                 RingDetection(color, pose, grasp, around_peg == color, around_peg, candidate)
             )
-        for color in config.colors.names:
+        for color in config.ring_colors:
             if color not in self._pegs:
                 diagnostics.append(f"peg: no {color} peg located")
         return tuple(rings), tuple(others)
@@ -556,7 +617,7 @@ class Perceiver:
         by_color = {ring.color: ring for ring in seen}
         self._last_seen.update(by_color)
         rings = []
-        for color in self.config.colors.names:
+        for color in self.config.ring_colors:
             if color in by_color:
                 rings.append(by_color[color])
                 continue
@@ -591,7 +652,7 @@ class Perceiver:
             self._settled.pop(carried, None)
         by_color = {ring.color: ring for ring in rings}
         kept, overridden = [], []
-        for color in self.config.colors.names:
+        for color in self.config.ring_colors:
             seen, settled = by_color.get(color), self._settled.get(color)
             if settled is None:
                 if seen is not None and seen.on_peg and color != carried:

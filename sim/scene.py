@@ -631,16 +631,22 @@ class PegRingScene:
         )
 
 
-def ring_around_peg(ring_position: np.ndarray, peg_xy: np.ndarray) -> bool:
+def ring_around_peg(
+    ring_position: np.ndarray,
+    peg_xy: np.ndarray,
+    hole_radius: float = RING_HOLE_RADIUS,
+    tube_radius: float = RING_TUBE_RADIUS,
+    peg_height: float = PEG_HEIGHT,
+) -> bool:
     """Whether a ring centred at ``ring_position`` (3,) is threaded on the peg at ``peg_xy`` (2,).
 
     The peg passes through the hole when the ring's centre is within the hole's clearance
     (hole radius minus peg radius, plus ``ON_PEG_TOLERANCE``) of the peg's axis and below the
-    peg's top by at least the tube radius.
+    peg's top by at least the tube radius. The defaults are this scene's ring and peg.
     """
     offset = float(np.linalg.norm(ring_position[:2] - peg_xy))
-    clearance = RING_HOLE_RADIUS - PEG_RADIUS + ON_PEG_TOLERANCE
-    return offset <= clearance and ring_position[2] <= PEG_HEIGHT - RING_TUBE_RADIUS
+    clearance = hole_radius - PEG_RADIUS + ON_PEG_TOLERANCE
+    return offset <= clearance and ring_position[2] <= peg_height - tube_radius
 
 
 def depth_from_zbuffer(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
