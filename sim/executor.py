@@ -280,6 +280,14 @@ class ActionRun:
                 self.on_step(self)
         return self.status
 
+    def pursues(self, decision: Decision) -> bool:
+        """Whether ``decision`` asks for what this run does (its action, on its ring)."""
+        return (self.name, self.ring) == (decision.action, decision.ring)
+
+    def last_action(self) -> dict:
+        """This run as the ``last_action`` of the next observation."""
+        return {"name": self.name, "ring": self.ring, "status": self.status}
+
     def retarget(self, target: tuple[float, float, float]) -> bool:
         """Change the goal online; refused outside the approach phase."""
         if not self.accepts_target or self.status != "running":

@@ -27,8 +27,8 @@ Geometry (why these numbers, all measured on the URDF's collision meshes):
   peg-and-ring pegs: the ring is threaded with the hand above their top.
 - Bases 0.70 m from the centre line: a Panda reaches about 0.79 m from its axis with the
   gripper pointing down (pinocchio IK, measured from z = 0.01 to 0.3 m), so each arm reaches
-  its own side (``|y|`` 0.15 to 0.38 m, at most 0.6 m away), the centre strip (0.70 m), and
-  nothing on the far side (at least 0.84 m away).
+  its own side (``|y|`` 0.17 to 0.38 m, at most 0.6 m away), the centre strip (0.70 m), and
+  nothing on the far side: a rim there is at least 0.81 m away.
 
 A hand-over holds the ring vertical between the two hands (see ``sim.transfer_executor``):
 two hands pointing down cannot both pinch one lying ring, since each hand covers its centre.
@@ -97,13 +97,19 @@ ARM_BASES = {
 }
 """Base position (3,) and yaw of each arm: facing each other across the board."""
 
+TOWARD_BASE = {"left": np.array([0.0, 1.0]), "right": np.array([0.0, -1.0])}
+"""The horizontal direction (2,) from the board towards each arm's base. An arm grasps a ring
+at the rim facing its base: its hand then stands on its own side of the ring."""
+
 ZONE_X = (0.28, 0.72)
-ZONE_Y = (0.15, 0.38)
+ZONE_Y = (0.17, 0.38)
 """Where pegs stand on each side: x, and |y| (left: +y, right: -y), metres."""
 
-HANDOVER_POINT = (BOARD_CENTER[0], 0.0, 0.22)
-"""Where a handed-over ring's centre is held, metres: above the centre strip, high enough
-that both hands clear every peg while they hold it."""
+HANDOVER_POINT = (BOARD_CENTER[0], 0.0, 0.15)
+"""Where a handed-over ring's centre is held, metres: above the centre strip, where no peg
+stands (the vertical ring's underside is 8 cm above the board). A Panda presenting a hand
+pointing away from its base, 0.70 m out, keeps a joint-limit margin of 0.24 rad at 0.15 m,
+0.11 rad at 0.22 m and finds no solution at 0.30 m (pinocchio IK, 300 random seeds)."""
 
 START_Q = np.array([0.0, -0.8417, 0.0, -2.6064, 0.0, 1.7647, 0.7854])
 """Start configuration of each arm (in its own base frame): the grasp frame 0.30 m in front of

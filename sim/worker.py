@@ -31,7 +31,6 @@ from knowledge.types import Decision
 logger = logging.getLogger(__name__)
 
 RETRYABLE_STATUS = frozenset({502, 503, 504})
-_DECISION_FIELDS = frozenset(Decision.__dataclass_fields__)
 
 
 class ServiceError(RuntimeError):
@@ -75,6 +74,9 @@ class ServiceClient:
     token : str or None
         Bearer token when the service requires one; default: the environment's
         ``SURGKB_TOKEN`` (empty or unset: none).
+    decision_type : type
+        The frozen dataclass the service's Decision JSON is read into (its fields are kept,
+        the service's own extras dropped): the task's decision.
     """
 
     def __init__(
@@ -85,6 +87,7 @@ class ServiceClient:
         backoff: float = 0.1,
         max_backoff: float = 2.0,
         token: str | None = None,
+        decision_type: type = Decision,
     ) -> None:
         if timeout <= 0:
             raise ValueError(f"timeout must be positive, got {timeout}")
@@ -99,6 +102,7 @@ class ServiceClient:
         self.backoff = backoff
         self.max_backoff = max_backoff
         self.retries_used = 0
+        self.decision_type = decision_type
         self._http = httpx.Client(base_url=self.base_url, timeout=timeout, headers=headers)
 
     def close(self) -> None:
@@ -152,9 +156,13 @@ class ServiceClient:
             f"last: {last_error}"
         )
 
-    def create_session(self, backend: str, sequence: list[str] | None = None) -> str:
-        """``POST /v1/sessions``; return the new session's id."""
+    def create_session(
+        self, backend: str, sequence: list[str] | None = None, task: str | None = None
+    ) -> str:
+        """``POST /v1/sessions`` (for ``task``, default the service's); return its id."""
         body: dict[str, Any] = {"backend": backend}
+        if task is not None:
+            body["task"] = task
         if sequence is not None:
             body["sequence"] = list(sequence)
         return str(self.request("POST", "/v1/sessions", json=body).json()["id"])
@@ -164,7 +172,8 @@ class ServiceClient:
         response = self.request("POST", f"/v1/sessions/{session_id}/observations", json=observation)
         body = response.json()
         # The service may add fields of its own (ids, links); the Decision keeps its own.
-        return Decision.from_json({k: v for k, v in body.items() if k in _DECISION_FIELDS})
+        fields = self.decision_type.__dataclass_fields__
+        return self.decision_type.from_json({k: v for k, v in body.items() if k in fields})
 
     def trace(self, session_id: str) -> list[dict]:
         """All items of ``GET /v1/sessions/{id}/trace``, following pagination."""
@@ -199,6 +208,12 @@ class ActionRun(Protocol):
 
     def retarget(self, target: tuple[float, float, float]) -> bool:
         """Change the goal online; False when the action can no longer take it."""
+
+    def pursues(self, decision: Decision) -> bool:
+        """Whether ``decision`` asks for what this run does."""
+
+    def last_action(self) -> dict:
+        """This run as the ``last_action`` of the next observation."""
 
 
 class Plant(Protocol):
@@ -333,7 +348,9 @@ class Worker:
                 # A frame perception got wrong (e.g. a ring half hidden by the hand): the
                 # service stored nothing; keep doing what was decided and look again.
                 conflicts = exc.problem.get("conflicts") or [str(exc)]
-                new = Decision(action="hold", rule="rejected", because=tuple(conflicts))
+                new = self.client.decision_type(
+                    action="hold", rule="rejected", because=tuple(conflicts)
+                )
                 rejected = True
             latency_ms = (time.perf_counter() - started) * 1000.0
             if rejected:
@@ -384,7 +401,7 @@ class Worker:
             while run.status == "running" and run.atomic and self.plant.time < self.config.max_time:
                 self._advance(run)
             if run.name != "hold":
-                last_action = {"name": run.name, "ring": run.ring, "status": run.status}
+                last_action = run.last_action()
         else:
             log.outcome = "timeout"
         log.retries = self.client.retries_used - retries_before
@@ -406,12 +423,7 @@ class Worker:
             if run is not None and run.name == "hold":
                 return "hold", run
             return "hold", self.plant.hold()
-        same_action = (
-            run is not None
-            and run.status == "running"
-            and run.name == new.action
-            and run.ring == new.ring
-        )
+        same_action = run is not None and run.status == "running" and run.pursues(new)
         if same_action:
             if (
                 new.action == "move_and_grasp"

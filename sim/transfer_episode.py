@@ -1,0 +1,583 @@
+"""One seeded ring_transfer episode: two arms, perception, reach, the service, faults.
+
+:func:`run_transfer_episode` builds a :class:`~sim.transfer_scene.RingTransferScene` for the
+seed, a :class:`~perception.pipeline.Perceiver` configured for it, each arm's kinematic
+workspace (:class:`ReachModel`), the :class:`~sim.transfer_executor.TransferExecutor`, opens
+a ``ring_transfer`` session on the reasoning service and runs the
+:class:`~sim.worker.Worker` loop until ``end`` (or a hold, a rejected view, the time
+budget). Faults, injected at a seeded moment:
+
+- ``drop``: the ring slips out of the hand (``scene.inject_drop``: the finger force goes
+  slack) while a seeded ``carry_and_leave`` carries it or while a seeded ``handover`` brings
+  it to the hand-over point, once it is away from every peg and above a place some arm
+  reaches; the reasoner must answer ``drop`` (Q6) and re-grasp it (Q2).
+- ``move``: during the approach of a seeded ``move_and_grasp`` the approached ring is taken
+  by an external agent and laid on a free place of the same side (``scene.move_ring``); the
+  decision stays ``move_and_grasp`` and the DMP's goal changes online.
+
+Success is decided only from the scene's final ground truth: every ring threaded on the
+peg of its color.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sim import transfer_scene as ts
+from sim.episode import EpisodeConfig, EpisodeResult
+from sim.executor import down_rotation
+from sim.transfer_executor import (
+    GRASP_OVER_TUBE,
+    PREGRASP_HEIGHT,
+    THREAD_DEPTH,
+    TransferDecision,
+    TransferExecutor,
+    arm_kinematics,
+)
+from sim.worker import DecisionRecord, ServiceClient, Worker
+
+logger = logging.getLogger(__name__)
+
+TASK = "ring_transfer"
+
+EE_AT_START_TOLERANCE = 0.01
+"""Metres between a grasp frame and its start position that still count as 'at start'."""
+
+REACH_LIFT = 0.06
+"""A ring is reached when the arm can grasp it and lift it this far (its extraction)."""
+
+REACH_GRID = 0.005
+"""Reach is computed once per position on this grid (metres): perception's millimetre
+jitter does not re-run the IK, and the answer for a place never changes."""
+
+DROP_PEG_DISTANCE = ts.RING_OUTER_RADIUS + 0.04
+"""A drop is injected only while the held ring's centre is this far (metres, in the plane)
+from every peg's axis: the falling ring cannot land on or against one."""
+
+MOVE_MIN_DISTANCE = 0.06
+SETTLE_AFTER_END = 1.0
+
+DROP_ACTIONS = ("carry_and_leave", "handover")
+"""Actions during which a ``drop`` fault may hit; ``drop_in`` narrows it to one."""
+
+_PHASES_AFTER = {
+    "carry": ("lower", "release", "retreat"),
+    "bring": ("present", "receive", "reach_in", "close", "release", "turn", "back_off"),
+    "approach": ("descend", "close", "back_off"),
+}
+
+
+def perception_config() -> Any:
+    """The perception pipeline's settings for this scene's camera, rings and pegs."""
+    from perception.color import DEFAULT_HUE_RANGES, ColorTable
+    from perception.pipeline import PerceptionConfig
+
+    return PerceptionConfig(
+        colors=ColorTable(
+            hue_ranges={**DEFAULT_HUE_RANGES, "yellow": ((18, 35),)},
+            # the dark grey pegs render at values 40..100; the board's faces at 130 and up
+            achromatic={ts.START_COLOR: (25, 115)},
+        ),
+        workspace_lower=(ts.BOARD_EXTENT[0] - 0.05, ts.BOARD_EXTENT[2] - 0.05, -0.05),
+        workspace_upper=(ts.BOARD_EXTENT[1] + 0.05, ts.BOARD_EXTENT[3] + 0.05, 0.45),
+        max_ring_radius=ts.RING_OUTER_RADIUS + 0.03,
+        fragment_distance=2.0 * ts.RING_RADIUS + 0.03,
+        tracking_gate=2.0 * ts.RING_OUTER_RADIUS + 0.02,
+        start_peg_colors=(ts.START_COLOR,),
+    )
+
+
+class ReachModel:
+    """Each arm's kinematic workspace: which arms reach a ring or a peg.
+
+    Reached means every pose of the gesture there has a collision-free pinocchio IK
+    solution with the gripper pointing down (board and pegs as obstacles): for a ring, its
+    grasp at the rim, the pre-grasp above it and the lift of an extraction; for a peg, the
+    grasp frame of a ring held over it and lowered onto it. Results are cached per place
+    on a ``REACH_GRID`` grid.
+    """
+
+    def __init__(self, kinematics: dict[str, Any] | None = None) -> None:
+        self.kinematics = kinematics or {name: arm_kinematics(name) for name in ts.ARMS}
+        self._cache: dict[tuple, bool] = {}
+        self._pegs_set = False
+
+    def set_pegs(self, pegs: list[dict]) -> None:
+        for kinematics in self.kinematics.values():
+            kinematics.set_pegs(pegs)
+        self._pegs_set = True
+        self._cache.clear()
+
+    def ring(self, position: list[float]) -> list[str]:
+        """The arms that reach a ring centred at ``position`` (3,): each grasps it at the
+        rim facing its base, as the executor does."""
+        centre = np.asarray(position, dtype=float)
+        z = max(centre[2] + GRASP_OVER_TUBE, ts.RIM_GRASP_HEIGHT)
+        reached = []
+        for name in ts.ARMS:
+            toward = ts.TOWARD_BASE[name]
+            at = np.array([*(centre[:2] + toward * ts.RING_RADIUS), z])
+            rotation = down_rotation(math.atan2(toward[1], toward[0]))
+            poses = [
+                (at + np.array([0.0, 0.0, PREGRASP_HEIGHT]), rotation),
+                (at, rotation),
+                (at + np.array([0.0, 0.0, REACH_LIFT]), rotation),
+            ]
+            if self._reach((name, "ring", *_grid(at)), name, poses):
+                reached.append(name)
+        return reached
+
+    def peg(self, position: list[float], height: float) -> list[str]:
+        """The arms that reach a peg with its foot at ``position`` (3,), ``height`` tall: a
+        ring held by its rim facing the arm's base, over the peg and lowered onto it."""
+        foot = np.asarray(position, dtype=float)
+        top = foot[2] + height
+        reached = []
+        for name in ts.ARMS:
+            toward = ts.TOWARD_BASE[name]
+            rim = foot[:2] + toward * ts.RING_RADIUS
+            rotation = down_rotation(math.atan2(toward[1], toward[0]))
+            poses = [
+                (np.array([*rim, top + 0.08 + GRASP_OVER_TUBE]), rotation),
+                (np.array([*rim, top - THREAD_DEPTH + GRASP_OVER_TUBE]), rotation),
+            ]
+            if self._reach((name, "peg", *_grid(foot), round(height, 3)), name, poses):
+                reached.append(name)
+        return reached
+
+    def _reach(self, key: tuple, name: str, poses: list) -> bool:
+        if key not in self._cache:
+            self._cache[key] = self.kinematics[name].reaches(poses, ts.START_Q)
+        return self._cache[key]
+
+    def point(self, xy: np.ndarray) -> list[str]:
+        """The arms that could grasp a ring lying flat with its centre at ``xy`` (2,)."""
+        return self.ring([float(xy[0]), float(xy[1]), ts.RING_TUBE_RADIUS])
+
+
+def _grid(point: np.ndarray) -> tuple[int, ...]:
+    return tuple(int(v) for v in np.round(np.asarray(point, dtype=float) / REACH_GRID))
+
+
+class TransferFaults:
+    """Injects the episode's fault once, at a seeded moment of a seeded action.
+
+    Parameters
+    ----------
+    kind : str
+        ``"none"``, ``"drop"`` or ``"move"``.
+    scene : RingTransferScene
+    rng : numpy.random.Generator
+        The fault's own generator (independent of the scene's).
+    reach : ReachModel
+        Where a dropped ring could be grasped again (a drop is held back until the ring
+        is above a place some arm reaches).
+    drop_in : str or None
+        ``"carry_and_leave"`` or ``"handover"``: drop only during that action.
+    """
+
+    def __init__(
+        self,
+        kind: str,
+        scene: ts.RingTransferScene,
+        rng: np.random.Generator,
+        reach: ReachModel,
+        drop_in: str | None = None,
+    ) -> None:
+        if kind not in ("none", "drop", "move"):
+            raise ValueError(f"kind must be none, drop or move, got {kind!r}")
+        if drop_in not in (None, *DROP_ACTIONS):
+            raise ValueError(
+                f"drop_in must be one of {list(DROP_ACTIONS)} or None, got {drop_in!r}"
+            )
+        self.kind = kind
+        self.scene = scene
+        self.rng = rng
+        self.reach = reach
+        self.actions = {
+            "drop": (drop_in,) if drop_in else DROP_ACTIONS,
+            "move": ("move_and_grasp",),
+        }.get(kind, ())
+        n_rings = len(scene.layout.colors)
+        self.occurrence = int(rng.integers(0, n_rings))
+        self.fraction = float(rng.uniform(0.2, 0.5))
+        self.injected: dict | None = None
+        self._seen = 0  # fault-eligible actions started so far
+        self._current: Any = None
+
+    def __call__(self, run: Any) -> None:
+        if not self.actions or self.injected is not None or run.name not in self.actions:
+            return
+        if run is not self._current:
+            self._current = run
+            self._index = self._seen
+            self._seen += 1
+        if self._index < self.occurrence:
+            return
+        phase = {"carry_and_leave": "carry", "handover": "bring", "move_and_grasp": "approach"}[
+            run.name
+        ]
+        if run.status != "running" or run.phase in _PHASES_AFTER[phase]:
+            self.occurrence = self._seen  # its moment passed without a fault: the next one
+            return
+        if run.phase != phase or run.progress < self.fraction:
+            return
+        if self.kind == "drop":
+            self._drop(run)
+        else:
+            self._move(run)
+
+    def _drop(self, run: Any) -> None:
+        holder = run.holder or run.arm
+        color = self.scene.held_ring(holder)
+        if color is None:
+            return
+        centre = np.asarray(self._ring(color)["position"], dtype=float)
+        pegs = [spec.xy for spec in self.scene.peg_specs.values()]
+        if min(np.linalg.norm(centre[:2] - xy) for xy in pegs) < DROP_PEG_DISTANCE:
+            return  # a ring let go above a peg could land on it or lean on it
+        if not self.reach.point(centre[:2]):
+            return  # nobody could grasp it where it would fall
+        self.scene.inject_drop(holder)
+        self.injected = {
+            "kind": "drop",
+            "during": run.name,
+            "arm": holder,
+            "ring": color,
+            "time": self.scene.time,
+            "at": [round(float(v), 4) for v in centre],
+        }
+        logger.info("injected %s", self.injected)
+
+    def _move(self, run: Any) -> None:
+        before = np.asarray(self._ring(run.ring)["position"][:2], dtype=float)
+        side = 1.0 if ts.side_of(before) == "left" else -1.0
+        for _ in range(200):
+            xy = self.rng.uniform((ts.ZONE_X[0], ts.ZONE_Y[0]), (ts.ZONE_X[1], ts.ZONE_Y[1]))
+            xy[1] *= side
+            if np.linalg.norm(xy - before) < MOVE_MIN_DISTANCE:
+                continue
+            try:
+                self.scene.move_ring(run.ring, xy)
+            except ValueError:
+                continue
+            self.injected = {
+                "kind": "move",
+                "ring": run.ring,
+                "time": self.scene.time,
+                "from": [float(v) for v in before],
+                "to": [float(v) for v in xy],
+            }
+            logger.info("injected %s", self.injected)
+            return
+        logger.warning("no free place to move ring %s; fault skipped", run.ring)
+        self.injected = {"kind": "move", "ring": run.ring, "skipped": True}
+
+    def _ring(self, color: str) -> dict:
+        return next(r for r in self.scene.ground_truth()["rings"] if r["color"] == color)
+
+
+class TransferPlant:
+    """The two simulated arms as the worker sees them: camera + perception + reach out,
+    actions in.
+
+    Parameters
+    ----------
+    scene : RingTransferScene
+    perceiver : Perceiver
+        Configured with :func:`perception_config`.
+    executor : TransferExecutor
+    reach : ReachModel
+    keep_frames : bool
+        Keep every camera frame (RGB, half resolution) for ``--video``.
+    """
+
+    def __init__(
+        self,
+        scene: ts.RingTransferScene,
+        perceiver: Any,
+        executor: TransferExecutor,
+        reach: ReachModel,
+        keep_frames: bool = False,
+    ) -> None:
+        self.scene = scene
+        self.perceiver = perceiver
+        self.executor = executor
+        self.reach = reach
+        self.keep_frames = keep_frames
+        self.frames: list[np.ndarray] = []
+        self.last_frame: Any = None
+        self.last_perception: Any = None
+        self.corrections: list[dict] = []
+        self.run: Any = None  # the run the worker advances (the executor's last one)
+        self._observation: dict | None = None
+
+    @property
+    def time(self) -> float:
+        return self.scene.time
+
+    def arms(self) -> list[dict]:
+        facts = []
+        for name in ts.ARMS:
+            position, _ = self.scene.arm(name).ee_pose()
+            at_start = np.linalg.norm(position - ts.START_EE_POSITION[name]) < EE_AT_START_TOLERANCE
+            facts.append(
+                {
+                    "name": name,
+                    "at_start": bool(at_start),
+                    "gripper": self.scene.arm(name).gripper_state(),
+                }
+            )
+        return facts
+
+    def observe(self, last_action: dict | None) -> dict:
+        frame = self.scene.render()
+        ring = None if last_action is None else last_action.get("ring")
+        holder = self.executor.tracked_arm(self.run, ring) if ring else None
+        hand = holder or ts.ARMS[0]
+        robot = {
+            "ee_at_start": False,  # peg-and-ring's robot fact; this task reports arms instead
+            "gripper": self.scene.arm(hand).gripper_state(),
+            "ee_position": np.asarray(self.scene.arm(hand).ee_pose()[0], dtype=float),
+        }
+        perception = self.perceiver.perceive(frame, robot, carried=ring if holder else None)
+        if not self.reach._pegs_set and perception.pegs:
+            self.reach.set_pegs([_peg_fact(p) for p in perception.pegs])
+        observation = {
+            "task": TASK,
+            "arms": self.arms(),
+            "rings": [
+                {
+                    "color": r.color,
+                    "position": _round(r.pose.center),
+                    "grasp_point": _round(r.grasp_point),
+                    "on_peg": r.around_peg,
+                    "reach": self.reach.ring(_round(r.pose.center)),
+                }
+                for r in perception.rings
+            ],
+            "pegs": [
+                {
+                    **_peg_fact(p),
+                    "reach": self.reach.peg(_round(p.pose.position), round(p.pose.height, 4)),
+                }
+                for p in perception.pegs
+            ],
+            "handover_point": list(ts.HANDOVER_POINT),
+            "tracking": _tracking(last_action, perception, holder),
+            "last_action": last_action,
+        }
+        self.corrections += [
+            {"time": round(self.scene.time, 6), "ring": r.color, "seen": _round(r.pose.center)}
+            for r in perception.overridden
+        ]
+        self.last_frame = frame
+        self.last_perception = perception
+        self._observation = observation
+        self.executor.observation = observation  # a re-targeted approach re-reads the ring
+        self.executor.perception = perception
+        if self.keep_frames:
+            self.frames.append(frame.rgb[::2, ::2].copy())
+        return observation
+
+    def execute(self, decision: TransferDecision) -> Any:
+        self.run = self.executor.execute(decision, self._observation)
+        return self.run
+
+    def hold(self) -> Any:
+        self.run = self.executor.hold()
+        return self.run
+
+    def clear_view(self) -> Any:
+        self.run = self.executor.clear_view()
+        return self.run
+
+    def snapshot(self, record: DecisionRecord, observation: dict) -> dict:
+        from perception.drawing import annotate
+
+        return {
+            "time": record.time,
+            "decision": record.decision,
+            "image": annotate(self.last_frame, self.last_perception),
+            "observation": observation,
+            "diagnostics": list(self.last_perception.diagnostics),
+        }
+
+
+def _round(vector: Any) -> list[float]:
+    return [round(float(v), 4) for v in vector]
+
+
+def _peg_fact(peg: Any) -> dict:
+    return {
+        "id": peg.id,
+        "color": peg.color,
+        "position": _round(peg.pose.position),
+        "height": round(float(peg.pose.height), 4),
+    }
+
+
+def _tracking(last_action: dict | None, perception: Any, holder: str | None) -> bool | None:
+    """Whether the ring of a running or failed carry or hand-over is seen in a gripper."""
+    if last_action is None or last_action["name"] not in DROP_ACTIONS:
+        return None
+    if last_action["status"] not in ("running", "failed"):
+        return None
+    return bool(holder and perception.tracking is not None and perception.tracking.tracked)
+
+
+@dataclass
+class TransferResult(EpisodeResult):
+    """An :class:`~sim.episode.EpisodeResult` of a ring_transfer episode."""
+
+    predicted_contacts: dict = field(default_factory=dict)
+    arm_contacts: int = 0
+
+    @property
+    def handovers(self) -> int:
+        """Hand-overs started (each ``handover`` decision that began an action)."""
+        return sum(
+            1 for r in self.log.records if r.event == "start" and r.decision["action"] == "handover"
+        )
+
+    def summary(self) -> dict:
+        summary = super().summary()
+        records = self.log.records
+        summary.update(
+            {
+                "task": TASK,
+                "handovers": self.handovers,
+                "handovers_done": sum(
+                    1
+                    for r in records
+                    if (r.last_action or {}).get("name") == "handover"
+                    and (r.last_action or {}).get("status") == "done"
+                    and r.event == "start"
+                ),
+                "predicted_contacts": self.predicted_contacts,
+                "arm_contacts": self.arm_contacts,
+                "actions": [
+                    {
+                        "time": r.time,
+                        "action": r.decision["action"],
+                        "arm": r.decision.get("arm"),
+                        "to_arm": r.decision.get("to_arm"),
+                        "ring": r.decision["ring"],
+                        "rule": r.decision["rule"],
+                    }
+                    for r in records
+                    if r.event in ("start", "retarget") or r is records[-1]
+                ],
+            }
+        )
+        return summary
+
+
+def ring_outcomes(truth: dict) -> list[dict]:
+    """Per ring, from the scene's ground truth only: is it threaded on the peg of its color?"""
+    pegs = {p["id"]: p for p in truth["pegs"]}
+    outcomes = []
+    for ring in truth["rings"]:
+        centre = np.asarray(ring["position"], dtype=float)
+        axis = np.asarray(pegs[ring["color"]]["position"], dtype=float)
+        outcomes.append(
+            {
+                "color": ring["color"],
+                "position": [round(float(v), 5) for v in centre],
+                "orientation": [round(float(v), 5) for v in ring["orientation"]],
+                "distance_to_peg_axis": round(float(np.linalg.norm(centre[:2] - axis[:2])), 5),
+                "around_peg": ring["on_peg"],
+                "on_its_peg": bool(ring["on_target"]),
+            }
+        )
+    return outcomes
+
+
+def run_transfer_episode(
+    config: EpisodeConfig,
+    service_url: str,
+    client: ServiceClient | None = None,
+    keep_trajectories: bool = True,
+    keep_frames: bool = False,
+    on_tick: Any = None,
+    drop_in: str | None = None,
+) -> TransferResult:
+    """Run one ring_transfer episode against the service at ``service_url``.
+
+    Parameters are :func:`~sim.episode.run_episode`'s; ``drop_in`` narrows a ``drop`` fault
+    to ``"carry_and_leave"`` or ``"handover"``.
+    """
+    from perception.pipeline import Perceiver
+
+    started = time.perf_counter()
+    scene = ts.RingTransferScene(config.seed)
+    own_client = client is None
+    client = client or ServiceClient(service_url, decision_type=TransferDecision)
+    try:
+        reach = ReachModel()
+        faults = TransferFaults(
+            config.inject, scene, np.random.default_rng([config.seed, 7]), reach, drop_in
+        )
+        executor = TransferExecutor(scene, on_step=faults)
+        plant = TransferPlant(scene, Perceiver(perception_config()), executor, reach, keep_frames)
+        snapshots: list[dict] = []
+        arm_contacts = [0]
+
+        def tick(run: Any) -> None:
+            if scene.client.getContactPoints(scene.arms["left"].body, scene.arms["right"].body):
+                arm_contacts[0] += 1
+            if on_tick is not None:
+                on_tick(run, scene)
+
+        def snapshot(record: DecisionRecord, observation: dict) -> None:
+            if keep_trajectories:
+                snapshots.append(plant.snapshot(record, observation))
+
+        session_id = client.create_session(config.backend, task=TASK)
+        worker = Worker(
+            plant,
+            client,
+            config.worker_config(),
+            physics_dt=ts.DT,
+            on_tick=tick,
+            on_change=snapshot,
+        )
+        log = worker.run(session_id)
+        scene.step(round(SETTLE_AFTER_END / ts.DT))
+        truth = scene.ground_truth()
+        rings = ring_outcomes(truth)
+        return TransferResult(
+            config=config,
+            session_id=session_id,
+            log=log,
+            success=all(r["on_its_peg"] for r in rings),
+            rings=rings,
+            pegs=[
+                {
+                    "id": p["id"],
+                    "color": p["color"],
+                    "position": [round(float(v), 5) for v in p["position"]],
+                    "height": p["height"],
+                }
+                for p in truth["pegs"]
+            ],
+            sim_time=scene.time,
+            wall_time=time.perf_counter() - started,
+            fault=faults.injected,
+            corrections=plant.corrections,
+            snapshots=snapshots,
+            trajectories=executor.trajectories if keep_trajectories else [],
+            frames=plant.frames,
+            predicted_contacts=executor.predicted_contacts(),
+            arm_contacts=arm_contacts[0],
+        )
+    finally:
+        if own_client:
+            client.close()
+        scene.close()

@@ -1,0 +1,1115 @@
+"""Turning ring_transfer decisions into motion of the two simulated Pandas.
+
+Each action is a generator of joint targets, one ``yield`` per physics step, wrapped in the
+peg-and-ring executor's :class:`~sim.executor.ActionRun` (with the decision's ``arm`` and
+``to_arm``), so the worker advances it a control period at a time:
+
+- ``move_to_start``: both arms, minimum-jerk joint motions to ``START_Q``, hands open.
+- ``move_and_grasp(A, r)``: A's ``move_and_grasp`` DMP to a pre-grasp point above the rim
+  (re-targeted online when the ring moves), a straight descent, the fingers close.
+- ``extract(A, r)``: a straight lift of the grasp frame until the ring's underside is
+  ``EXTRACT_MARGIN`` above the top of the peg it sat on.
+- ``carry_and_leave(H, r, peg)``: a straight lift until the ring clears the tall pegs, H's
+  ``carry_and_leave`` DMP to above the peg (the ring's centre, not the grasp point, over it),
+  a straight descent threading the ring, the fingers open, a retreat, H back to start.
+- ``handover(A -> B, r)``: A's ``carry_and_leave`` DMP brings the ring's centre to the
+  hand-over point while A's wrist turns about its finger axis until the ring stands
+  vertical, facing the two arms; B's ``move_and_grasp`` DMP brings B's open hand
+  ``HANDOVER_BACKOFF`` behind the rim opposite A's fingers, turning B's wrist to face the
+  ring, and B moves straight in and closes; A opens and withdraws along its own approach
+  axis and goes back to start while B turns its wrist back, laying the ring flat under
+  its hand. Both grasps are friction pinches across the tube, no constraint.
+- ``drop``: every closed hand opens. ``end`` and ``hold``: both arms hold still.
+
+Why the ring stands vertical for the hand-over: a Panda pinching a lying ring's rim points
+down with its finger axis along the ring's radius, so its hand (20.8 cm along that axis)
+covers the ring's centre; two such hands on one lying ring always collide. With the ring
+vertical, each hand approaches one face of it along its normal and pinches one end of the
+diameter between the arms: the hands stay on opposite sides of the ring's plane. Each arm
+picks and places pointing down, so only the hand-over turns the wrists.
+
+An arm that is not the action's stays where it is; a one-arm action first sends the other
+arm back to start if it is away from it (after a hand-over or a drop it may hover near the
+centre). Every commanded configuration is checked (pinocchio and coal, every
+``COLLISION_CHECK_PERIOD`` steps) against the board, the pegs and the other arm's
+configuration; the goal of every motion is first solved with sampled, collision-free IK
+that refuses configurations touching the other arm, and an action whose goal has none
+fails. Executed paths of both arms are kept for the report.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from collections import Counter
+from collections.abc import Callable, Generator, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from motion.bimanual import ArmKinematics, arms_collide
+from motion.kinematics import IKResult
+from sim import transfer_scene as ts
+from sim.executor import (
+    APPROACH_SPEED,
+    JOINT_SPEED,
+    LINE_SPEED,
+    MIN_DMP_DURATION,
+    PREGRASP_HEIGHT,
+    SETTLE_TOLERANCE,
+    ActionRun,
+    Trajectory,
+    down_rotation,
+    load_gestures,
+    minimum_jerk,
+    nearest_equivalent_yaw,
+    quaternion_to_matrix,
+    run_inflation,
+    yaw_of,
+)
+
+logger = logging.getLogger(__name__)
+
+GRASP_OVER_TUBE = ts.RIM_GRASP_HEIGHT - ts.RING_TUBE_RADIUS
+"""Height of the grasp frame above the tube's centre for a ring lying flat."""
+
+EXTRACT_MARGIN = 0.02
+"""An extraction lifts the ring's underside this far above the peg's top, metres."""
+
+CARRY_RING_HEIGHT = ts.TARGET_PEG_HEIGHT + ts.RING_TUBE_RADIUS + 0.025
+"""Before a carry or a hand-over the ring's centre rises to at least this height: its
+underside then clears the tall pegs' tops by 2.5 cm wherever the DMP takes it."""
+
+CARRY_CLEARANCE = 0.06
+"""The ring's centre arrives this far above the release point before it is lowered."""
+
+THREAD_DEPTH = 0.030
+"""The ring's centre goes this far below the peg's top before the fingers open: the hand's
+underside (3.9 cm above the grasp frame) then stays 1 cm above the peg's top, 5 mm more
+than the collision model's margin around the peg. The 5.2 cm hole around a 1 cm peg leaves
+the released ring nothing to catch on while it falls the rest of the way."""
+
+RETREAT_HEIGHT = 0.06
+"""Straight retreat upwards after releasing a ring, metres."""
+
+PRESENT_SETTLE = 0.3
+"""Seconds the giver holds the presented ring still before the receiver reads its pose: at
+least two camera frames of it at rest."""
+
+STAGING_HEIGHT = 0.06
+"""The giver's DMP brings the flat ring's centre this far above the hand-over point; a
+straight line then lowers it there while the wrist turns it upright."""
+
+HANDOVER_BACKOFF = 0.10
+"""The receiving hand's DMP ends this far behind the rim, along its approach axis."""
+
+WITHDRAW_DISTANCE = 0.10
+"""The giving hand withdraws this far along its approach axis once it has opened."""
+
+TURN_DRAW_BACK = 0.08
+"""While it turns the ring flat, the receiving hand draws it this far back towards its own
+side: the ring's upper rim then never comes nearer the giver's side than 1.4 cm past the
+hand-over point (the giver's hand starts 3.9 cm behind its fingers and is withdrawing)."""
+
+MIN_GRASP_WIDTH = ts.RING_TUBE_RADIUS
+"""A closed hand narrower than this (metres, half the tube's diameter) holds nothing."""
+
+ROTATION_SPEED = 1.2
+"""Mean wrist speed (rad/s) of a turn in place."""
+
+START_TOLERANCE = 0.01
+"""A grasp frame this close (metres) to its start position is at start."""
+
+CLEAR_VIEW_LIFT = 0.05
+
+INNER_FINGER_REACH = ts.FINGER_OPEN + 0.026
+"""How far the open inner finger reaches from the grasp point towards the ring's centre
+(its collision mesh is 26 mm thick above the tip)."""
+
+INNER_FINGER_MARGIN = 0.004
+HAND_PEG_MARGIN = 0.01
+"""Clearance kept between the hand's footprint and a tall peg while grasping, metres."""
+
+COLLISION_CHECK_PERIOD = 12
+"""Physics steps between two collision checks of the commanded configurations (20 Hz)."""
+
+ACTIONS = (
+    "move_to_start",
+    "move_and_grasp",
+    "extract",
+    "carry_and_leave",
+    "handover",
+    "drop",
+    "end",
+    "hold",
+)
+
+
+@dataclass(frozen=True)
+class TransferDecision:
+    """A ring_transfer Decision (TASKS.md): the action, its arm(s), ring and peg, the target.
+
+    ``arm`` is null for ``move_to_start``, ``end`` and ``hold``; ``to_arm`` only for
+    ``handover``; ``peg`` the target peg's id for ``carry_and_leave``.
+    """
+
+    action: str
+    arm: str | None = None
+    to_arm: str | None = None
+    ring: str | None = None
+    peg: str | None = None
+    target: tuple[float, float, float] | None = None
+    obstacle_radius: float | None = None
+    rule: str | None = None
+    because: tuple[str, ...] = ()
+    backend: str = ""
+    elapsed_ms: float = 0.0
+    order: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.action not in ACTIONS:
+            raise ValueError(f"action must be one of {list(ACTIONS)}, got {self.action!r}")
+        for name in ("arm", "to_arm"):
+            value = getattr(self, name)
+            if value is not None and value not in ts.ARMS:
+                raise ValueError(f"{name} must be one of {list(ts.ARMS)} or null, got {value!r}")
+
+    @classmethod
+    def from_json(cls, data: Mapping) -> TransferDecision:
+        """From the service's Decision JSON (fields it adds of its own are ignored)."""
+        target = data.get("target")
+        order = data.get("order")
+        radius = data.get("obstacle_radius")
+        return cls(
+            action=data["action"],
+            arm=data.get("arm"),
+            to_arm=data.get("to_arm"),
+            ring=data.get("ring"),
+            peg=data.get("peg"),
+            target=None if target is None else tuple(float(v) for v in target),
+            obstacle_radius=None if radius is None else float(radius),
+            rule=data.get("rule"),
+            because=tuple(data.get("because") or ()),
+            backend=data.get("backend", ""),
+            elapsed_ms=float(data.get("elapsed_ms") or 0.0),
+            order=None if order is None else tuple(order),
+        )
+
+    def to_json(self) -> dict:
+        return {
+            "action": self.action,
+            "arm": self.arm,
+            "to_arm": self.to_arm,
+            "ring": self.ring,
+            "peg": self.peg,
+            "target": None if self.target is None else list(self.target),
+            "obstacle_radius": self.obstacle_radius,
+            "rule": self.rule,
+            "because": list(self.because),
+            "backend": self.backend,
+            "elapsed_ms": self.elapsed_ms,
+            "order": None if self.order is None else list(self.order),
+        }
+
+
+class TransferRun(ActionRun):
+    """An :class:`~sim.executor.ActionRun` of one or both arms.
+
+    ``arm`` and ``to_arm`` are the decision's; ``holder`` is the arm whose hand should hold
+    the run's ring right now (the giver, then the receiver, in a hand-over), or None.
+    """
+
+    def __init__(self, scene: object, decision: TransferDecision, *args: object) -> None:
+        self.arm, self.to_arm = decision.arm, decision.to_arm
+        self.holder: str | None = None
+        super().__init__(scene, decision, *args)
+
+    def pursues(self, decision: TransferDecision) -> bool:
+        return (self.name, self.arm, self.to_arm, self.ring) == (
+            decision.action,
+            decision.arm,
+            decision.to_arm,
+            decision.ring,
+        )
+
+    def last_action(self) -> dict:
+        return {
+            "name": self.name,
+            "arm": self.arm,
+            "ring": self.ring,
+            "to_arm": self.to_arm,
+            "status": self.status,
+        }
+
+
+@dataclass
+class ArmTrajectory(Trajectory):
+    """A :class:`~sim.executor.Trajectory` of one of the two arms."""
+
+    arm: str = ""
+
+    def to_json(self) -> dict:
+        return {**super().to_json(), "arm": self.arm}
+
+
+def arm_kinematics(name: str) -> ArmKinematics:
+    """The pinocchio model of arm ``name`` of the ring_transfer scene (its base, the board,
+    the fingers at the scene's opening)."""
+    position, yaw = ts.ARM_BASES[name]
+    return ArmKinematics(name, position, yaw, ts.BOARD_EXTENT, finger_opening=ts.FINGER_OPEN)
+
+
+def facing_rotation(approach: np.ndarray, finger_axis: np.ndarray) -> np.ndarray:
+    """Grasp-frame rotation (3, 3) with its z axis along ``approach`` and its finger axis (y)
+    along ``finger_axis`` (both (3,), orthogonal)."""
+    z = np.asarray(approach, dtype=float) / np.linalg.norm(approach)
+    y = np.asarray(finger_axis, dtype=float) / np.linalg.norm(finger_axis)
+    return np.column_stack([np.cross(y, z), y, z])
+
+
+def turn_rotation(start: np.ndarray, goal: np.ndarray, fraction: float) -> np.ndarray:
+    """The rotation ``fraction`` (0..1) of the way from ``start`` to ``goal`` (3, 3), on the
+    shortest arc."""
+    if fraction <= 0.0:
+        return start
+    if fraction >= 1.0:
+        return goal
+    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([start, goal])))
+    return slerp([fraction]).as_matrix()[0]
+
+
+def rotation_angle(first: np.ndarray, second: np.ndarray) -> float:
+    """Angle (radians) of the rotation between two rotations (3, 3)."""
+    cosine = (np.trace(first.T @ second) - 1.0) / 2.0
+    return float(math.acos(min(1.0, max(-1.0, cosine))))
+
+
+def rim_direction(
+    centre_xy: np.ndarray,
+    preferred: np.ndarray,
+    tall_pegs_xy: np.ndarray,
+    own_peg_xy: np.ndarray | None,
+    step_deg: float = 5.0,
+) -> np.ndarray:
+    """The grasp direction (2,, unit, from the ring's centre) nearest ``preferred`` where the
+    hand is clear: its footprint keeps ``HAND_PEG_MARGIN`` from the tall pegs (the short
+    grey pegs stay under it) and the inner finger, reaching ``INNER_FINGER_REACH`` from the
+    rim towards the centre, keeps ``INNER_FINGER_MARGIN`` from the peg the ring sits on.
+    Without a clear direction, the one with the most clearance."""
+    from sim.executor import hand_clearance
+
+    base = math.atan2(preferred[1], preferred[0])
+    best, best_clearance = None, -math.inf
+    for k in range(int(180 / step_deg) + 1):
+        for sign in (1, -1) if k else (1,):
+            angle = base + sign * math.radians(k * step_deg)
+            axis = np.array([math.cos(angle), math.sin(angle)])
+            grasp = centre_xy + axis * ts.RING_RADIUS
+            clearance = _hand_clearance(grasp, axis, tall_pegs_xy, hand_clearance) - HAND_PEG_MARGIN
+            if own_peg_xy is not None:
+                clearance = min(clearance, _finger_clearance(grasp, axis, own_peg_xy))
+            if clearance >= 0.0:
+                return axis
+            if clearance > best_clearance:
+                best, best_clearance = axis, clearance
+    return best
+
+
+def _hand_clearance(grasp: np.ndarray, axis: np.ndarray, pegs: np.ndarray, measure) -> float:
+    return measure(grasp, axis, pegs) if len(pegs) else math.inf
+
+
+def _finger_clearance(grasp: np.ndarray, axis: np.ndarray, peg_xy: np.ndarray) -> float:
+    """Distance (metres, minus the peg's radius and margin) from a peg's axis to the inner
+    finger: the segment from the rim ``FINGER_OPEN`` inwards to ``INNER_FINGER_REACH``."""
+    near = grasp - axis * ts.FINGER_OPEN
+    far = grasp - axis * INNER_FINGER_REACH
+    segment = far - near
+    t = float(np.clip((peg_xy - near) @ segment / (segment @ segment), 0.0, 1.0))
+    distance = float(np.linalg.norm(peg_xy - (near + t * segment)))
+    return distance - ts.PEG_RADIUS - INNER_FINGER_MARGIN
+
+
+ActionGenerator = Generator[None, None, str]
+
+
+def parallel(*motions: Generator) -> Generator[None, None, None]:
+    """Run several per-step generators side by side, one step each per ``yield``."""
+    running = list(motions)
+    while running:
+        for motion in list(running):
+            try:
+                next(motion)
+            except StopIteration:
+                running.remove(motion)
+        if running:
+            yield
+
+
+class ArmMotion:
+    """One arm's Cartesian and joint motions, as generators that yield once per physics step.
+
+    ``command`` solves pinocchio IK from the previous commanded configuration (one IK branch
+    along a path) and sends the joints with the path's velocity; ``plan`` solves a goal with
+    sampled, collision-free IK that also refuses the other arm's current configuration.
+    """
+
+    def __init__(
+        self,
+        scene: ts.RingTransferScene,
+        name: str,
+        kinematics: ArmKinematics,
+        other: Callable[[], tuple[ArmKinematics, np.ndarray]],
+        rng: np.random.Generator,
+    ) -> None:
+        self.scene = scene
+        self.name = name
+        self.arm = scene.arm(name)
+        self.kinematics = kinematics
+        self._other = other
+        self._rng = rng
+        self.q = np.asarray(self.arm.arm_positions(), dtype=float)
+        self.predicted_contacts: Counter[str] = Counter()
+        self._steps = 0
+
+    # -- state -------------------------------------------------------------------------
+
+    def pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Measured grasp-frame position (3,) and rotation (3, 3), world frame."""
+        position, quaternion = self.arm.ee_pose()
+        return np.asarray(position, dtype=float), quaternion_to_matrix(quaternion)
+
+    def at_start(self) -> bool:
+        return bool(
+            np.linalg.norm(self.pose()[0] - ts.START_EE_POSITION[self.name]) < START_TOLERANCE
+        )
+
+    def sync(self) -> None:
+        """Take the measured joints as the commanded ones (before a new action)."""
+        self.q = np.asarray(self.arm.arm_positions(), dtype=float)
+
+    def hold(self) -> None:
+        self.sync()
+        self.arm.set_arm_targets(self.q)
+
+    # -- commands ----------------------------------------------------------------------
+
+    def command(self, position: np.ndarray, rotation: np.ndarray) -> None:
+        """Send the joints of the grasp-frame pose (world frame), with the path's velocity."""
+        result = self.kinematics.ik(position, rotation, q0=self.q)
+        if not result.success:
+            logger.debug(
+                "%s IK inexact at %s (error %.4f)", self.name, np.round(position, 4), result.error
+            )
+        q = np.asarray(result.q, dtype=float)
+        self.arm.set_arm_targets(q, (q - self.q) / ts.DT)
+        self.q = q
+        self._check()
+
+    def command_joints(self, q: np.ndarray) -> None:
+        q = np.asarray(q, dtype=float)
+        self.arm.set_arm_targets(q, (q - self.q) / ts.DT)
+        self.q = q
+        self._check()
+
+    def _check(self) -> None:
+        self._steps += 1
+        if self._steps % COLLISION_CHECK_PERIOD:
+            return
+        if self.kinematics.in_collision(self.q):
+            self.predicted_contacts["board_or_peg"] += 1
+        other, q_other = self._other()
+        if arms_collide(self.kinematics, self.q, other, q_other):
+            self.predicted_contacts["other_arm"] += 1
+            logger.info("%s arm: commanded configuration touches the other arm", self.name)
+
+    def plan(self, position: np.ndarray, rotation: np.ndarray) -> IKResult:
+        """Sampled IK of a pose, collision-free against the board, the pegs and the other
+        arm's current configuration (``success`` False when there is none)."""
+        other, q_other = self._other()
+        result = self.kinematics.sample_ik(
+            position,
+            rotation,
+            q_prev=self.q,
+            rng=self._rng,
+            reject=lambda q: arms_collide(self.kinematics, q, other, q_other),
+        )
+        if not result.success:
+            logger.info(
+                "%s arm: no collision-free IK at %s (error %.3g)",
+                self.name,
+                np.round(position, 3).tolist(),
+                result.error,
+            )
+        return result
+
+    # -- motions -----------------------------------------------------------------------
+
+    def line(
+        self,
+        run: TransferRun,
+        phase: str | None,
+        goal: np.ndarray,
+        rotation: np.ndarray | None = None,
+        trajectory: Trajectory | None = None,
+        speed: float = LINE_SPEED,
+    ) -> ActionGenerator:
+        """A straight minimum-jerk segment of the grasp frame to ``goal`` (3,), the wrist
+        turning to ``rotation`` (3, 3; default: as it is) on the way."""
+        if phase is not None:
+            run.phase, run.progress = phase, 0.0
+        start, start_rotation = self.pose()
+        rotation = start_rotation if rotation is None else rotation
+        duration = max(
+            float(np.linalg.norm(goal - start)) / speed,
+            rotation_angle(start_rotation, rotation) / ROTATION_SPEED,
+        )
+        n = max(2, math.ceil(duration / ts.DT))
+        for k in range(1, n + 1):
+            s = minimum_jerk(k / n)
+            self.command(start + s * (goal - start), turn_rotation(start_rotation, rotation, s))
+            if phase is not None:
+                run.progress = k / n
+            yield
+            self.record(trajectory)
+        for _ in range(120):  # settle
+            if np.linalg.norm(self.pose()[0] - goal) < SETTLE_TOLERANCE:
+                break
+            yield
+            self.record(trajectory)
+
+    def dmp(
+        self,
+        run: TransferRun,
+        gesture_dmp: object,
+        phase: str,
+        goal_of: Callable[[], np.ndarray],
+        rotation: np.ndarray,
+        obstacles: list,
+        trajectory: Trajectory,
+    ) -> ActionGenerator:
+        """Follow a gesture's DMP to ``goal_of()`` (re-read every step: online re-planning),
+        the wrist turning to ``rotation`` with a minimum-jerk profile over the DMP's time."""
+        run.phase, run.progress = phase, 0.0
+        start, start_rotation = self.pose()
+        goal = goal_of()
+        duration = max(MIN_DMP_DURATION, float(np.linalg.norm(goal - start)) / APPROACH_SPEED)
+        dmp_run = gesture_dmp.runner(start, goal, duration, dt=ts.DT, obstacles=obstacles)
+        trajectory.goals.append(goal.tolist())
+        trajectory.obstacles = [
+            {"center": o.center.tolist(), "axes": o.axes.tolist()} for o in obstacles
+        ]
+        while not dmp_run.done:
+            new_goal = goal_of()
+            if np.linalg.norm(new_goal - goal) > 1e-6:
+                goal = new_goal
+                trajectory.goals.append(goal.tolist())
+                logger.info("%s DMP goal changed online to %s", self.name, np.round(goal, 4))
+            x = dmp_run.step(goal=goal)
+            fraction = min(1.0, dmp_run.state.t / dmp_run.tau)
+            self.command(x, turn_rotation(start_rotation, rotation, minimum_jerk(fraction)))
+            covered = 1.0 - np.linalg.norm(goal - x) / max(np.linalg.norm(goal - start), 1e-6)
+            run.progress = float(np.clip(covered, 0.0, 1.0))
+            yield
+            self.record(trajectory)
+
+    def joints_to(self, goal: np.ndarray) -> Generator[None, None, None]:
+        """A minimum-jerk joint motion to ``goal`` (7,), then settling there."""
+        start = np.asarray(self.arm.arm_positions(), dtype=float)
+        self.q = start
+        n = max(2, math.ceil(np.max(np.abs(goal - start)) / JOINT_SPEED / ts.DT))
+        for k in range(1, n + 1):
+            self.command_joints(start + minimum_jerk(k / n) * (goal - start))
+            yield
+        target = self.kinematics.fk(goal)[:3, 3]
+        for _ in range(240):
+            if np.linalg.norm(self.pose()[0] - target) < START_TOLERANCE / 2:
+                break
+            yield
+
+    def wait(self, seconds: float, trajectory: Trajectory | None = None) -> ActionGenerator:
+        for _ in range(round(seconds / ts.DT)):
+            yield
+            self.record(trajectory)
+
+    def record(self, trajectory: Trajectory | None) -> None:
+        if trajectory is not None:
+            trajectory.executed.append(self.pose()[0].tolist())
+
+
+class TransferExecutor:
+    """Executes ring_transfer decisions on a :class:`~sim.transfer_scene.RingTransferScene`.
+
+    Parameters
+    ----------
+    scene : RingTransferScene
+    kinematics : dict of ArmKinematics, optional
+        Per arm (default: :func:`arm_kinematics`).
+    gestures : dict, optional
+        ``{"move_and_grasp": DMP, "carry_and_leave": DMP}`` (default: the shipped ones).
+    on_step : callable, optional
+        Called with the running action after every physics step (fault injection).
+
+    Attributes
+    ----------
+    observation : dict or None
+        The last observation (the worker sets it every control period; a re-targeted
+        approach re-reads the ring from it).
+    perception : Perception or None
+        The perception of the same frame (the ring's fitted plane, which the observation
+        does not carry).
+    holder : dict[str, str]
+        Ring color -> the arm the executor last closed on it and has not opened since.
+    """
+
+    def __init__(
+        self,
+        scene: ts.RingTransferScene,
+        kinematics: dict[str, ArmKinematics] | None = None,
+        gestures: dict | None = None,
+        on_step: Callable[[TransferRun], None] | None = None,
+    ) -> None:
+        self.scene = scene
+        self.kinematics = kinematics or {name: arm_kinematics(name) for name in ts.ARMS}
+        self.gestures = gestures or load_gestures()
+        self.on_step = on_step
+        rng = np.random.default_rng([scene.seed, 11])  # the sampled IK's own generator
+        self.motion = {
+            name: ArmMotion(scene, name, self.kinematics[name], self._other_of(name), rng)
+            for name in ts.ARMS
+        }
+        self.observation: dict | None = None
+        self.perception: object | None = None  # the plant's Perception of the last frame
+        self.holder: dict[str, str] = {}
+        self._in_hand: dict[str, np.ndarray] = {}  # arm -> ring centre in its grasp frame (3,)
+        self._trajectories: list[ArmTrajectory] = []
+        self._counts: Counter[str] = Counter()
+        self._pegs_set = False
+
+    def _other_of(self, name: str) -> Callable[[], tuple[ArmKinematics, np.ndarray]]:
+        other = next(n for n in ts.ARMS if n != name)
+        return lambda: (self.kinematics[other], self.motion[other].q)
+
+    # -- entry points --------------------------------------------------------------------
+
+    def execute(self, decision: TransferDecision, observation: dict | None = None) -> TransferRun:
+        """Start executing ``decision``; ``observation`` is the one it was taken on."""
+        if observation is not None:
+            self.observation = observation
+            if not self._pegs_set:  # pegs never move: the collision model takes them once
+                for kinematics in self.kinematics.values():
+                    kinematics.set_pegs(observation.get("pegs", []))
+                self._pegs_set = True
+        bodies = {
+            "move_to_start": self._move_to_start,
+            "move_and_grasp": self._move_and_grasp,
+            "extract": self._extract,
+            "carry_and_leave": self._carry_and_leave,
+            "handover": self._handover,
+            "drop": self._drop,
+            "end": self._hold,
+            "hold": self._hold,
+        }
+        if decision.action not in bodies:
+            raise ValueError(
+                f"decision.action must be one of {list(bodies)}, got {decision.action!r}"
+            )
+        needs_arm = decision.action in ("move_and_grasp", "extract", "carry_and_leave", "handover")
+        if needs_arm and decision.arm not in ts.ARMS:
+            raise ValueError(f"{decision.action} needs an arm, got {decision.arm!r}")
+        if decision.action == "handover" and decision.to_arm in (None, decision.arm):
+            raise ValueError(f"handover needs the other arm as to_arm, got {decision.to_arm!r}")
+        index = self._counts[decision.action]
+        self._counts[decision.action] += 1
+        for motion in self.motion.values():
+            motion.sync()
+        return TransferRun(self.scene, decision, index, bodies[decision.action], self.on_step)
+
+    def hold(self) -> TransferRun:
+        return self.execute(TransferDecision(action="hold"))
+
+    def clear_view(self) -> TransferRun:
+        """A hold that first takes both arms out of the camera's view (up, then to start),
+        the grippers as they are."""
+        for motion in self.motion.values():
+            motion.sync()
+        return TransferRun(
+            self.scene, TransferDecision(action="hold"), 0, self._clear_view, self.on_step
+        )
+
+    @property
+    def trajectories(self) -> list[dict]:
+        return [t.to_json() for t in self._trajectories]
+
+    def predicted_contacts(self) -> dict[str, int]:
+        """Collision checks that failed along the commanded paths, per arm and kind."""
+        return {
+            f"{name}:{kind}": count
+            for name, motion in self.motion.items()
+            for kind, count in sorted(motion.predicted_contacts.items())
+        }
+
+    def tracked_arm(self, run: TransferRun | None, ring: str | None) -> str | None:
+        """The arm whose hand should hold ``ring`` now: the run's holder while it runs, else
+        the executor's record."""
+        if run is not None and run.holder is not None and run.ring == ring:
+            return run.holder
+        return self.holder.get(ring)
+
+    # -- geometry from the observation ---------------------------------------------------
+
+    def _ring(self, color: str | None) -> dict | None:
+        for ring in (self.observation or {}).get("rings", []):
+            if ring["color"] == color:
+                return ring
+        return None
+
+    def _pegs(self) -> list[dict]:
+        return list((self.observation or {}).get("pegs", []))
+
+    def _peg(self, peg_id: str | None) -> dict | None:
+        return next((p for p in self._pegs() if p.get("id") == peg_id), None)
+
+    def _obstacles(self, inflation: float, exclude: str | None = None) -> list:
+        from motion.obstacles import peg_obstacle
+
+        return [
+            peg_obstacle(
+                peg["position"],
+                radius=ts.PEG_RADIUS,
+                height=peg.get("height") or ts.TARGET_PEG_HEIGHT,
+                inflation=inflation,
+            )
+            for peg in self._pegs()
+            if peg.get("id") != exclude
+        ]
+
+    def _grasp_pose(self, run: TransferRun, yaw_reference: float) -> tuple[np.ndarray, np.ndarray]:
+        """Grasp-frame position (3,) and rotation (3, 3) for the ring the run approaches.
+
+        The arm pinches the rim facing its own base (``TOWARD_BASE``): its hand stays on its
+        side of the ring, and a ring handed over is held at the diameter between the arms.
+        The fingers close across the tube, along the radius; when the hand or the inner
+        finger would hit a peg there, the nearest clear rim point is taken instead
+        (:func:`rim_direction`). The decision's target (perception's grasp point) locates
+        the ring when perception does not see it in this frame.
+        """
+        target = np.asarray(run.target, dtype=float)
+        ring = self._ring(run.ring)
+        if ring is None:
+            centre = target - np.array([*ts.TOWARD_BASE[run.arm], 0.0]) * ts.RING_RADIUS
+        else:
+            centre = np.asarray(ring["position"], dtype=float)
+        tall = np.array(
+            [p["position"][:2] for p in self._pegs() if (p.get("height") or 0.1) > 0.045]
+        ).reshape(-1, 2)
+        own = self._peg(ring.get("on_peg")) if ring else None
+        own_xy = None if own is None else np.asarray(own["position"][:2], dtype=float)
+        radial = rim_direction(centre[:2], ts.TOWARD_BASE[run.arm], tall, own_xy)
+        yaw = nearest_equivalent_yaw(math.atan2(radial[1], radial[0]), yaw_reference)
+        grasp = centre[:2] + radial * ts.RING_RADIUS
+        z = max(centre[2] + GRASP_OVER_TUBE, ts.RIM_GRASP_HEIGHT)
+        return np.array([grasp[0], grasp[1], z]), down_rotation(yaw)
+
+    def _begin(self, gesture: str, arm: str, ring: str | None) -> ArmTrajectory:
+        pegs = [
+            {"color": p["color"], "position": list(p["position"]), "height": p.get("height")}
+            for p in self._pegs()
+        ]
+        trajectory = ArmTrajectory(
+            gesture=gesture, ring=ring, start_time=self.scene.time, pegs=pegs, arm=arm
+        )
+        self._trajectories.append(trajectory)
+        return trajectory
+
+    def _keep_in_hand(self, arm: str, centre: np.ndarray) -> None:
+        """Remember where the ring's centre (3,) is in ``arm``'s grasp frame (a rigid pinch)."""
+        position, rotation = self.motion[arm].pose()
+        self._in_hand[arm] = rotation.T @ (centre - position)
+
+    def _centre_offset(self, arm: str, rotation: np.ndarray) -> np.ndarray:
+        """The held ring's centre relative to ``arm``'s grasp frame at ``rotation`` (3,)."""
+        local = self._in_hand.get(arm)
+        if local is None:  # not grasped by this executor: as if at the rim towards the base
+            local = np.array([0.0, 0.0, -GRASP_OVER_TUBE])
+        return rotation @ local
+
+    # -- shared pieces -------------------------------------------------------------------
+
+    def _park_other(self, arm: str) -> Generator[None, None, None]:
+        """Send the arm that is not ``arm`` back to start if it is away and open."""
+        other = next(n for n in ts.ARMS if n != arm)
+        motion = self.motion[other]
+        if motion.at_start() or self.scene.arm(other).gripper_state() != "open":
+            return
+        position, _ = motion.pose()
+        yield from motion.line(_NO_RUN, None, position + np.array([0.0, 0.0, CLEAR_VIEW_LIFT]))
+        yield from motion.joints_to(ts.START_Q)
+
+    def _lift_clear(self, run: TransferRun, arm: str, trajectory: Trajectory) -> ActionGenerator:
+        """Lift straight up until the held ring's centre is at ``CARRY_RING_HEIGHT``."""
+        motion = self.motion[arm]
+        position, rotation = motion.pose()
+        centre_z = position[2] + self._centre_offset(arm, rotation)[2]
+        if centre_z < CARRY_RING_HEIGHT:
+            goal = position + np.array([0.0, 0.0, CARRY_RING_HEIGHT - centre_z])
+            yield from motion.line(run, "lift", goal, trajectory=trajectory)
+
+    def _closed_on_ring(self, arm: str) -> bool:
+        return self.scene.arm(arm).gripper_width() >= MIN_GRASP_WIDTH
+
+    # -- actions -------------------------------------------------------------------------
+
+    def _move_to_start(self, run: TransferRun) -> ActionGenerator:
+        run.phase = "joint_motion"
+        for name in ts.ARMS:
+            if self.scene.arm(name).gripper_state() != "open":
+                self.scene.arm(name).open_gripper()
+        self.holder.clear()
+        yield from parallel(*(self.motion[name].joints_to(ts.START_Q) for name in ts.ARMS))
+        return "done"
+
+    def _clear_view(self, run: TransferRun) -> ActionGenerator:
+        run.phase = "clear_view"
+
+        def away(motion: ArmMotion) -> Generator[None, None, None]:
+            if motion.at_start():
+                return
+            position, _ = motion.pose()
+            lifted = position + np.array([0.0, 0.0, CLEAR_VIEW_LIFT])
+            yield from motion.line(run, None, lifted)
+            yield from motion.joints_to(ts.START_Q)
+
+        yield from parallel(*(away(self.motion[name]) for name in ts.ARMS))
+        return "done"
+
+    def _move_and_grasp(self, run: TransferRun) -> ActionGenerator:
+        if run.target is None:
+            raise ValueError("a move_and_grasp decision needs a target")
+        arm, motion = run.arm, self.motion[run.arm]
+        yield from self._park_other(arm)
+        trajectory = self._begin("move_and_grasp", arm, run.ring)
+        hand = self.scene.arm(arm)
+        if hand.gripper_state() != "open":
+            hand.open_gripper()
+        self.holder.pop(run.ring, None)
+        _, rotation = motion.pose()
+        current_yaw = yaw_of(rotation)
+        pose = [self._grasp_pose(run, current_yaw)]
+        if not motion.plan(*pose[0]).success:
+            trajectory.outcome = "failed"
+            return "failed"
+
+        def pregrasp() -> np.ndarray:
+            if run.goal_changes:  # the ring moved: re-read it
+                run.goal_changes.clear()
+                pose[0] = self._grasp_pose(run, current_yaw)
+            return pose[0][0] + np.array([0.0, 0.0, PREGRASP_HEIGHT])
+
+        run.accepts_target = True
+        yield from motion.dmp(
+            run,
+            self.gestures["move_and_grasp"],
+            "approach",
+            pregrasp,
+            pose[0][1],
+            self._obstacles(run_inflation(run, 0.03)),
+            trajectory,
+        )
+        run.accepts_target = False
+        grasp, grasp_rotation = pose[0]
+        yield from motion.line(run, "descend", grasp, grasp_rotation, trajectory)
+        run.phase, run.atomic = "close", True
+        hand.close_gripper()
+        yield from motion.wait(0.6, trajectory)
+        if not self._closed_on_ring(arm):
+            logger.info("move_and_grasp(%s, %s): the hand closed on nothing", arm, run.ring)
+            trajectory.outcome = "failed"
+            hand.open_gripper()
+            yield from motion.line(
+                run, "back_off", grasp + np.array([0.0, 0.0, PREGRASP_HEIGHT]), None, None
+            )
+            return "failed"
+        ring = self._ring(run.ring)
+        centre = np.asarray(ring["position"], dtype=float) if ring else grasp
+        self._keep_in_hand(arm, np.array([*centre[:2], grasp[2] - GRASP_OVER_TUBE]))
+        self.holder[run.ring] = arm
+        trajectory.outcome = "done"
+        return "done"
+
+    def _extract(self, run: TransferRun) -> ActionGenerator:
+        arm, motion = run.arm, self.motion[run.arm]
+        trajectory = self._begin("extract", arm, run.ring)
+        ring = self._ring(run.ring)
+        peg = self._peg(ring.get("on_peg")) if ring else None
+        top = (peg.get("height") or ts.START_PEG_HEIGHT) if peg else ts.START_PEG_HEIGHT
+        lifted_centre = top + EXTRACT_MARGIN + ts.RING_TUBE_RADIUS
+        if run.target is not None:
+            lifted_centre = max(lifted_centre, float(run.target[2]))
+        position, rotation = motion.pose()
+        centre_z = position[2] + self._centre_offset(arm, rotation)[2]
+        goal = position + np.array([0.0, 0.0, max(0.0, lifted_centre - centre_z)])
+        if not motion.plan(goal, rotation).success:
+            trajectory.outcome = "failed"
+            return "failed"
+        yield from motion.line(run, "lift", goal, rotation, trajectory)
+        if not self._closed_on_ring(arm):
+            logger.info("extract(%s, %s): the hand holds nothing", arm, run.ring)
+            self.scene.arm(arm).open_gripper()
+            self.holder.pop(run.ring, None)
+            trajectory.outcome = "failed"
+            return "failed"
+        trajectory.outcome = "done"
+        return "done"
+
+    def _carry_and_leave(self, run: TransferRun) -> ActionGenerator:
+        if run.target is None:
+            raise ValueError("a carry_and_leave decision needs a target")
+        arm, motion = run.arm, self.motion[run.arm]
+        run.holder = arm
+        yield from self._park_other(arm)
+        trajectory = self._begin("carry_and_leave", arm, run.ring)
+        release = np.asarray(run.target, dtype=float)  # where the ring's centre is released
+        peg = self._peg(run.peg)
+        top = (
+            release[2] - 0.02
+            if peg is None
+            else float(peg["position"][2]) + float(peg.get("height") or ts.TARGET_PEG_HEIGHT)
+        )
+        self._refresh_in_hand(arm, run.ring)
+        _, rotation = motion.pose()
+        offset = self._centre_offset(arm, rotation)
+        above = release + np.array([0.0, 0.0, CARRY_CLEARANCE]) - offset
+        lower = above.copy()
+        lower[2] = top - THREAD_DEPTH - offset[2]
+        if not (motion.plan(above, rotation).success and motion.plan(lower, rotation).success):
+            trajectory.outcome = "failed"
+            return "failed"
+        yield from self._lift_clear(run, arm, trajectory)
+        yield from motion.dmp(
+            run,
+            self.gestures["carry_and_leave"],
+            "carry",
+            lambda: above,
+            rotation,
+            self._obstacles(run_inflation(run, 0.08), exclude=run.peg),
+            trajectory,
+        )
+        # Committed from here: a ring threaded on its peg while still in the hand is both
+        # on a peg and tracked, a state no rule accepts.
+        run.atomic = True
+        yield from motion.line(run, "lower", lower, rotation, trajectory)
+        run.phase = "release"
+        self.scene.arm(arm).open_gripper()
+        self.holder.pop(run.ring, None)
+        run.holder = None
+        yield from motion.wait(0.4, trajectory)
+        run.atomic = False
+        yield from motion.line(
+            run, "retreat", lower + np.array([0.0, 0.0, RETREAT_HEIGHT]), rotation, trajectory
+        )
+        trajectory.outcome = "done"
+        yield from motion.joints_to(ts.START_Q)
+        return "done"
+
+    def _handover(self, run: TransferRun) -> ActionGenerator:
+        giver, receiver = run.arm, run.to_arm
+        give, take = self.motion[giver], self.motion[receiver]
+        run.holder = giver
+        point = np.asarray(run.target if run.target is not None else ts.HANDOVER_POINT, dtype=float)
+        self._refresh_in_hand(giver, run.ring)
+        give_rotation, take_rotation, take_grasp = self._handover_poses(giver, receiver, point)
+        give_goal = point - self._centre_offset(giver, give_rotation)
+        take_pre = take_grasp - HANDOVER_BACKOFF * take_rotation[:, 2]
+        trajectory = self._begin("handover", giver, run.ring)
+        presented = give.plan(give_goal, give_rotation)
+        if not presented.success:
+            trajectory.outcome = "failed"
+            return "failed"
+        # The receiver's poses are planned against the giver at its hand-over pose.
+        saved, give.q = give.q, presented.q
+        feasible = (
+            take.plan(take_pre, take_rotation).success
+            and take.plan(take_grasp, take_rotation).success
+        )
+        give.q = saved
+        if not feasible:
+            trajectory.outcome = "failed"
+            return "failed"
+        # The ring stays flat over the pegs and turns upright only above the centre strip,
+        # where no peg stands: the DMP ends above the hand-over point, a line presents it.
+        staged_rotation = down_rotation(yaw_of_finger_axis(give_rotation[:, 1]))
+        staged = point + np.array([0.0, 0.0, STAGING_HEIGHT])
+        staged -= self._centre_offset(giver, staged_rotation)
+        yield from self._lift_clear(run, giver, trajectory)
+        yield from give.dmp(
+            run,
+            self.gestures["carry_and_leave"],
+            "bring",
+            lambda: staged,
+            staged_rotation,
+            self._obstacles(run_inflation(run, 0.08)),
+            trajectory,
+        )
+        yield from give.line(run, "present", give_goal, give_rotation, trajectory)
+        # A rim pinch lets the ring turn a little about the tube it holds, so where the far
+        # rim is comes from the camera, once the presented ring is still.
+        run.phase = "look"
+        yield from give.wait(PRESENT_SETTLE, trajectory)
+        seen = self._opposite_rim(run.ring, give.pose()[0], take_rotation[:, 1])
+        if seen is not None:
+            take_grasp, take_rotation = seen
+            take_pre = take_grasp - HANDOVER_BACKOFF * take_rotation[:, 2]
+        receiving = self._begin("handover", receiver, run.ring)
+        hand = self.scene.arm(receiver)
+        if hand.gripper_state() != "open":
+            hand.open_gripper()
+        yield from take.dmp(
+            run,
+            self.gestures["move_and_grasp"],
+            "receive",
+            lambda: take_pre,
+            take_rotation,
+            self._obstacles(run_inflation(run, 0.08)),
+            receiving,
+        )
+        yield from take.line(run, "reach_in", take_grasp, take_rotation, receiving)
+        run.phase = "close"
+        hand.close_gripper()
+        yield from take.wait(0.6, receiving)
+        if not self._closed_on_ring(receiver):
+            logger.info("handover(%s -> %s): the receiving hand closed on nothing", giver, receiver)
+            hand.open_gripper()
+            yield from take.line(run, "back_off", take_pre, take_rotation, receiving)
+            trajectory.outcome = receiving.outcome = "failed"
+            return "failed"
+        position, rotation = give.pose()
+        centre = position + rotation @ self._in_hand.get(giver, np.zeros(3))
+        self._keep_in_hand(receiver, centre)
+        run.phase = "release"
+        self.scene.arm(giver).open_gripper()
+        self._in_hand.pop(giver, None)
+        self.holder[run.ring] = receiver
+        run.holder = receiver
+        yield from give.wait(0.4, trajectory)
+        withdrawn = position - WITHDRAW_DISTANCE * rotation[:, 2]
+        flat = down_rotation(yaw_of_finger_axis(take_rotation[:, 1]))
+        # Turning in place would swing the ring's top into the withdrawing giver's hand:
+        # the receiver draws it back towards its own side while it turns.
+        laid = take_grasp - TURN_DRAW_BACK * take_rotation[:, 2]
+
+        def giver_away() -> Generator[None, None, None]:
+            yield from give.line(run, None, withdrawn, None, trajectory)
+            yield from give.joints_to(ts.START_Q)
+
+        def receiver_turns() -> Generator[None, None, None]:
+            yield from take.wait(0.3)  # the giver's fingers leave the ring first
+            yield from take.line(run, None, laid, flat, receiving)
+
+        run.phase = "turn"
+        yield from parallel(giver_away(), receiver_turns())
+        trajectory.outcome = receiving.outcome = "done"
+        return "done"
+
+    def _opposite_rim(
+        self, color: str, held_at: np.ndarray, finger_reference: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The receiver's grasp position (3,) and rotation (3, 3) from the ring perceived in
+        the giver's hand at ``held_at`` (3,): the rim opposite the giver's fingers, the
+        fingers closing along that diameter (the sign nearer ``finger_reference``), the
+        hand approaching the ring's face from the camera's side. None if the ring is not
+        seen, or not where a held ring can be."""
+        ring = self._perceived(color)
+        if ring is None:
+            return None
+        centre, normal = np.asarray(ring.pose.center), np.asarray(ring.pose.axis)
+        diameter = centre - held_at
+        diameter -= (diameter @ normal) * normal
+        length = float(np.linalg.norm(diameter))
+        if not 0.5 * ts.RING_RADIUS < length < 1.5 * ts.RING_RADIUS:
+            logger.info("%s ring seen %.3f m from the giver's fingers; not used", color, length)
+            return None
+        diameter /= length
+        approach = -normal if normal[0] > 0.0 else normal  # from the camera's side (+x)
+        finger = diameter if diameter @ finger_reference >= 0.0 else -diameter
+        return centre + ts.RING_RADIUS * diameter, facing_rotation(approach, finger)
+
+    def _perceived(self, color: str | None) -> object | None:
+        """Perception's detection of ring ``color`` in the last frame (seen, not kept)."""
+        perception = self.perception
+        if perception is None:
+            return None
+        return next((r for r in perception.rings if r.color == color and not r.hidden), None)
+
+    def _refresh_in_hand(self, arm: str, color: str) -> None:
+        """Take the held ring's centre in ``arm``'s grasp frame from the camera, when it is
+        seen where a held ring can be: the pinch lets it turn a little (see
+        :meth:`_opposite_rim`)."""
+        ring = self._perceived(color)
+        if ring is None:
+            return
+        position, _ = self.motion[arm].pose()
+        distance = float(np.linalg.norm(np.asarray(ring.pose.center) - position))
+        if 0.5 * ts.RING_RADIUS < distance < 1.5 * ts.RING_RADIUS:
+            self._keep_in_hand(arm, np.asarray(ring.pose.center, dtype=float))
+
+    def _handover_poses(
+        self, giver: str, receiver: str, point: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The giver's and the receiver's grasp-frame rotations and the receiver's grasp
+        position for a ring whose centre is held at ``point`` (3,).
+
+        The ring stands vertical in the plane through the two bases (world y) and z, its
+        diameter between the hands along y. A Panda reaching 0.64 m out keeps its joints
+        0.88 rad from their limits with the hand turned sideways (measured), far more than
+        pointing along its own axis (0.24 rad at best, 0.70 m out), so the hands approach the
+        ring's two faces along x: the giver from behind (+x), the receiver from the camera's
+        side (-x). The finger axes turn to +-y, each the sign nearer its current one; the
+        receiver pinches the rim opposite the giver's fingers.
+        """
+        x_axis, y_axis = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+        _, give_current = self.motion[giver].pose()
+        _, take_current = self.motion[receiver].pose()
+        give_finger = y_axis if give_current[:, 1] @ y_axis >= 0.0 else -y_axis
+        take_finger = y_axis if take_current[:, 1] @ y_axis >= 0.0 else -y_axis
+        giver_rotation = facing_rotation(x_axis, give_finger)
+        # where the giver's fingers end up, seen from the ring's centre: opposite its offset
+        from_centre = -(giver_rotation @ self._in_hand.get(giver, np.zeros(3)))
+        side = 1.0 if from_centre @ y_axis >= 0.0 else -1.0
+        take_grasp = point - side * ts.RING_RADIUS * y_axis
+        return giver_rotation, facing_rotation(-x_axis, take_finger), take_grasp
+
+    def _drop(self, run: TransferRun) -> ActionGenerator:
+        run.phase = "open"
+        for name in ts.ARMS:
+            if self.scene.arm(name).gripper_state() == "closed":
+                self.scene.arm(name).open_gripper()
+            self._in_hand.pop(name, None)
+        self.holder.clear()
+        yield from self.motion[run.arm or ts.ARMS[0]].wait(0.4)
+        return "done"
+
+    def _hold(self, run: TransferRun) -> ActionGenerator:
+        run.phase = "hold"
+        for motion in self.motion.values():
+            motion.hold()
+        yield
+        return "done"
+
+
+def yaw_of_finger_axis(axis: np.ndarray) -> float:
+    """The yaw of a horizontal finger axis (3,), for :func:`~sim.executor.down_rotation`."""
+    return math.atan2(float(axis[1]), float(axis[0]))
+
+
+@dataclasses.dataclass
+class _NoRun:
+    """Stands in for an :class:`TransferRun` where a motion reports no phase or progress."""
+
+    phase: str = ""
+    progress: float = 0.0
+
+
+_NO_RUN = _NoRun()
