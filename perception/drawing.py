@@ -9,6 +9,7 @@ shows the same clusters from above in the base frame, where the grasp rule is pl
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import cv2
@@ -17,9 +18,15 @@ import numpy as np
 from perception.pipeline import Cluster, Perception
 from perception.pointcloud import project_points
 
-__all__ = ["annotate", "write_png"]
+__all__ = ["TopView", "annotate", "write_png"]
 
-_BGR = {"red": (40, 40, 220), "green": (50, 170, 30), "blue": (220, 90, 30)}
+_BGR = {
+    "red": (40, 40, 220),
+    "green": (50, 170, 30),
+    "blue": (220, 90, 30),
+    "yellow": (20, 200, 230),
+    "grey": (80, 80, 80),
+}
 _UNKNOWN_BGR = (200, 0, 200)
 _ROBOT_BGR = (110, 110, 110)
 _WHITE = (255, 255, 255)
@@ -29,8 +36,16 @@ _TRACKED_BGR = (0, 160, 0)
 _LOST_BGR = (0, 0, 220)
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 _PANEL_ASPECT = 0.9  # top-view panel width / image height
-_PANEL_X = (0.25, 0.75)  # base-frame ranges the top view shows, metres
-_PANEL_Y = (-0.32, 0.32)
+
+
+@dataclasses.dataclass(frozen=True)
+class TopView:
+    """What the top-view panel shows: base-frame ranges (metres) and whether the base's
+    x-axis (the paper's grasp rule) is drawn."""
+
+    x: tuple[float, float] = (0.25, 0.75)
+    y: tuple[float, float] = (-0.32, 0.32)
+    base_axis: bool = True
 
 
 def _color_bgr(cluster_or_name: Cluster | str | None) -> tuple[int, int, int]:
@@ -104,24 +119,27 @@ def _grasp_marker(image: np.ndarray, center, grasp, color: tuple, size: int = 6)
     cv2.circle(image, grasp, size // 2, color, -1, cv2.LINE_AA)
 
 
-def _top_view(perception: Perception, clusters: list[Cluster], height: int) -> np.ndarray:
+def _top_view(
+    perception: Perception, clusters: list[Cluster], height: int, view: TopView
+) -> np.ndarray:
     """The clusters seen from above in the base frame, as the camera faces the robot.
 
     The base's x-axis runs up the panel towards the robot; +y is to the right.
     """
     width = int(height * _PANEL_ASPECT)
     panel = np.full((height, width, 3), 250, dtype=np.uint8)
-    scale = min((height - 80) / np.ptp(_PANEL_X), (width - 20) / np.ptp(_PANEL_Y))  # px / m
-    top = (height - np.ptp(_PANEL_X) * scale) / 2 + 10
+    scale = min((height - 80) / np.ptp(view.x), (width - 20) / np.ptp(view.y))  # px / m
+    top = (height - np.ptp(view.x) * scale) / 2 + 10
 
     def to_pixel(xy: np.ndarray) -> np.ndarray:
         xy = np.atleast_2d(xy)
-        u = width / 2 + xy[:, 1] * scale
-        v = top + (xy[:, 0] - _PANEL_X[0]) * scale
+        u = width / 2 + (xy[:, 1] - np.mean(view.y)) * scale
+        v = top + (xy[:, 0] - view.x[0]) * scale
         return np.rint(np.column_stack([u, v])).astype(int)
 
-    axis = to_pixel(np.column_stack([np.linspace(*_PANEL_X, 41), np.zeros(41)]))
-    _dashed(panel, axis.astype(float), _AXIS_BGR)
+    axis = to_pixel(np.column_stack([np.linspace(*view.x, 41), np.zeros(41)]))
+    if view.base_axis:
+        _dashed(panel, axis.astype(float), _AXIS_BGR)
     for cluster in clusters:
         if cluster.kind == "robot":
             continue
@@ -144,11 +162,11 @@ def _top_view(perception: Perception, clusters: list[Cluster], height: int) -> n
     ]
     for line, row in text:
         cv2.putText(panel, line, (8, row), _FONT, 0.42, _BLACK, 1, cv2.LINE_AA)
-    tip, end = _int_pixel(axis[0]), _int_pixel(axis[-1])
-    cv2.putText(
-        panel, "x = 0.25 m (base this way)", (tip[0] + 6, tip[1] + 4), _FONT, 0.4, _AXIS_BGR, 1
-    )
-    cv2.putText(panel, "base x-axis", (end[0] + 6, end[1]), _FONT, 0.4, _AXIS_BGR, 1)
+    if view.base_axis:
+        tip, end = _int_pixel(axis[0]), _int_pixel(axis[-1])
+        text = f"x = {view.x[0]:.2f} m (base this way)"
+        cv2.putText(panel, text, (tip[0] + 6, tip[1] + 4), _FONT, 0.4, _AXIS_BGR, 1)
+        cv2.putText(panel, "base x-axis", (end[0] + 6, end[1]), _FONT, 0.4, _AXIS_BGR, 1)
     cv2.putText(panel, "+y", (width - 30, int(top) - 6), _FONT, 0.4, _BLACK, 1)
     bar = (width - 20 - round(0.1 * scale), height - 14)
     cv2.line(panel, bar, (width - 20, height - 14), _BLACK, 2)
@@ -157,7 +175,9 @@ def _top_view(perception: Perception, clusters: list[Cluster], height: int) -> n
     return panel
 
 
-def annotate(frame: object, perception: Perception, spacing: int = 2) -> np.ndarray:
+def annotate(
+    frame: object, perception: Perception, spacing: int = 2, view: TopView | None = None
+) -> np.ndarray:
     """Draw ``perception`` over ``frame.rgb``.
 
     Parameters
@@ -167,6 +187,8 @@ def annotate(frame: object, perception: Perception, spacing: int = 2) -> np.ndar
         The result of ``Perceiver.perceive`` on this frame.
     spacing : int
         Pixel spacing of the clusters' points (the pipeline's stride), to fill their areas.
+    view : TopView, optional
+        The top-view panel's extent (default: the peg-and-ring workspace).
 
     Returns
     -------
@@ -191,9 +213,11 @@ def annotate(frame: object, perception: Perception, spacing: int = 2) -> np.ndar
     image = cv2.addWeighted(faded, 0.4, tint, 0.6, 0.0)
     labels = _Labels(image)
 
-    xs = np.linspace(0.0, 1.0, 41)
-    axis = project_points(np.column_stack([xs, np.zeros((41, 2))]), K, T)[0]
-    _dashed(image, axis, _AXIS_BGR)
+    view = view or TopView()
+    if view.base_axis:
+        xs = np.linspace(0.0, 1.0, 41)
+        axis = project_points(np.column_stack([xs, np.zeros((41, 2))]), K, T)[0]
+        _dashed(image, axis, _AXIS_BGR)
     for contours, cluster in outlines:
         thickness = 1 if cluster.kind == "robot" else 2
         cv2.drawContours(image, contours, -1, _color_bgr(cluster), thickness, cv2.LINE_AA)
@@ -205,7 +229,7 @@ def annotate(frame: object, perception: Perception, spacing: int = 2) -> np.ndar
     for peg in perception.pegs:
         top = _pixel(peg.pose.position + peg.pose.axis * peg.pose.height, K, T)
         if top is not None:
-            text = f"{peg.color} peg, {peg.pose.height * 100:.1f} cm"
+            text = f"{peg.id} peg, {peg.pose.height * 100:.1f} cm"
             labels.add(text, (top[0], top[1] - 10), _color_bgr(peg.color))
 
     for ring in perception.rings:
@@ -235,11 +259,13 @@ def annotate(frame: object, perception: Perception, spacing: int = 2) -> np.ndar
 
     rows = image.shape[0]
     legend = "o grasp point (the rim point nearest the base x-axis)   + ring centre"
+    if not view.base_axis:
+        legend = "o grasp point (perception's rim point)   + ring centre"
     width = cv2.getTextSize(legend, _FONT, 0.42, 1)[0][0]
     labels.add(legend, (width // 2 + 8, rows - 10), _BLACK)
     for i, message in enumerate(perception.diagnostics[:4]):
         cv2.putText(image, message[:95], (8, 16 + 16 * i), _FONT, 0.4, _UNKNOWN_BGR, 1, cv2.LINE_AA)
-    panel = _top_view(perception, clusters, rows)
+    panel = _top_view(perception, clusters, rows, view)
     return cv2.cvtColor(np.hstack([image, panel]), cv2.COLOR_BGR2RGB)
 
 

@@ -33,6 +33,7 @@ from sim.worker import DecisionRecord, ServiceClient, Worker, WorkerConfig, Work
 logger = logging.getLogger(__name__)
 
 INJECTIONS = ("none", "drop", "move")
+TASKS = ("peg_and_ring", "ring_transfer")
 
 EE_AT_START_TOLERANCE = 0.01
 """Metres between the grasp frame and its start position that still count as 'at start'."""
@@ -76,6 +77,12 @@ class EpisodeConfig:
         Simulated time budget (seconds).
     hold_timeout : float
         Simulated seconds of consecutive ``hold`` after which the episode stops.
+    task : str
+        ``"peg_and_ring"`` (one Panda, :mod:`sim.scene`) or ``"ring_transfer"`` (two,
+        :mod:`sim.transfer_episode`).
+    drop_during : str or None
+        ring_transfer only: a ``drop`` fault hits only this action (``"carry_and_leave"`` or
+        ``"handover"``); None: either.
     """
 
     backend: str = "asp"
@@ -84,10 +91,16 @@ class EpisodeConfig:
     control_period: float = 0.1
     max_time: float = 90.0
     hold_timeout: float = 3.0
+    task: str = "peg_and_ring"
+    drop_during: str | None = None
 
     def __post_init__(self) -> None:
         if self.inject not in INJECTIONS:
             raise ValueError(f"inject must be one of {list(INJECTIONS)}, got {self.inject!r}")
+        if self.task not in TASKS:
+            raise ValueError(f"task must be one of {list(TASKS)}, got {self.task!r}")
+        if self.drop_during is not None and self.task != "ring_transfer":
+            raise ValueError("drop_during applies to the ring_transfer task only")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
 
@@ -420,6 +433,12 @@ def run_episode(
     on_tick : callable or None
         Extra per-control-period hook ``f(run, scene)`` (tests restart the service with it).
     """
+    if config.task == "ring_transfer":
+        from sim.transfer_episode import run_transfer_episode
+
+        return run_transfer_episode(
+            config, service_url, client, keep_trajectories, keep_frames, on_tick
+        )
     from perception.pipeline import Perceiver
     from sim import scene as scene_module
     from sim.executor import Executor

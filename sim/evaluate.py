@@ -108,6 +108,8 @@ def make_tasks(
                 control_period=base.control_period,
                 max_time=base.max_time,
                 hold_timeout=base.hold_timeout,
+                task=base.task,
+                drop_during=base.drop_during,
             ),
             service_url=service_url,
         )
@@ -197,6 +199,8 @@ def summarize(results: Iterable[dict]) -> list[dict]:
                 "reasoner_p50_ms": _percentile(reasoner, 50),
             }
         )
+        if all("handovers" in r for r in items):  # ring_transfer
+            rows[-1]["handovers_per_episode"] = statistics.fmean(r["handovers"] for r in items)
     return rows
 
 
@@ -209,6 +213,7 @@ def markdown_table(rows: list[dict]) -> str:
         "success": "success",
         "success_rate": "rate",
         "recoveries": "recoveries",
+        "handovers_per_episode": "hand-overs / episode",
         "retargets": "re-targets",
         "sim_s_per_ring": "sim s / ring",
         "wall_s_per_episode": "wall s / episode",
@@ -216,6 +221,7 @@ def markdown_table(rows: list[dict]) -> str:
         "decision_p99_ms": "decision p99 ms",
         "reasoner_p50_ms": "reasoner p50 ms",
     }
+    headers = {key: title for key, title in headers.items() if all(key in row for row in rows)}
     lines = ["| " + " | ".join(headers.values()) + " |", "|" + "---|" * len(headers)]
     for row in rows:
         cells = []
@@ -252,7 +258,8 @@ def plot_summary(rows: list[dict], results: list[dict], path: Path) -> None:
     ax_latency.boxplot(data, tick_labels=backends, showfliers=False)
     ax_latency.set_ylabel("decision round trip over HTTP [ms]")
     ax_latency.set_yscale("log")
-    fig.suptitle("surgkb eval: peg-and-ring episodes in simulation")
+    tasks = sorted({r.get("task", "peg_and_ring") for r in results})
+    fig.suptitle(f"surgkb eval: {', '.join(tasks)} episodes in simulation")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -6,7 +6,8 @@ timeline, 3D plots of the executed ``move_and_grasp`` and ``carry_and_leave``
 grasp-frame paths with their goal points, the pegs and their inflated
 obstacles (the paper's Fig. 5, lower row), and a camera snapshot with what
 perception found at each change of decision. ``--video`` adds an animated GIF
-of the camera.
+of the camera. A ring_transfer episode's report also has the hand-overs, the
+arm of every decision, and one 3D plot per arm with all of its paths.
 """
 
 from __future__ import annotations
@@ -26,8 +27,26 @@ logger = logging.getLogger(__name__)
 MAX_SNAPSHOTS = 24
 """Snapshots shown in the report (the first ones; the rest are counted)."""
 
-ACTION_ROWS = ("move_to_start", "move_and_grasp", "carry_and_leave", "drop", "hold", "end")
-_COLOR = {"red": "tab:red", "green": "tab:green", "blue": "tab:blue"}
+ACTION_ROWS = (
+    "move_to_start",
+    "move_and_grasp",
+    "extract",
+    "carry_and_leave",
+    "handover",
+    "drop",
+    "hold",
+    "end",
+)
+_TRANSFER_ONLY = ("extract", "handover")
+PEG_RING_GESTURES = ("move_and_grasp", "carry_and_leave")
+ARMS = ("left", "right")
+_COLOR = {
+    "red": "tab:red",
+    "green": "tab:green",
+    "blue": "tab:blue",
+    "yellow": "gold",
+    "grey": "0.35",
+}
 
 
 def _pyplot():
@@ -52,17 +71,23 @@ def timeline_figure(summary: dict) -> str:
     fig, ax = plt.subplots(figsize=(10, 2.8))
     timeline = summary["timeline"]
     end = summary["sim_time"]
+    rows = [a for a in ACTION_ROWS if "handovers" in summary or a not in _TRANSFER_ONLY]
     for i, item in enumerate(timeline):
         decision = item["decision"]
         t1 = timeline[i + 1]["time"] if i + 1 < len(timeline) else end
-        row = ACTION_ROWS.index(decision["action"])
+        row = rows.index(decision["action"])
         color = _COLOR.get(decision["ring"] or "", "0.4")
         ax.barh(row, t1 - item["time"], left=item["time"], height=0.6, color=color)
+        if decision.get("arm") and item["event"] == "start":
+            arms = decision["arm"][0].upper() + (
+                f">{decision['to_arm'][0].upper()}" if decision.get("to_arm") else ""
+            )
+            ax.text(item["time"], row + 0.45, arms, fontsize=6)
     fault = summary.get("fault") or {}
     if "time" in fault:
         ax.axvline(fault["time"], color="k", ls="--", lw=1)
-        ax.text(fault["time"], len(ACTION_ROWS) - 0.4, f" {fault['kind']} injected", fontsize=8)
-    ax.set_yticks(range(len(ACTION_ROWS)), ACTION_ROWS)
+        ax.text(fault["time"], len(rows) - 0.4, f" {fault['kind']} injected", fontsize=8)
+    ax.set_yticks(range(len(rows)), rows)
     ax.set_xlabel("simulated time [s]")
     ax.set_xlim(0, max(end, 1e-3))
     ax.invert_yaxis()
@@ -89,9 +114,18 @@ def _draw_peg(ax: Any, peg: dict, obstacle: dict | None) -> None:
             )
 
 
-def trajectories_figure(trajectories: list[dict], gesture: str) -> str | None:
-    """Executed paths of one gesture with goals, pegs and obstacles in 3D (PNG base64)."""
-    paths = [t for t in trajectories if t["gesture"] == gesture and t["executed"]]
+def trajectories_figure(
+    trajectories: list[dict], gesture: str | None = None, arm: str | None = None
+) -> str | None:
+    """Executed paths of one gesture (or every path of one arm) with goals, pegs and
+    obstacles in 3D (PNG base64)."""
+    paths = [
+        t
+        for t in trajectories
+        if t["executed"]
+        and (gesture is None or t["gesture"] == gesture)
+        and (arm is None or t.get("arm") == arm)
+    ]
     if not paths:
         return None
     plt = _pyplot()
@@ -105,6 +139,8 @@ def trajectories_figure(trajectories: list[dict], gesture: str) -> str | None:
         points = np.asarray(path["executed"])
         color = _COLOR.get(path["ring"] or "", "k")
         label = f"{path['ring']} at {path['start_time']:.1f} s"
+        if gesture is None:
+            label = f"{path['gesture']} {label}"
         finished = path["outcome"] == "done"
         if not finished:
             label += f" ({path['outcome']})"
@@ -120,7 +156,8 @@ def trajectories_figure(trajectories: list[dict], gesture: str) -> str | None:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
-    ax.set_title(f"{gesture}: executed grasp-frame paths, goals (x), pegs")
+    what = gesture if arm is None else f"{arm} arm"
+    ax.set_title(f"{what}: executed grasp-frame paths, goals (x), pegs")
     ax.legend(fontsize=7, loc="upper left")
     ax.view_init(elev=25, azim=-120)
     return _png(fig)
@@ -133,8 +170,12 @@ def snapshot_figure(snapshot: dict) -> str:
     fig, ax = plt.subplots(figsize=(9.0, 9.0 * image.shape[0] / image.shape[1]))
     ax.imshow(image)
     decision = snapshot["decision"]
+    arms = decision.get("arm") or ""
+    if decision.get("to_arm"):
+        arms += f" -> {decision['to_arm']}"
+    parameters = ", ".join(p for p in (arms, decision["ring"] or "") if p)
     ax.set_title(
-        f"t = {snapshot['time']:.1f} s: {decision['action']}({decision['ring'] or ''})"
+        f"t = {snapshot['time']:.1f} s: {decision['action']}({parameters})"
         f"  [{decision['rule'] or ''}]",
         fontsize=9,
     )
@@ -175,6 +216,15 @@ def _numbers_table(summary: dict) -> str:
         ("reasoner p50 [ms]", f"{np.median(reasoner):.2f}"),
         ("service retries", summary["service_retries"]),
     ]
+    if "handovers" in summary:
+        rows[3:3] = [
+            ("hand-overs started / done", f"{summary['handovers']} / {summary['handovers_done']}"),
+            ("arm-arm contacts in the physics (control periods)", summary["arm_contacts"]),
+            (
+                "collision checks failed on commanded paths",
+                json.dumps(summary["predicted_contacts"]),
+            ),
+        ]
     body = "".join(
         f"<tr><th>{html.escape(k)}</th><td>{html.escape(str(v))}</td></tr>" for k, v in rows
     )
@@ -198,14 +248,19 @@ def _changes_table(summary: dict) -> str:
         d = item["decision"]
         target = "" if d["target"] is None else ", ".join(f"{v:.3f}" for v in d["target"])
         because = "; ".join(d["because"])
+        arms = d.get("arm") or ""
+        if d.get("to_arm"):
+            arms += f" &rarr; {d['to_arm']}"
         rows.append(
             f"<tr><td>{item['time']:.2f}</td><td>{item['event']}</td><td>{d['action']}</td>"
-            f"<td>{d['ring'] or ''}</td><td>{d['rule'] or ''}</td><td>{target}</td>"
-            f"<td>{html.escape(because)}</td></tr>"
+            f"<td>{arms}</td><td>{d['ring'] or ''}</td><td>{d.get('peg') or ''}</td>"
+            f"<td>{d['rule'] or ''}</td><td>{target}</td><td>{html.escape(because)}</td></tr>"
         )
     return (
-        "<table><tr><th>t [s]</th><th>event</th><th>action</th><th>ring</th><th>rule</th>"
-        "<th>target [m]</th><th>because</th></tr>" + "".join(rows) + "</table>"
+        "<table><tr><th>t [s]</th><th>event</th><th>action</th><th>arm</th><th>ring</th>"
+        "<th>peg</th><th>rule</th><th>target [m]</th><th>because</th></tr>"
+        + "".join(rows)
+        + "</table>"
     )
 
 
@@ -223,10 +278,13 @@ def write_report(result: Any, out: Path, video: bool = False) -> dict:
     result_path = out / "result.json"
     result_path.write_text(json.dumps(record, indent=1))
     images = []
-    for gesture in ("move_and_grasp", "carry_and_leave"):
-        png = trajectories_figure(result.trajectories, gesture)
+    if "handovers" in summary:  # ring_transfer: every path of each arm
+        figures = [(name, trajectories_figure(result.trajectories, arm=name)) for name in ARMS]
+    else:
+        figures = [(g, trajectories_figure(result.trajectories, g)) for g in PEG_RING_GESTURES]
+    for name, png in figures:
         if png:
-            images.append(f'<img src="data:image/png;base64,{png}" alt="{gesture}">')
+            images.append(f'<img src="data:image/png;base64,{png}" alt="{name}">')
     snapshots = [snapshot_figure(s) for s in result.snapshots[:MAX_SNAPSHOTS]]
     more = len(result.snapshots) - len(snapshots)
     video_path = None
@@ -234,7 +292,8 @@ def write_report(result: Any, out: Path, video: bool = False) -> dict:
         video_path = write_video(result.frames, out / "camera.gif")
     config = summary["config"]
     title = (
-        f"surgkb episode: backend {config['backend']}, seed {config['seed']}, "
+        f"surgkb {config.get('task', 'peg_and_ring')} episode: backend {config['backend']}, "
+        f"seed {config['seed']}, "
         f"fault {config['inject']} — {'SUCCESS' if summary['success'] else 'FAILURE'}"
     )
     page = f"""<!doctype html>

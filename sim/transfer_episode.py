@@ -40,6 +40,7 @@ from sim.transfer_executor import (
     TransferExecutor,
     arm_kinematics,
 )
+from sim.transfer_perception import perception_config, top_view
 from sim.worker import DecisionRecord, ServiceClient, Worker
 
 logger = logging.getLogger(__name__)
@@ -71,26 +72,6 @@ _PHASES_AFTER = {
     "bring": ("present", "receive", "reach_in", "close", "release", "turn", "back_off"),
     "approach": ("descend", "close", "back_off"),
 }
-
-
-def perception_config() -> Any:
-    """The perception pipeline's settings for this scene's camera, rings and pegs."""
-    from perception.color import DEFAULT_HUE_RANGES, ColorTable
-    from perception.pipeline import PerceptionConfig
-
-    return PerceptionConfig(
-        colors=ColorTable(
-            hue_ranges={**DEFAULT_HUE_RANGES, "yellow": ((18, 35),)},
-            # the dark grey pegs render at values 40..100; the board's faces at 130 and up
-            achromatic={ts.START_COLOR: (25, 115)},
-        ),
-        workspace_lower=(ts.BOARD_EXTENT[0] - 0.05, ts.BOARD_EXTENT[2] - 0.05, -0.05),
-        workspace_upper=(ts.BOARD_EXTENT[1] + 0.05, ts.BOARD_EXTENT[3] + 0.05, 0.45),
-        max_ring_radius=ts.RING_OUTER_RADIUS + 0.03,
-        fragment_distance=2.0 * ts.RING_RADIUS + 0.03,
-        tracking_gate=2.0 * ts.RING_OUTER_RADIUS + 0.02,
-        start_peg_colors=(ts.START_COLOR,),
-    )
 
 
 class ReachModel:
@@ -239,10 +220,15 @@ class TransferFaults:
         if color is None:
             return
         centre = np.asarray(self._ring(color)["position"], dtype=float)
+        # where it would land: it keeps the hand's horizontal velocity while it falls
+        velocity = np.asarray(self.scene.client.getBaseVelocity(self.scene.rings[color])[0])
+        fall = math.sqrt(2.0 * max(centre[2] - ts.RING_TUBE_RADIUS, 0.0) / 9.81)
+        landing = centre[:2] + velocity[:2] * fall
         pegs = [spec.xy for spec in self.scene.peg_specs.values()]
-        if min(np.linalg.norm(centre[:2] - xy) for xy in pegs) < DROP_PEG_DISTANCE:
-            return  # a ring let go above a peg could land on it or lean on it
-        if not self.reach.point(centre[:2]):
+        for xy in (centre[:2], landing):
+            if min(np.linalg.norm(xy - peg) for peg in pegs) < DROP_PEG_DISTANCE:
+                return  # a ring let go above a peg could land on it or lean on it
+        if not self.reach.point(landing):
             return  # nobody could grasp it where it would fall
         self.scene.inject_drop(holder)
         self.injected = {
@@ -252,6 +238,7 @@ class TransferFaults:
             "ring": color,
             "time": self.scene.time,
             "at": [round(float(v), 4) for v in centre],
+            "landing": [round(float(v), 4) for v in landing],
         }
         logger.info("injected %s", self.injected)
 
@@ -404,7 +391,7 @@ class TransferPlant:
         return {
             "time": record.time,
             "decision": record.decision,
-            "image": annotate(self.last_frame, self.last_perception),
+            "image": annotate(self.last_frame, self.last_perception, view=top_view()),
             "observation": observation,
             "diagnostics": list(self.last_perception.diagnostics),
         }
@@ -506,12 +493,11 @@ def run_transfer_episode(
     keep_trajectories: bool = True,
     keep_frames: bool = False,
     on_tick: Any = None,
-    drop_in: str | None = None,
 ) -> TransferResult:
     """Run one ring_transfer episode against the service at ``service_url``.
 
-    Parameters are :func:`~sim.episode.run_episode`'s; ``drop_in`` narrows a ``drop`` fault
-    to ``"carry_and_leave"`` or ``"handover"``.
+    Parameters are :func:`~sim.episode.run_episode`'s (``config.drop_during`` narrows a
+    ``drop`` fault to one action).
     """
     from perception.pipeline import Perceiver
 
@@ -522,7 +508,7 @@ def run_transfer_episode(
     try:
         reach = ReachModel()
         faults = TransferFaults(
-            config.inject, scene, np.random.default_rng([config.seed, 7]), reach, drop_in
+            config.inject, scene, np.random.default_rng([config.seed, 7]), reach, config.drop_during
         )
         executor = TransferExecutor(scene, on_step=faults)
         plant = TransferPlant(scene, Perceiver(perception_config()), executor, reach, keep_frames)

@@ -47,7 +47,7 @@ from collections.abc import Callable, Generator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from motion.bimanual import ArmKinematics, arms_collide
 from motion.kinematics import IKResult
@@ -84,6 +84,12 @@ underside then clears the tall pegs' tops by 2.5 cm wherever the DMP takes it.""
 
 CARRY_CLEARANCE = 0.06
 """The ring's centre arrives this far above the release point before it is lowered."""
+
+HAND_UNDERSIDE = 0.039
+"""Height of the hand's underside above the grasp frame (panda_hand's collision mesh)."""
+
+HAND_TOP_CLEARANCE = 0.01
+"""The hand's underside stays this far above a peg's top while threading a ring on it."""
 
 THREAD_DEPTH = 0.030
 """The ring's centre goes this far below the peg's top before the fingers open: the hand's
@@ -269,15 +275,22 @@ def facing_rotation(approach: np.ndarray, finger_axis: np.ndarray) -> np.ndarray
     return np.column_stack([np.cross(y, z), y, z])
 
 
-def turn_rotation(start: np.ndarray, goal: np.ndarray, fraction: float) -> np.ndarray:
-    """The rotation ``fraction`` (0..1) of the way from ``start`` to ``goal`` (3, 3), on the
-    shortest arc."""
-    if fraction <= 0.0:
-        return start
-    if fraction >= 1.0:
-        return goal
-    slerp = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([start, goal])))
-    return slerp([fraction]).as_matrix()[0]
+def turn_path(start: np.ndarray, goal: np.ndarray) -> Callable[[float], np.ndarray]:
+    """The rotations (3, 3) from ``start`` to ``goal`` on the shortest arc, as a function of
+    the fraction of the way (0..1): Rodrigues' formula about the one axis of the turn."""
+    rotvec = Rotation.from_matrix(start.T @ goal).as_rotvec()
+    angle = float(np.linalg.norm(rotvec))
+    if angle < 1e-9:
+        return lambda fraction: start
+    k = rotvec / angle
+    cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    square = cross @ cross
+
+    def at(fraction: float) -> np.ndarray:
+        theta = angle * min(max(fraction, 0.0), 1.0)
+        return start @ (np.eye(3) + math.sin(theta) * cross + (1.0 - math.cos(theta)) * square)
+
+    return at
 
 
 def rotation_angle(first: np.ndarray, second: np.ndarray) -> float:
@@ -467,9 +480,10 @@ class ArmMotion:
             rotation_angle(start_rotation, rotation) / ROTATION_SPEED,
         )
         n = max(2, math.ceil(duration / ts.DT))
+        turn = turn_path(start_rotation, rotation)
         for k in range(1, n + 1):
             s = minimum_jerk(k / n)
-            self.command(start + s * (goal - start), turn_rotation(start_rotation, rotation, s))
+            self.command(start + s * (goal - start), turn(s))
             if phase is not None:
                 run.progress = k / n
             yield
@@ -501,6 +515,7 @@ class ArmMotion:
         trajectory.obstacles = [
             {"center": o.center.tolist(), "axes": o.axes.tolist()} for o in obstacles
         ]
+        turn = turn_path(start_rotation, rotation)
         while not dmp_run.done:
             new_goal = goal_of()
             if np.linalg.norm(new_goal - goal) > 1e-6:
@@ -509,7 +524,7 @@ class ArmMotion:
                 logger.info("%s DMP goal changed online to %s", self.name, np.round(goal, 4))
             x = dmp_run.step(goal=goal)
             fraction = min(1.0, dmp_run.state.t / dmp_run.tau)
-            self.command(x, turn_rotation(start_rotation, rotation, minimum_jerk(fraction)))
+            self.command(x, turn(minimum_jerk(fraction)))
             covered = 1.0 - np.linalg.norm(goal - x) / max(np.linalg.norm(goal - start), 1e-6)
             run.progress = float(np.clip(covered, 0.0, 1.0))
             yield
@@ -883,7 +898,9 @@ class TransferExecutor:
         offset = self._centre_offset(arm, rotation)
         above = release + np.array([0.0, 0.0, CARRY_CLEARANCE]) - offset
         lower = above.copy()
-        lower[2] = top - THREAD_DEPTH - offset[2]
+        # A pinched ring may hang a few degrees off level: the hand, not the ring's centre,
+        # sets how low the grasp frame may go over the peg.
+        lower[2] = max(top - THREAD_DEPTH - offset[2], top + HAND_TOP_CLEARANCE - HAND_UNDERSIDE)
         if not (motion.plan(above, rotation).success and motion.plan(lower, rotation).success):
             trajectory.outcome = "failed"
             return "failed"
@@ -920,24 +937,28 @@ class TransferExecutor:
         run.holder = giver
         point = np.asarray(run.target if run.target is not None else ts.HANDOVER_POINT, dtype=float)
         self._refresh_in_hand(giver, run.ring)
-        give_rotation, take_rotation, take_grasp = self._handover_poses(giver, receiver, point)
+        give_rotation, take_grasp, take_rotations = self._handover_poses(giver, receiver, point)
         give_goal = point - self._centre_offset(giver, give_rotation)
-        take_pre = take_grasp - HANDOVER_BACKOFF * take_rotation[:, 2]
         trajectory = self._begin("handover", giver, run.ring)
         presented = give.plan(give_goal, give_rotation)
-        if not presented.success:
-            trajectory.outcome = "failed"
-            return "failed"
-        # The receiver's poses are planned against the giver at its hand-over pose.
+        # The receiver's poses are planned against the giver at its hand-over pose; either
+        # way round of its (symmetric) fingers will do.
         saved, give.q = give.q, presented.q
-        feasible = (
-            take.plan(take_pre, take_rotation).success
-            and take.plan(take_grasp, take_rotation).success
+        take_rotation = next(
+            (
+                rotation
+                for rotation in take_rotations
+                if presented.success
+                and take.plan(take_grasp - HANDOVER_BACKOFF * rotation[:, 2], rotation).success
+                and take.plan(take_grasp, rotation).success
+            ),
+            None,
         )
         give.q = saved
-        if not feasible:
+        if take_rotation is None:
             trajectory.outcome = "failed"
             return "failed"
+        take_pre = take_grasp - HANDOVER_BACKOFF * take_rotation[:, 2]
         # The ring stays flat over the pegs and turns upright only above the centre strip,
         # where no peg stands: the DMP ends above the hand-over point, a line presents it.
         staged_rotation = down_rotation(yaw_of_finger_axis(give_rotation[:, 1]))
@@ -1057,29 +1078,28 @@ class TransferExecutor:
 
     def _handover_poses(
         self, giver: str, receiver: str, point: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The giver's and the receiver's grasp-frame rotations and the receiver's grasp
-        position for a ring whose centre is held at ``point`` (3,).
+    ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """The giver's grasp-frame rotation, the receiver's grasp position and its rotations
+        to try, for a ring whose centre is held at ``point`` (3,).
 
         The ring stands vertical in the plane through the two bases (world y) and z, its
-        diameter between the hands along y. A Panda reaching 0.64 m out keeps its joints
-        0.88 rad from their limits with the hand turned sideways (measured), far more than
-        pointing along its own axis (0.24 rad at best, 0.70 m out), so the hands approach the
-        ring's two faces along x: the giver from behind (+x), the receiver from the camera's
-        side (-x). The finger axes turn to +-y, each the sign nearer its current one; the
-        receiver pinches the rim opposite the giver's fingers.
+        diameter between the hands along y, the giver's fingers on its own side. A Panda
+        reaching 0.64 m out keeps its joints 0.88 rad from their limits with the hand turned
+        sideways (measured), far more than pointing along its own axis (0.24 rad at best,
+        0.70 m out), so the hands approach the ring's two faces along x: the giver from
+        behind (+x), the receiver from the camera's side (-x), pinching the rim opposite the
+        giver's fingers with its finger axis either way along y (nearer its current first).
         """
         x_axis, y_axis = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
-        _, give_current = self.motion[giver].pose()
+        toward_giver = np.array([*ts.TOWARD_BASE[giver], 0.0])
+        # the finger axis sign that puts the giver's fingers on its side of the ring's centre
+        local = self._in_hand.get(giver, np.array([0.0, -ts.RING_RADIUS, 0.0]))
+        finger = y_axis if facing_rotation(x_axis, y_axis) @ local @ toward_giver < 0 else -y_axis
+        giver_rotation = facing_rotation(x_axis, finger)
+        take_grasp = point - ts.RING_RADIUS * toward_giver
         _, take_current = self.motion[receiver].pose()
-        give_finger = y_axis if give_current[:, 1] @ y_axis >= 0.0 else -y_axis
-        take_finger = y_axis if take_current[:, 1] @ y_axis >= 0.0 else -y_axis
-        giver_rotation = facing_rotation(x_axis, give_finger)
-        # where the giver's fingers end up, seen from the ring's centre: opposite its offset
-        from_centre = -(giver_rotation @ self._in_hand.get(giver, np.zeros(3)))
-        side = 1.0 if from_centre @ y_axis >= 0.0 else -1.0
-        take_grasp = point - side * ts.RING_RADIUS * y_axis
-        return giver_rotation, facing_rotation(-x_axis, take_finger), take_grasp
+        nearer = y_axis if take_current[:, 1] @ y_axis >= 0.0 else -y_axis
+        return giver_rotation, take_grasp, [facing_rotation(-x_axis, f) for f in (nearer, -nearer)]
 
     def _drop(self, run: TransferRun) -> ActionGenerator:
         run.phase = "open"

@@ -1,10 +1,12 @@
 """``surgkb run``, ``surgkb eval`` and ``surgkb demo``: episodes in the simulated scene.
 
-``run`` executes one seeded episode (perception -> HTTP service -> DMP motion)
-and writes ``result.json`` and ``report.html``; ``eval`` runs many in parallel
-and writes a summary table and plot; ``demo`` runs one episode per backend
-with a ring dropped mid-carry. Without ``--service URL`` each command starts
-its own ``surgkb serve`` on a free loopback port and stops it at the end.
+``run`` executes one seeded episode (perception -> HTTP service -> DMP motion) of a task
+(``--task peg_and_ring``, the default, or ``ring_transfer``: two arms) and writes
+``result.json`` and ``report.html``; ``eval`` runs many in parallel and writes a summary
+table and plot; ``demo`` runs a peg-and-ring episode with a ring dropped mid-carry, then a
+ring_transfer episode with a ring dropped during a hand-over, on each ``--backend``.
+Without ``--service URL`` each command starts its own ``surgkb serve`` on a free loopback
+port and stops it at the end.
 """
 
 from __future__ import annotations
@@ -16,6 +18,12 @@ from pathlib import Path
 
 INJECTIONS = ("none", "drop", "move")
 BACKENDS = ("asp", "owl")
+TASKS = ("peg_and_ring", "ring_transfer")
+DROP_DURING = ("carry_and_leave", "handover")
+MAX_TIME = {"peg_and_ring": 90.0, "ring_transfer": 180.0}
+"""Default simulated time budgets [s]: ring_transfer's hand-overs take 11 s each."""
+DEMO_SEEDS = {"peg_and_ring": 0, "ring_transfer": 3}
+"""The demo's seeds: ring_transfer seed 3 drops its ring while handing it over."""
 
 
 def _csv(choices: tuple[str, ...]):
@@ -37,14 +45,34 @@ def _add_timing(parser: argparse.ArgumentParser) -> None:
         help="simulated seconds between observations while an action runs (default 0.1)",
     )
     parser.add_argument(
-        "--max-time", type=float, default=90.0, help="simulated time budget per episode [s]"
+        "--max-time",
+        type=float,
+        help="simulated time budget per episode [s] (default 90, ring_transfer 180)",
     )
     parser.add_argument(
         "--service", metavar="URL", help="use this running surgkb serve instead of a private one"
     )
 
 
-def _config(args: argparse.Namespace, backend: str, seed: int, inject: str):
+def _add_task(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--task", choices=TASKS, default="peg_and_ring", help="the task (default peg_and_ring)"
+    )
+    parser.add_argument(
+        "--drop-during",
+        choices=DROP_DURING,
+        help="ring_transfer: a drop fault hits only this action (default: either)",
+    )
+
+
+def _config(
+    args: argparse.Namespace,
+    backend: str,
+    seed: int,
+    inject: str,
+    task: str = "peg_and_ring",
+    drop_during: str | None = None,
+):
     from sim.episode import EpisodeConfig
 
     return EpisodeConfig(
@@ -52,24 +80,41 @@ def _config(args: argparse.Namespace, backend: str, seed: int, inject: str):
         seed=seed,
         inject=inject,
         control_period=args.control_period,
-        max_time=args.max_time,
+        max_time=_max_time(args, task),
+        task=task,
+        drop_during=drop_during,
     )
+
+
+def _max_time(args: argparse.Namespace, task: str) -> float:
+    if args.max_time is not None:
+        return args.max_time
+    return MAX_TIME[task]
+
+
+def _checked_task(args: argparse.Namespace) -> str | None:
+    """A complaint about the task options, or None."""
+    if args.drop_during is not None and args.task != "ring_transfer":
+        return "--drop-during applies to --task ring_transfer only"
+    return None
 
 
 def _one_line(summary: dict, paths: dict) -> str:
     config = summary["config"]
+    handovers = f"{summary['handovers']} hand-overs, " if "handovers" in summary else ""
     return (
-        f"{config['backend']} seed {config['seed']} fault {config['inject']}: "
+        f"{config['task']} {config['backend']} seed {config['seed']} fault {config['inject']}: "
         f"{'SUCCESS' if summary['success'] else 'FAILURE'} "
-        f"({summary['rings_on_peg']}/{len(summary['rings'])} rings on their peg, "
+        f"({summary['rings_on_peg']}/{len(summary['rings'])} rings on their peg, {handovers}"
         f"{summary['recoveries']} recoveries, {summary['retargets']} goal changes, "
         f"{summary['decisions']} decisions, {summary['sim_time']:.1f} s simulated in "
         f"{summary['wall_time']:.1f} s)\n  report: {paths['report']}\n  result: {paths['result']}"
     )
 
 
-def _episodes(args: argparse.Namespace, runs: list[tuple[str, int, str, Path]]) -> list[dict]:
-    """Run episodes (backend, seed, inject, out) on one service; write reports; print lines."""
+def _episodes(args: argparse.Namespace, runs: list[tuple]) -> list[dict]:
+    """Run episodes (backend, seed, inject, out, task, drop_during) on one service; write
+    reports; print one line each."""
     from sim.episode import run_episode
     from sim.report import write_report
     from sim.service_process import LocalService
@@ -83,12 +128,14 @@ def _episodes(args: argparse.Namespace, runs: list[tuple[str, int, str, Path]]) 
             out_root = runs[0][3].parent
             out_root.mkdir(parents=True, exist_ok=True)
             print("starting a private surgkb serve ...", file=sys.stderr)
-            backends = sorted({backend for backend, _, _, _ in runs})
+            backends = sorted({run[0] for run in runs})
             service = LocalService(log_path=out_root / "service.log", backends=backends).start()
             url = service.url
-        for backend, seed, inject, out in runs:
+        for backend, seed, inject, out, task, drop_during in runs:
             result = run_episode(
-                _config(args, backend, seed, inject), url, keep_frames=getattr(args, "video", False)
+                _config(args, backend, seed, inject, task, drop_during),
+                url,
+                keep_frames=getattr(args, "video", False),
             )
             paths = write_report(result, out, video=getattr(args, "video", False))
             summary = result.summary()
@@ -101,19 +148,33 @@ def _episodes(args: argparse.Namespace, runs: list[tuple[str, int, str, Path]]) 
 
 
 def _run(args: argparse.Namespace) -> int:
-    summaries = _episodes(args, [(args.backend, args.seed, args.inject, Path(args.out))])
+    complaint = _checked_task(args)
+    if complaint:
+        print(f"surgkb run: {complaint}", file=sys.stderr)
+        return 2
+    run = (args.backend, args.seed, args.inject, Path(args.out), args.task, args.drop_during)
+    summaries = _episodes(args, [run])
     return 0 if summaries[0]["success"] else 1
 
 
 def _demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    runs = [(backend, args.seed, "drop", out / backend) for backend in BACKENDS]
+    runs = []
+    for backend in args.backend:
+        runs.append((backend, args.seed, "drop", out / backend, "peg_and_ring", None))
+        seed = DEMO_SEEDS["ring_transfer"] if args.transfer_seed is None else args.transfer_seed
+        runs.append(
+            (backend, seed, "drop", out / f"{backend}_ring_transfer", "ring_transfer", "handover")
+        )
     summaries = _episodes(args, runs)
-    print("\n| backend | success | rings on peg | recoveries | decisions | sim s | wall s |")
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "\n| task | backend | success | rings on peg | hand-overs | recoveries | decisions | sim s | wall s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for s in summaries:
         print(
-            f"| {s['backend']} | {s['success']} | {s['rings_on_peg']}/{len(s['rings'])} | "
+            f"| {s['config']['task']} | {s['backend']} | {s['success']} | "
+            f"{s['rings_on_peg']}/{len(s['rings'])} | {s.get('handovers', '—')} | "
             f"{s['recoveries']} | {s['decisions']} | {s['sim_time']:.1f} | {s['wall_time']:.1f} |"
         )
     return 0 if all(s["success"] for s in summaries) else 1
@@ -123,6 +184,10 @@ def _eval(args: argparse.Namespace) -> int:
     from sim.episode import EpisodeConfig
     from sim.evaluate import evaluate, markdown_table
 
+    complaint = _checked_task(args)
+    if complaint:
+        print(f"surgkb eval: {complaint}", file=sys.stderr)
+        return 2
     out = Path(args.out)
     try:
         summary = evaluate(
@@ -134,7 +199,12 @@ def _eval(args: argparse.Namespace) -> int:
             workers=args.workers,
             ray_address=args.ray,
             service_url=args.service,
-            base=EpisodeConfig(control_period=args.control_period, max_time=args.max_time),
+            base=EpisodeConfig(
+                control_period=args.control_period,
+                max_time=_max_time(args, args.task),
+                task=args.task,
+                drop_during=args.drop_during,
+            ),
         )
     except RuntimeError as exc:
         print(f"surgkb eval: {exc}", file=sys.stderr)
@@ -156,6 +226,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--inject", choices=INJECTIONS, default="none", help="fault to inject")
     run.add_argument("--out", default="out/run", help="folder for result.json and report.html")
     run.add_argument("--video", action="store_true", help="also write camera.gif")
+    _add_task(run)
     _add_timing(run)
     run.set_defaults(handler=_run)
 
@@ -171,13 +242,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--ray", metavar="ADDRESS", help="run on a Ray cluster ('auto', 'local' or host:port)"
     )
     ev.add_argument("--out", default="out/eval")
+    _add_task(ev)
     _add_timing(ev)
     ev.set_defaults(handler=_eval)
 
     demo = subparsers.add_parser(
-        "demo", help="one episode per backend with a ring dropped mid-carry (the README's demo)"
+        "demo",
+        help="per backend: peg-and-ring with a ring dropped mid-carry, ring_transfer with a "
+        "ring dropped during a hand-over (the README's demo)",
     )
-    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--backend", type=_csv(BACKENDS), default=list(BACKENDS), help="e.g. asp")
+    demo.add_argument("--seed", type=int, default=0, help="the peg-and-ring seed")
+    demo.add_argument(
+        "--transfer-seed",
+        type=int,
+        help=f"the ring_transfer seed (default {DEMO_SEEDS['ring_transfer']})",
+    )
     demo.add_argument("--out", default="out/demo")
     demo.add_argument("--video", action="store_true")
     _add_timing(demo)

@@ -1,7 +1,7 @@
-"""``surgkb scene``: the simulated peg-and-ring scene from the command line.
+"""``surgkb scene``: the simulated scenes from the command line.
 
-``surgkb scene --seed N`` builds the scene of seed N and prints its ground truth (rings and
-pegs with color, position; pegs with height and radius) as JSON. The worker's commands
+``surgkb scene --seed N [--task ring_transfer]`` builds the scene of seed N and prints its
+ground truth (rings and pegs with color, position; pegs with height and radius) as JSON. The worker's commands
 (``run``, ``eval``) will join this module; each sub-command registers itself in ``register``.
 """
 
@@ -12,12 +12,15 @@ import json
 
 
 def _scene(args: argparse.Namespace) -> int:
-    from sim.scene import PegRingScene
+    if args.task == "ring_transfer":
+        from sim.transfer_scene import RingTransferScene as Scene
+    else:
+        from sim.scene import PegRingScene as Scene
 
-    with PegRingScene(seed=args.seed) as scene:
+    with Scene(seed=args.seed) as scene:
         scene.step(args.settle)
         truth = scene.ground_truth()
-    print(json.dumps({"seed": args.seed, **truth}, indent=2))
+    print(json.dumps({"seed": args.seed, "task": args.task, **truth}, indent=2))
     return 0
 
 
@@ -26,6 +29,7 @@ def _register_scene(subparsers: argparse._SubParsersAction) -> None:
         "scene", help="build the simulated scene of a seed and print its ground truth as JSON"
     )
     parser.add_argument("--seed", type=int, default=0, help="layout seed (default 0)")
+    parser.add_argument("--task", choices=("peg_and_ring", "ring_transfer"), default="peg_and_ring")
     parser.add_argument(
         "--settle",
         type=int,

@@ -100,6 +100,12 @@ class FakeRun:
         self.retargeted.append(target)
         return True
 
+    def pursues(self, decision: Decision) -> bool:
+        return (self.name, self.ring) == (decision.action, decision.ring)
+
+    def last_action(self) -> dict:
+        return {"name": self.name, "ring": self.ring, "status": self.status}
+
 
 class FakePlant:
     """Simulated time advances only through runs, as in the scene."""
@@ -134,6 +140,7 @@ class ScriptedClient:
     """Answers by simulated time: a moving target, then end."""
 
     retries_used = 0
+    decision_type = Decision
 
     def decide(self, session_id: str, observation: dict) -> Decision:
         t = observation["t"]
@@ -160,6 +167,7 @@ def test_worker_keeps_running_action_retargets_moved_goal_and_stops_at_end():
 
 class HoldingClient:
     retries_used = 0
+    decision_type = Decision
 
     def decide(self, session_id: str, observation: dict) -> Decision:
         return Decision(action="hold", rule="hold", because=("R2: gripper is closed",))
@@ -178,6 +186,7 @@ class RejectingClient:
     """Rejects every observation (422, as for a ring perception misses) until ``until``."""
 
     retries_used = 0
+    decision_type = Decision
 
     def __init__(self, until: float = float("inf")):
         self.until = until

@@ -1,0 +1,390 @@
+"""The ring_transfer scene: layouts, determinism, each arm's workspace, perception, and the
+executor's primitives driven by hand-written decisions (no reasoner): an extraction, a
+hand-over and a carry, and each fault.
+
+The decisions here are written by hand for the seed's layout, as a test script would; the
+episode's real decisions come from the reasoning service (tests/sim/test_transfer_episode).
+The loop in :func:`drive` is the worker's: a fresh observation every control period, none
+while the action is in its committed part.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet
+import pytest
+
+from perception.pipeline import Perceiver
+from sim import transfer_scene as ts
+from sim.transfer_episode import ReachModel, TransferFaults, TransferPlant
+from sim.transfer_executor import (
+    EXTRACT_MARGIN,
+    TransferDecision,
+    TransferExecutor,
+    arm_kinematics,
+    quaternion_to_matrix,
+)
+from sim.transfer_perception import accuracy, perception_config
+
+CONTROL_STEPS = 24  # the worker's 0.1 s control period at 240 Hz
+
+
+def _other(arm: str) -> str:
+    return next(name for name in ts.ARMS if name != arm)
+
+
+def _truth(scene: ts.RingTransferScene, color: str) -> dict:
+    return next(r for r in scene.ground_truth()["rings"] if r["color"] == color)
+
+
+class Harness:
+    """A scene, its perception, reach, executor and plant, driven by hand-written decisions."""
+
+    def __init__(self, seed: int, fault: str = "none", drop_during: str | None = None):
+        self.scene = ts.RingTransferScene(seed)
+        self.reach = ReachModel()
+        self.faults = TransferFaults(
+            fault, self.scene, np.random.default_rng([seed, 7]), self.reach, drop_during
+        )
+        self.executor = TransferExecutor(self.scene, on_step=self.faults)
+        self.plant = TransferPlant(
+            self.scene, Perceiver(perception_config()), self.executor, self.reach
+        )
+        self.observation = self.plant.observe(None)
+        self.observations: list[dict] = []
+
+    def close(self) -> None:
+        self.scene.close()
+
+    def ring(self, color: str) -> dict:
+        return next(r for r in self.observation["rings"] if r["color"] == color)
+
+    def peg(self, peg_id: str) -> dict:
+        return next(p for p in self.observation["pegs"] if p["id"] == peg_id)
+
+    def drive(self, decision: TransferDecision, stop=None) -> str:
+        """Run ``decision`` to its end (or until ``stop(observation)``), observing every
+        control period as the worker does; returns the run's status."""
+        run = self.plant.execute(decision)
+        while run.status == "running":
+            run.advance(CONTROL_STEPS)
+            while run.status == "running" and run.atomic:
+                run.advance(CONTROL_STEPS)
+            self.observation = self.plant.observe(run.last_action())
+            self.observations.append(self.observation)
+            if run.status == "running" and decision.action == "move_and_grasp":
+                target = tuple(self.ring(decision.ring)["grasp_point"])
+                if np.linalg.norm(np.subtract(target, run.target)) > 0.005:
+                    run.retarget(target)  # the worker re-targets a moved ring
+            if stop is not None and stop(self.observation):
+                return "stopped"
+        return run.status
+
+    # hand-written decisions, targets from the observation as the reasoner's would be
+
+    def grasp(self, arm: str, color: str) -> str:
+        ring = self.ring(color)
+        return self.drive(
+            TransferDecision(
+                "move_and_grasp",
+                arm=arm,
+                ring=color,
+                target=tuple(ring["grasp_point"]),
+                obstacle_radius=0.03,
+                rule="Q2",
+            )
+        )
+
+    def extract(self, arm: str, color: str) -> str:
+        ring = self.ring(color)
+        peg = self.peg(ring["on_peg"])
+        above = (*peg["position"][:2], peg["position"][2] + peg["height"] + 0.02)
+        return self.drive(
+            TransferDecision(
+                "extract", arm=arm, ring=color, target=above, obstacle_radius=0.03, rule="Q3"
+            )
+        )
+
+    def hand_over(self, arm: str, color: str, stop=None) -> str:
+        return self.drive(
+            TransferDecision(
+                "handover",
+                arm=arm,
+                to_arm=_other(arm),
+                ring=color,
+                target=ts.HANDOVER_POINT,
+                obstacle_radius=0.08,
+                rule="Q5",
+            ),
+            stop,
+        )
+
+    def carry(self, arm: str, color: str, stop=None) -> str:
+        peg = self.peg(color)
+        release = (*peg["position"][:2], peg["position"][2] + peg["height"] + 0.02)
+        return self.drive(
+            TransferDecision(
+                "carry_and_leave",
+                arm=arm,
+                ring=color,
+                peg=color,
+                target=release,
+                obstacle_radius=0.08,
+                rule="Q4",
+            ),
+            stop,
+        )
+
+
+@pytest.fixture
+def harness(request):
+    made = []
+
+    def make(*args, **kwargs) -> Harness:
+        made.append(Harness(*args, **kwargs))
+        return made[-1]
+
+    yield make
+    for item in made:
+        item.close()
+
+
+# -- the scene ------------------------------------------------------------------------------
+
+
+def test_start_q_points_both_grippers_down_beside_the_board():
+    with ts.RingTransferScene(0) as scene:
+        for name in ts.ARMS:
+            position, quaternion = scene.arm(name).ee_pose()
+            np.testing.assert_allclose(position, ts.START_EE_POSITION[name], atol=1e-3)
+            assert quaternion_to_matrix(quaternion)[:, 2] @ [0, 0, -1] > math.cos(0.01)
+            np.testing.assert_allclose(
+                arm_kinematics(name).fk(ts.START_Q)[:3, 3], position, atol=1e-3
+            )
+            assert scene.arm(name).gripper_width() == pytest.approx(2 * ts.FINGER_OPEN, abs=1e-3)
+
+
+def test_layouts_need_an_extraction_of_every_ring_and_at_least_one_hand_over():
+    counts = set()
+    for seed in range(300):
+        layout = ts.sample_transfer_layout(np.random.default_rng(seed))
+        counts.add(len(layout.colors))
+        assert len(set(layout.colors)) == len(layout.colors) and set(layout.colors) <= set(
+            ts.COLORS
+        )
+        assert layout.handovers_needed(), seed
+        assert sorted(layout.ring_start.values()) == sorted(layout.start_pegs)  # one ring each
+        feet = np.array([*layout.start_pegs.values(), *layout.target_pegs.values()])
+        gaps = np.linalg.norm(feet[:, None] - feet[None], axis=-1) + np.eye(len(feet))
+        assert gaps.min() >= 2 * ts.RING_OUTER_RADIUS + 0.04
+        assert np.all((feet[:, 0] >= ts.ZONE_X[0]) & (feet[:, 0] <= ts.ZONE_X[1]))
+        assert np.all((np.abs(feet[:, 1]) >= ts.ZONE_Y[0]) & (np.abs(feet[:, 1]) <= ts.ZONE_Y[1]))
+    assert counts == {2, 3, 4}
+
+
+def test_rings_start_threaded_on_their_grey_pegs():
+    with ts.RingTransferScene(5) as scene:
+        scene.step(120)
+        truth = scene.ground_truth()
+        for ring in truth["rings"]:
+            assert ring["on_peg"] == scene.layout.ring_start[ring["color"]]
+            assert not ring["on_target"] and ring["in_gripper"] is None
+        grey = [p for p in truth["pegs"] if p["color"] == ts.START_COLOR]
+        assert len(grey) == len(truth["rings"]) and all(p["height"] < 0.045 for p in grey)
+
+
+def _trace(scene: ts.RingTransferScene) -> np.ndarray:
+    joints = [
+        s[:2]
+        for arm in scene.arms.values()
+        for s in scene.client.getJointStates(arm.body, range(12))
+    ]
+    rings = [
+        np.concatenate(
+            [*scene.client.getBasePositionAndOrientation(r), *scene.client.getBaseVelocity(r)]
+        )
+        for r in scene.rings.values()
+    ]
+    return np.concatenate([np.ravel(joints), np.ravel(rings)])
+
+
+def _swing(scene: ts.RingTransferScene, k: int, phase: float = 0.0) -> None:
+    """Both arms swinging, their hands closing and opening; a ring tossed at the start."""
+    if k == 0:
+        ring = next(iter(scene.rings.values()))
+        xy = scene.client.getBasePositionAndOrientation(ring)[0][:2]
+        scene.client.resetBasePositionAndOrientation(
+            ring, (*xy, 0.12), pybullet.getQuaternionFromEuler((0.6, 0.3, phase))
+        )
+        scene.client.resetBaseVelocity(ring, (0.1, -0.2, 0.5), (3.0, 1.0, 2.0))
+    for i, arm in enumerate(scene.arms.values()):
+        wave = math.sin(2 * math.pi * k / 300 + phase + i)
+        arm.set_arm_targets(ts.START_Q + np.array([0.4, 0.3, 0.0, 0.3, 0.0, -0.2, 0.3]) * wave)
+        if k == 100:
+            arm.close_gripper()
+        if k == 220:
+            arm.open_gripper()
+
+
+def test_same_seed_same_physics_at_every_step_and_scenes_do_not_interfere():
+    with ts.RingTransferScene(3) as a, ts.RingTransferScene(3) as b, ts.RingTransferScene(4) as c:
+        assert a.ground_truth() == b.ground_truth() != c.ground_truth()
+        moved = []
+        for k in range(300):
+            _swing(c, k, phase=1.0)  # another world stepping in between
+            c.step(2)
+            _swing(a, k)
+            _swing(b, k)
+            a.step()
+            b.step()
+            np.testing.assert_array_equal(_trace(a), _trace(b), err_msg=f"step {k}")
+            moved.append(_trace(a))
+        moved = np.array(moved)
+        assert np.ptp(moved[:, 0]) > 0.5  # the first arm's first joint swung
+        assert np.ptp(moved[:, -13 * len(a.rings) + 2]) > 0.05  # the tossed ring fell
+
+
+# -- each arm's workspace and perception ----------------------------------------------------
+
+
+def test_each_arm_reaches_its_own_side_and_both_reach_the_centre():
+    reach = ReachModel()
+    for seed in (0, 1, 2):
+        with ts.RingTransferScene(seed) as scene:
+            truth = scene.ground_truth()
+        reach.set_pegs(truth["pegs"])
+        for peg in truth["pegs"]:
+            assert reach.peg(peg["position"], peg["height"]) == [ts.side_of(peg["position"])]
+        for ring in truth["rings"]:
+            assert reach.ring(ring["position"]) == [ts.side_of(ring["position"])]
+    reach.set_pegs([])
+    assert reach.point(np.array(ts.HANDOVER_POINT[:2])) == list(ts.ARMS)
+    assert reach.point(np.array([0.5, 0.6])) == []  # beyond the board: nobody
+
+
+def test_perception_finds_rings_grey_and_colored_pegs_and_which_peg_each_ring_is_on():
+    result = accuracy(range(6))
+    assert result["rings"]["found"] == result["rings"]["total"] > 0
+    assert result["pegs"]["found"] == result["pegs"]["total"]
+    assert result["on_peg"]["correct"] == result["on_peg"]["total"] == result["rings"]["total"]
+    assert result["rings"]["max_mm"] < 3.0 and result["pegs"]["max_mm"] < 3.0
+    assert result["diagnostics"] == 0
+
+
+def test_the_observation_has_the_task_s_shape(harness):
+    h = harness(1)
+    observation = h.observation
+    assert observation["task"] == "ring_transfer"
+    assert [a["name"] for a in observation["arms"]] == list(ts.ARMS)
+    assert all(a["at_start"] and a["gripper"] == "open" for a in observation["arms"])
+    grey = [p for p in observation["pegs"] if p["color"] == ts.START_COLOR]
+    assert len(grey) == len(observation["rings"])
+    ids = {p["id"] for p in observation["pegs"]}
+    for ring in observation["rings"]:
+        assert ring["on_peg"] in ids and ring["on_peg"].startswith(ts.START_COLOR)
+        assert ring["reach"] == [ts.side_of(ring["position"])]
+    assert observation["tracking"] is None and observation["last_action"] is None
+    assert observation["handover_point"] == list(ts.HANDOVER_POINT)
+
+
+# -- the primitives -------------------------------------------------------------------------
+
+
+def test_extraction_lifts_the_ring_off_its_grey_peg(harness):
+    h = harness(0)
+    color = h.scene.layout.handovers_needed()[0]
+    arm = h.ring(color)["reach"][0]
+    start_peg = h.ring(color)["on_peg"]
+    assert h.grasp(arm, color) == "done"
+    assert _truth(h.scene, color)["in_gripper"] == arm
+    assert h.extract(arm, color) == "done"
+    truth = _truth(h.scene, color)
+    assert truth["on_peg"] is None and truth["in_gripper"] == arm
+    bottom = truth["position"][2] - ts.RING_TUBE_RADIUS
+    assert bottom > ts.START_PEG_HEIGHT + EXTRACT_MARGIN / 2
+    assert h.ring(color)["on_peg"] is None  # perception agrees
+    assert h.peg(start_peg)["color"] == ts.START_COLOR
+
+
+def test_one_hand_over_then_the_receiver_threads_the_ring_on_its_peg(harness):
+    h = harness(0)
+    color = h.scene.layout.handovers_needed()[0]
+    giver = h.ring(color)["reach"][0]
+    receiver = _other(giver)
+    assert h.peg(color)["reach"] == [receiver]
+    assert h.grasp(giver, color) == "done"
+    assert h.extract(giver, color) == "done"
+    assert h.hand_over(giver, color) == "done"
+    truth = _truth(h.scene, color)
+    assert truth["in_gripper"] == receiver and h.scene.held_ring(giver) is None
+    arms = {a["name"]: a for a in h.observation["arms"]}
+    assert arms[giver]["gripper"] == "open" and arms[giver]["at_start"]
+    assert arms[receiver]["gripper"] == "closed"
+    # tracking saw the ring in a hand all along the hand-over
+    during = [o for o in h.observations if o["last_action"]["name"] == "handover"]
+    assert during and all(o["tracking"] for o in during if o["last_action"]["status"] == "running")
+    assert h.carry(receiver, color) == "done"
+    h.scene.step(240)
+    truth = _truth(h.scene, color)
+    assert truth["on_target"] and truth["in_gripper"] is None
+    assert h.executor.predicted_contacts().get(f"{receiver}:other_arm", 0) == 0
+
+
+# -- faults ---------------------------------------------------------------------------------
+
+
+def test_drop_during_a_carry_is_a_physical_slip_that_tracking_sees(harness):
+    h = harness(0, fault="drop", drop_during="carry_and_leave")
+    # the first carry, as soon as the ring is away from the pegs: over the centre strip,
+    # where the test lays the ring (a ring dropped during a hand-over lies there)
+    h.faults.occurrence, h.faults.fraction = 0, 0.0
+    color = h.scene.layout.handovers_needed()[0]
+    h.scene.client.resetBasePositionAndOrientation(
+        h.scene.rings[color], (0.5, 0.0, ts.RING_TUBE_RADIUS), (0.0, 0.0, 0.0, 1.0)
+    )
+    h.observation = h.plant.observe(None)
+    assert h.ring(color)["reach"] == list(ts.ARMS) and h.ring(color)["on_peg"] is None
+    arm = h.peg(color)["reach"][0]
+    assert h.grasp(arm, color) == "done"
+    status = h.carry(arm, color, stop=lambda o: o["tracking"] is False)
+    assert status == "stopped" and h.faults.injected["ring"] == color
+    assert h.observation["last_action"]["status"] == "running"  # mid-carry, not released
+    assert h.scene.arm(arm).gripper_state() == "closed"  # the command stayed closed
+    h.scene.step(240)
+    truth = _truth(h.scene, color)
+    assert truth["in_gripper"] is None and truth["position"][2] < 2 * ts.RING_TUBE_RADIUS
+    assert truth["on_peg"] is None
+    assert h.reach.point(np.array(truth["position"][:2]))  # someone can grasp it again
+
+
+def test_drop_during_a_hand_over_lands_where_an_arm_reaches(harness):
+    h = harness(2, fault="drop", drop_during="handover")
+    h.faults.occurrence = 0
+    color = h.scene.layout.handovers_needed()[0]
+    giver = h.ring(color)["reach"][0]
+    assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
+    status = h.hand_over(giver, color, stop=lambda o: o["tracking"] is False)
+    assert status == "stopped" and h.faults.injected["during"] == "handover"
+    h.drive(TransferDecision("drop", arm=giver, ring=color, rule="Q6"))
+    h.scene.step(240)
+    truth = _truth(h.scene, color)
+    assert truth["in_gripper"] is None and truth["on_peg"] is None
+    h.observation = h.plant.observe(None)
+    reach = h.ring(color)["reach"]
+    assert reach and set(reach) == set(h.reach.point(np.array(truth["position"][:2])))
+
+
+def test_a_ring_moved_during_its_approach_is_grasped_where_it_lies_now(harness):
+    h = harness(1, fault="move")
+    h.faults.occurrence = 0
+    color = h.scene.layout.colors[0]
+    arm = h.ring(color)["reach"][0]
+    assert h.grasp(arm, color) == "done"
+    moved = h.faults.injected
+    assert moved["ring"] == color and np.linalg.norm(np.subtract(moved["to"], moved["from"])) > 0.05
+    truth = _truth(h.scene, color)
+    assert truth["in_gripper"] == arm
+    assert np.linalg.norm(np.subtract(truth["position"][:2], moved["to"])) < 0.02
+    assert h.ring(color)["on_peg"] is None  # it lies free now: no extraction needed
