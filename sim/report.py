@@ -216,6 +216,8 @@ def _numbers_table(summary: dict) -> str:
         ("reasoner p50 [ms]", f"{np.median(reasoner):.2f}"),
         ("service retries", summary["service_retries"]),
     ]
+    if summary.get("failure"):
+        rows.insert(2, ("why it failed", summary["failure"]))
     if "handovers" in summary:
         rows[3:3] = [
             ("hand-overs started / done", f"{summary['handovers']} / {summary['handovers_done']}"),

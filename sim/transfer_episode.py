@@ -77,23 +77,18 @@ _PHASES_AFTER = {
 class ReachModel:
     """Each arm's kinematic workspace: which arms reach a ring or a peg.
 
-    Reached means every pose of the gesture there has a collision-free pinocchio IK
-    solution with the gripper pointing down (board and pegs as obstacles): for a ring, its
+    Reached means every pose of the gesture there has a pinocchio IK solution with the
+    gripper pointing down, within the joint limits and clear of the board: for a ring, its
     grasp at the rim, the pre-grasp above it and the lift of an extraction; for a peg, the
-    grasp frame of a ring held over it and lowered onto it. Results are cached per place
+    grasp frame of a ring held over it and lowered onto it. Pegs are not obstacles here:
+    the workspace is the arm's, whatever stands on the board (a ring threaded on a tall
+    peg is still in it; the executor plans around the pegs). Results are cached per place
     on a ``REACH_GRID`` grid.
     """
 
     def __init__(self, kinematics: dict[str, Any] | None = None) -> None:
         self.kinematics = kinematics or {name: arm_kinematics(name) for name in ts.ARMS}
         self._cache: dict[tuple, bool] = {}
-        self._pegs_set = False
-
-    def set_pegs(self, pegs: list[dict]) -> None:
-        for kinematics in self.kinematics.values():
-            kinematics.set_pegs(pegs)
-        self._pegs_set = True
-        self._cache.clear()
 
     def ring(self, position: list[float]) -> list[str]:
         """The arms that reach a ring centred at ``position`` (3,): each grasps it at the
@@ -334,8 +329,6 @@ class TransferPlant:
             "ee_position": np.asarray(self.scene.arm(hand).ee_pose()[0], dtype=float),
         }
         perception = self.perceiver.perceive(frame, robot, carried=ring if holder else None)
-        if not self.reach._pegs_set and perception.pegs:
-            self.reach.set_pegs([_peg_fact(p) for p in perception.pegs])
         observation = {
             "task": TASK,
             "arms": self.arms(),
@@ -425,6 +418,7 @@ class TransferResult(EpisodeResult):
 
     predicted_contacts: dict = field(default_factory=dict)
     arm_contacts: int = 0
+    failure: str | None = None
 
     @property
     def handovers(self) -> int:
@@ -449,6 +443,7 @@ class TransferResult(EpisodeResult):
                 ),
                 "predicted_contacts": self.predicted_contacts,
                 "arm_contacts": self.arm_contacts,
+                "failure": self.failure,
                 "actions": [
                     {
                         "time": r.time,
@@ -464,6 +459,25 @@ class TransferResult(EpisodeResult):
             }
         )
         return summary
+
+
+def failure_reason(success: bool, log: Any, rings: list[dict], reach: ReachModel) -> str | None:
+    """Why an episode failed, in one sentence: how the loop stopped, what the service said
+    last, and each ring left off its peg (out of both arms' reach, if so)."""
+    if success:
+        return None
+    parts = [f"the loop stopped with {log.outcome!r}"]
+    if log.records and log.outcome in ("hold", "rejected"):
+        parts.append("last: " + "; ".join(log.records[-1].decision.get("because") or ()))
+    for ring in rings:
+        if ring["on_its_peg"]:
+            continue
+        x, y, z = ring["position"]
+        where = f"ring {ring['color']} at ({x:.3f}, {y:.3f}, {z:.3f})"
+        if z < 2 * ts.RING_TUBE_RADIUS and not reach.point(np.array([x, y])):
+            where += ", out of both arms' reach"
+        parts.append(where)
+    return "; ".join(parts)
 
 
 def ring_outcomes(truth: dict) -> list[dict]:
@@ -538,11 +552,12 @@ def run_transfer_episode(
         scene.step(round(SETTLE_AFTER_END / ts.DT))
         truth = scene.ground_truth()
         rings = ring_outcomes(truth)
+        success = all(r["on_its_peg"] for r in rings)
         return TransferResult(
             config=config,
             session_id=session_id,
             log=log,
-            success=all(r["on_its_peg"] for r in rings),
+            success=success,
             rings=rings,
             pegs=[
                 {
@@ -562,6 +577,7 @@ def run_transfer_episode(
             frames=plant.frames,
             predicted_contacts=executor.predicted_contacts(),
             arm_contacts=arm_contacts[0],
+            failure=failure_reason(success, log, rings, reach),
         )
     finally:
         if own_client:

@@ -254,12 +254,13 @@ def test_each_arm_reaches_its_own_side_and_both_reach_the_centre():
     for seed in (0, 1, 2):
         with ts.RingTransferScene(seed) as scene:
             truth = scene.ground_truth()
-        reach.set_pegs(truth["pegs"])
         for peg in truth["pegs"]:
-            assert reach.peg(peg["position"], peg["height"]) == [ts.side_of(peg["position"])]
+            side = [ts.side_of(peg["position"])]
+            assert reach.peg(peg["position"], peg["height"]) == side
+            # a ring threaded on it (on its target, at the end) stays in the workspace
+            assert reach.ring([*peg["position"][:2], ts.RING_TUBE_RADIUS]) == side
         for ring in truth["rings"]:
             assert reach.ring(ring["position"]) == [ts.side_of(ring["position"])]
-    reach.set_pegs([])
     assert reach.point(np.array(ts.HANDOVER_POINT[:2])) == list(ts.ARMS)
     assert reach.point(np.array([0.5, 0.6])) == []  # beyond the board: nobody
 
