@@ -389,3 +389,17 @@ def test_a_ring_moved_during_its_approach_is_grasped_where_it_lies_now(harness):
     assert truth["in_gripper"] == arm
     assert np.linalg.norm(np.subtract(truth["position"][:2], moved["to"])) < 0.02
     assert h.ring(color)["on_peg"] is None  # it lies free now: no extraction needed
+
+
+def test_clearing_the_view_takes_both_arms_back_to_start(harness):
+    h = harness(3)
+    for name, xy in (("left", (0.45, 0.2)), ("right", (0.55, -0.2))):
+        q = arm_kinematics(name).sample_ik([*xy, 0.12], q_prev=ts.START_Q).q
+        h.scene.reset_arm(name, q)
+    h.observation = h.plant.observe(None)
+    assert not any(a["at_start"] for a in h.observation["arms"])
+    run = h.plant.clear_view()
+    while run.status == "running":
+        run.advance(CONTROL_STEPS)
+    assert run.status == "done"
+    assert all(a["at_start"] for a in h.plant.observe(None)["arms"])
