@@ -24,7 +24,7 @@ import pinocchio as pin
 from motion._validation import finite_array
 from motion.kinematics import DOWN, READY_Q, IKResult, PandaKinematics, PegShape
 
-__all__ = ["ArmKinematics", "LinkShape", "arms_collide"]
+__all__ = ["ArmKinematics", "LinkShape", "arms_collide", "touching_links"]
 
 
 def _yaw_rotation(yaw: float) -> np.ndarray:
@@ -222,10 +222,22 @@ def arms_collide(
     Pairs whose bounding spheres are apart are skipped; the rest go to coal's exact
     mesh-mesh test (about 0.1 ms a pair).
     """
+    return bool(touching_links(first, q_first, second, q_second, first_only=True))
+
+
+def touching_links(
+    first: ArmKinematics,
+    q_first: Sequence[float],
+    second: ArmKinematics,
+    q_second: Sequence[float],
+    first_only: bool = False,
+) -> list[tuple[str, str]]:
+    """The pairs of link geometries (``first``'s, ``second``'s) that touch, by name."""
     import coal  # pinocchio's collision library, installed with pin
 
     request, result = coal.CollisionRequest(), coal.CollisionResult()
     shapes = second.link_shapes(q_second)
+    touching = []
     for a in first.link_shapes(q_first):
         for b in shapes:
             if np.linalg.norm(a.center - b.center) > a.radius + b.radius:
@@ -240,5 +252,7 @@ def arms_collide(
                 result,
             )
             if result.isCollision():
-                return True
-    return False
+                touching.append((a.name, b.name))
+                if first_only:
+                    return touching
+    return touching

@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from motion.bimanual import ArmKinematics, arms_collide
+from motion.bimanual import ArmKinematics, arms_collide, touching_links
 from motion.kinematics import IKResult
 from sim import transfer_scene as ts
 from sim.executor import (
@@ -103,6 +103,9 @@ RETREAT_HEIGHT = 0.06
 PRESENT_SETTLE = 0.3
 """Seconds the giver holds the presented ring still before the receiver reads its pose: at
 least two camera frames of it at rest."""
+
+MAX_PRESENT_TURN = math.radians(2.0)
+"""A presented ring seen turned by more than this about the vertical is turned back first."""
 
 STAGING_HEIGHT = 0.06
 """The giver's DMP brings the flat ring's centre this far above the hand-over point; a
@@ -434,9 +437,15 @@ class ArmMotion:
         if self.kinematics.in_collision(self.q):
             self.predicted_contacts["board_or_peg"] += 1
         other, q_other = self._other()
-        if arms_collide(self.kinematics, self.q, other, q_other):
+        touching = touching_links(self.kinematics, self.q, other, q_other, first_only=True)
+        if touching:
             self.predicted_contacts["other_arm"] += 1
-            logger.info("%s arm: commanded configuration touches the other arm", self.name)
+            logger.info(
+                "%s arm at %s: commanded configuration touches the other arm (%s - %s)",
+                self.name,
+                np.round(self.kinematics.fk(self.q)[:3, 3], 3).tolist(),
+                *touching[0],
+            )
 
     def plan(self, position: np.ndarray, rotation: np.ndarray) -> IKResult:
         """Sampled IK of a pose, collision-free against the board, the pegs and the other
@@ -979,6 +988,17 @@ class TransferExecutor:
         # rim is comes from the camera, once the presented ring is still.
         run.phase = "look"
         yield from give.wait(PRESENT_SETTLE, trajectory)
+        # The pinch creeps: the ring turns slowly about the tube the giver holds, upright
+        # now, so its far rim swings towards the giver's hand. The giver turns it back about
+        # that tube, by the angle the camera sees, before the receiver comes.
+        turn = self._upright_error(run.ring)
+        if turn is not None and abs(turn) > MAX_PRESENT_TURN:
+            run.phase = "straighten"
+            position, rotation = give.pose()
+            straight = _about_z(-turn) @ rotation
+            yield from give.line(run, None, position, straight, trajectory)
+            run.phase = "look"
+            yield from give.wait(PRESENT_SETTLE, trajectory)
         seen = self._opposite_rim(run.ring, give.pose()[0], take_rotation[:, 1])
         if seen is not None:
             take_grasp, take_rotation = seen
@@ -1057,6 +1077,16 @@ class TransferExecutor:
         finger = diameter if diameter @ finger_reference >= 0.0 else -diameter
         return centre + ts.RING_RADIUS * diameter, facing_rotation(approach, finger)
 
+    def _upright_error(self, color: str) -> float | None:
+        """How far (radians, about the vertical) the perceived upright ring's normal has
+        turned from the hand-over's x axis, or None if the ring is not seen."""
+        ring = self._perceived(color)
+        if ring is None:
+            return None
+        normal = np.asarray(ring.pose.axis, dtype=float)
+        normal = normal if normal[0] >= 0.0 else -normal
+        return math.atan2(normal[1], normal[0])
+
     def _perceived(self, color: str | None) -> object | None:
         """Perception's detection of ring ``color`` in the last frame (seen, not kept)."""
         perception = self.perception
@@ -1117,6 +1147,11 @@ class TransferExecutor:
             motion.hold()
         yield
         return "done"
+
+
+def _about_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def yaw_of_finger_axis(axis: np.ndarray) -> float:

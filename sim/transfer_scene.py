@@ -71,6 +71,10 @@ RING_HOLE_RADIUS = RING_RADIUS - RING_TUBE_RADIUS
 RING_MASS = 0.03
 """Kilograms: a silicone ring of this size weighs about 80 g; a lighter one keeps the
 cantilevered rim pinch well inside the grip's rolling friction."""
+RING_FRICTION = {**peg_ring._RING_FRICTION, "lateralFriction": 2.0}
+"""Silicone on the board and on the finger pads. A rim pinch creeps: the ring turns about
+the pinched tube, 3.5 degrees over a lift and 2 s held still at the peg-and-ring rings' 1.0,
+1.8 at 2.0 (pybullet, measured; 5.0 gives 1.6). The hand-over corrects what is left."""
 RING_PIECES = 16
 """Capsules along the centreline: chords 2.4 cm long, 1 mm inside the circle at most."""
 PEG_RADIUS = peg_ring.PEG_RADIUS
@@ -397,7 +401,7 @@ class RingTransferScene:
         ring = c.createMultiBody(
             RING_MASS, collision, visual, (x, y, RING_TUBE_RADIUS), orientation
         )
-        c.changeDynamics(ring, -1, **peg_ring._RING_FRICTION)
+        c.changeDynamics(ring, -1, **RING_FRICTION)
         return ring
 
     # -- stepping ------------------------------------------------------------------------
