@@ -13,11 +13,17 @@ round tube, and only rolling friction stops it from swinging about the tube's ow
 
 from __future__ import annotations
 
+import atexit
+import functools
 import logging
+import shutil
+import tempfile
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 import pybullet
+import pybullet_data
 from pybullet_utils.bullet_client import BulletClient
 
 logger = logging.getLogger(__name__)
@@ -37,6 +43,29 @@ _FINGER_SPEED = 0.1  # m/s per finger: the hand closes in about a third of a sec
 FINGER_FORCE = 40.0
 """Newtons per finger: the Panda hand's continuous grasp force is 70 N in total."""
 FINGER_FRICTION = {"lateralFriction": 1.5, "spinningFriction": 1.0, "rollingFriction": 1.0}
+
+
+@functools.cache
+def panda_urdf_seen_as_collision() -> str:
+    """Path of ``pybullet_data``'s Panda with its collision meshes as its visuals, too.
+
+    Physics is the same URDF's (the same links, inertias and collision meshes). What changes
+    is what the camera draws: the collision meshes have about 3,500 triangles, the visual ones
+    about 100,000, and TinyRenderer's time per frame went mostly into those (a 320x240 frame
+    with the arm in view: 68-89 ms with the visual meshes, 25-32 ms with these, on a busy
+    2-core machine). Perception only needs the arm as an uncolored shape in front of what it
+    hides; the collision meshes are its convex outline, a few millimetres larger. The file is
+    written once per process into a temporary directory removed at exit.
+    """
+    root = Path(pybullet_data.getDataPath()) / "franka_panda"
+    text = (root / "panda.urdf").read_text()
+    text = text.replace("package://meshes/visual/", f"{root}/meshes/collision/")
+    text = text.replace("package://meshes/collision/", f"{root}/meshes/collision/")
+    folder = tempfile.mkdtemp(prefix="surgkb-panda-")
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    path = Path(folder) / "panda.urdf"
+    path.write_text(text)
+    return str(path)
 
 
 class PandaArm:
@@ -69,7 +98,7 @@ class PandaArm:
         self._client = client
         self.finger_open = float(finger_open)
         self.body = client.loadURDF(
-            "franka_panda/panda.urdf",
+            panda_urdf_seen_as_collision(),
             basePosition=tuple(float(v) for v in base_position),
             baseOrientation=pybullet.getQuaternionFromEuler((0.0, 0.0, float(base_yaw))),
             useFixedBase=True,

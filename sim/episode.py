@@ -128,6 +128,10 @@ class FaultInjector:
         ``k`` uniform in ``[0, n_rings)``, once its phase is ``fraction`` done
         (uniform in [0.2, 0.5]); a drop waits until the hand is away from the
         pegs, and passes to the next carry if that never happens.
+
+    ``injected`` describes the fault once it happened: a drop only once the ring has left
+    the fingers (``out_of_hand``, simulated seconds); a drop with nothing in the hand, or a
+    move with no free place, is recorded with ``skipped``.
     """
 
     def __init__(self, kind: str, scene: Any, rng: np.random.Generator, n_rings: int) -> None:
@@ -139,6 +143,7 @@ class FaultInjector:
         self.occurrence = int(rng.integers(0, n_rings))
         self.fraction = float(rng.uniform(0.2, 0.5))
         self.injected: dict | None = None
+        self._slipping: dict | None = None  # a drop begun: the ring has not left the hand yet
         self._pegs_xy = {
             p["color"]: np.asarray(p["position"][:2], dtype=float)
             for p in scene.ground_truth()["pegs"]
@@ -147,6 +152,13 @@ class FaultInjector:
         self._phase = {"drop": "carry", "move": "approach"}.get(kind)
 
     def __call__(self, run: Any) -> None:
+        if self._slipping is not None:
+            if self.scene.held_ring() != self._slipping["ring"]:
+                # A drop counts once the ring has physically left the fingers.
+                self.injected = {**self._slipping, "out_of_hand": self.scene.time}
+                self._slipping = None
+                logger.info("injected %s", self.injected)
+            return
         if self._action is None or self.injected is not None:
             return
         if run.name != self._action or run.index != self.occurrence:
@@ -159,8 +171,13 @@ class FaultInjector:
         if self.kind == "drop":
             if self._near_a_peg(run.peg):
                 return  # a ring let go above a peg could fall onto it: no recovery to test
-            self.scene.inject_drop()
-            self.injected = {"kind": "drop", "ring": run.ring, "time": self.scene.time}
+            color = self.scene.inject_drop()
+            if color is None:  # the hand holds nothing: there is nothing to drop
+                self.injected = {"kind": "drop", "ring": run.ring, "skipped": True}
+                logger.warning("drop: no ring in the hand at %.2f s; skipped", self.scene.time)
+            else:
+                self._slipping = {"kind": "drop", "ring": color, "time": self.scene.time}
+            return
         else:
             before = self._ring(run.ring)["position"]
             xy = self.free_place(run.ring)
@@ -220,7 +237,7 @@ class SimPlant:
     perceiver : Perceiver
     executor : Executor
     keep_frames : bool
-        Keep every camera frame (RGB, half resolution) for ``--video``.
+        Keep every camera frame (RGB) for ``--video``.
     """
 
     def __init__(self, scene: Any, perceiver: Any, executor: Any, keep_frames: bool = False):
@@ -251,10 +268,13 @@ class SimPlant:
         }
 
     def observe(self, last_action: dict | None) -> dict:
-        frame = self.scene.render()
+        times = self.executor.times
+        with times.measure("render"):
+            frame = self.scene.render()
         robot = self.robot_state()
         carried = carried_ring(robot, last_action)
-        perception = self.perceiver.perceive(frame, robot, carried=carried)
+        with times.measure("perception"):
+            perception = self.perceiver.perceive(frame, robot, carried=carried)
         observation = dict(perception.observation)
         observation["last_action"] = last_action
         self.corrections += [
@@ -270,7 +290,7 @@ class SimPlant:
         self._observation = observation
         self.executor.observation = observation  # a re-targeted approach re-reads the ring
         if self.keep_frames:
-            self.frames.append(frame.rgb[::2, ::2].copy())
+            self.frames.append(frame.rgb.copy())
         return observation
 
     def execute(self, decision: Any) -> Any:
@@ -321,6 +341,7 @@ class EpisodeResult:
     snapshots: list[dict] = field(default_factory=list)
     trajectories: list[dict] = field(default_factory=list)
     frames: list[np.ndarray] = field(default_factory=list)
+    stages: dict = field(default_factory=dict)
 
     @property
     def recoveries(self) -> int:
@@ -373,6 +394,7 @@ class EpisodeResult:
             "latency_ms": [r.latency_ms for r in records],
             "reasoner_ms": [r.decision["elapsed_ms"] for r in records],
             "service_retries": self.log.retries,
+            "stages": self.stages,
             "session": self.session_id,
             "config": asdict(self.config),
         }
@@ -475,6 +497,9 @@ def run_episode(
             on_change=snapshot,
         )
         log = worker.run(session_id)
+        executor.times.add(
+            "http", sum(r.latency_ms for r in log.records) / 1000.0, len(log.records)
+        )
         scene.step(round(SETTLE_AFTER_END / scene_module.DT))  # let a released ring come to rest
         truth = scene.ground_truth()
         rings = ring_outcomes(truth)
@@ -500,6 +525,7 @@ def run_episode(
             snapshots=snapshots,
             trajectories=executor.trajectories if keep_trajectories else [],
             frames=plant.frames,
+            stages=executor.times.to_json(),
         )
     finally:
         if own_client:

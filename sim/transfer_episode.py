@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from knowledge.types import Decision
 from sim import transfer_scene as ts
 from sim.episode import EpisodeConfig, EpisodeResult
 from sim.executor import down_rotation
@@ -36,7 +37,6 @@ from sim.transfer_executor import (
     GRASP_OVER_TUBE,
     PREGRASP_HEIGHT,
     THREAD_DEPTH,
-    TransferDecision,
     TransferExecutor,
     arm_kinematics,
 )
@@ -366,7 +366,7 @@ class TransferPlant:
             self.frames.append(frame.rgb[::2, ::2].copy())
         return observation
 
-    def execute(self, decision: TransferDecision) -> Any:
+    def execute(self, decision: Decision) -> Any:
         self.run = self.executor.execute(decision, self._observation)
         return self.run
 
@@ -518,7 +518,7 @@ def run_transfer_episode(
     started = time.perf_counter()
     scene = ts.RingTransferScene(config.seed)
     own_client = client is None
-    client = client or ServiceClient(service_url, decision_type=TransferDecision)
+    client = client or ServiceClient(service_url)
     try:
         reach = ReachModel()
         faults = TransferFaults(

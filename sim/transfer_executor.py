@@ -43,12 +43,13 @@ import dataclasses
 import logging
 import math
 from collections import Counter
-from collections.abc import Callable, Generator, Mapping
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from knowledge.types import Decision
 from motion.bimanual import ArmKinematics, arms_collide, touching_links
 from motion.kinematics import IKResult
 from sim import transfer_scene as ts
@@ -156,71 +157,19 @@ ACTIONS = (
 )
 
 
-@dataclass(frozen=True)
-class TransferDecision:
-    """A ring_transfer Decision (TASKS.md): the action, its arm(s), ring and peg, the target.
+PARAMETERS = ("arm", "to_arm", "ring", "peg")
+"""A ring_transfer Decision's parameters, in the order of the task's vocabulary."""
 
-    ``arm`` is null for ``move_to_start``, ``end`` and ``hold``; ``to_arm`` only for
-    ``handover``; ``peg`` the target peg's id for ``carry_and_leave``.
-    """
 
-    action: str
-    arm: str | None = None
-    to_arm: str | None = None
-    ring: str | None = None
-    peg: str | None = None
-    target: tuple[float, float, float] | None = None
-    obstacle_radius: float | None = None
-    rule: str | None = None
-    because: tuple[str, ...] = ()
-    backend: str = ""
-    elapsed_ms: float = 0.0
-    order: tuple[str, ...] | None = None
-
-    def __post_init__(self) -> None:
-        if self.action not in ACTIONS:
-            raise ValueError(f"action must be one of {list(ACTIONS)}, got {self.action!r}")
-        for name in ("arm", "to_arm"):
-            value = getattr(self, name)
-            if value is not None and value not in ts.ARMS:
-                raise ValueError(f"{name} must be one of {list(ts.ARMS)} or null, got {value!r}")
-
-    @classmethod
-    def from_json(cls, data: Mapping) -> TransferDecision:
-        """From the service's Decision JSON (fields it adds of its own are ignored)."""
-        target = data.get("target")
-        order = data.get("order")
-        radius = data.get("obstacle_radius")
-        return cls(
-            action=data["action"],
-            arm=data.get("arm"),
-            to_arm=data.get("to_arm"),
-            ring=data.get("ring"),
-            peg=data.get("peg"),
-            target=None if target is None else tuple(float(v) for v in target),
-            obstacle_radius=None if radius is None else float(radius),
-            rule=data.get("rule"),
-            because=tuple(data.get("because") or ()),
-            backend=data.get("backend", ""),
-            elapsed_ms=float(data.get("elapsed_ms") or 0.0),
-            order=None if order is None else tuple(order),
-        )
-
-    def to_json(self) -> dict:
-        return {
-            "action": self.action,
-            "arm": self.arm,
-            "to_arm": self.to_arm,
-            "ring": self.ring,
-            "peg": self.peg,
-            "target": None if self.target is None else list(self.target),
-            "obstacle_radius": self.obstacle_radius,
-            "rule": self.rule,
-            "because": list(self.because),
-            "backend": self.backend,
-            "elapsed_ms": self.elapsed_ms,
-            "order": None if self.order is None else list(self.order),
-        }
+def transfer_decision(action: str, **fields: object) -> Decision:
+    """A ring_transfer :class:`~knowledge.types.Decision` built in code (tests, holds):
+    ``fields`` are its parameters (``arm``, ``to_arm``, ``ring``, ``peg``; unnamed ones
+    null) and any common field (``target``, ``rule``, ...)."""
+    unknown = set(fields) - set(PARAMETERS) - set(Decision.__dataclass_fields__)
+    if unknown:
+        raise ValueError(f"a ring_transfer decision has no field {sorted(unknown)}")
+    arguments = tuple((name, fields.pop(name, None)) for name in PARAMETERS)
+    return Decision(action=action, arguments=arguments, **fields)
 
 
 class TransferRun(ActionRun):
@@ -230,12 +179,13 @@ class TransferRun(ActionRun):
     the run's ring right now (the giver, then the receiver, in a hand-over), or None.
     """
 
-    def __init__(self, scene: object, decision: TransferDecision, *args: object) -> None:
-        self.arm, self.to_arm = decision.arm, decision.to_arm
+    def __init__(self, scene: object, decision: Decision, *args: object) -> None:
+        self.arm = getattr(decision, "arm", None)
+        self.to_arm = getattr(decision, "to_arm", None)
         self.holder: str | None = None
         super().__init__(scene, decision, *args)
 
-    def pursues(self, decision: TransferDecision) -> bool:
+    def pursues(self, decision: Decision) -> bool:
         return (self.name, self.arm, self.to_arm, self.ring) == (
             decision.action,
             decision.arm,
@@ -618,7 +568,7 @@ class TransferExecutor:
 
     # -- entry points --------------------------------------------------------------------
 
-    def execute(self, decision: TransferDecision, observation: dict | None = None) -> TransferRun:
+    def execute(self, decision: Decision, observation: dict | None = None) -> TransferRun:
         """Start executing ``decision``; ``observation`` is the one it was taken on."""
         if observation is not None:
             self.observation = observation
@@ -652,16 +602,14 @@ class TransferExecutor:
         return TransferRun(self.scene, decision, index, bodies[decision.action], self.on_step)
 
     def hold(self) -> TransferRun:
-        return self.execute(TransferDecision(action="hold"))
+        return self.execute(transfer_decision("hold"))
 
     def clear_view(self) -> TransferRun:
         """A hold that first takes both arms out of the camera's view (up, then to start),
         the grippers as they are."""
         for motion in self.motion.values():
             motion.sync()
-        return TransferRun(
-            self.scene, TransferDecision(action="hold"), 0, self._clear_view, self.on_step
-        )
+        return TransferRun(self.scene, transfer_decision("hold"), 0, self._clear_view, self.on_step)
 
     @property
     def trajectories(self) -> list[dict]:

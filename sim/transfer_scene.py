@@ -48,7 +48,7 @@ from pybullet_utils.bullet_client import BulletClient
 
 from sim import scene as peg_ring
 from sim.arm import PandaArm, joint_vector
-from sim.scene import CameraFrame, camera_intrinsics, depth_from_zbuffer, look_at_pose, torus_mesh
+from sim.scene import CameraFrame, torus_mesh
 
 logger = logging.getLogger(__name__)
 
@@ -143,10 +143,9 @@ _SIDE_CAPACITY = 4
 """Pegs on one side at most: five rarely fit the zone at this spacing."""
 _MAX_PLACEMENT_DRAWS = 2000
 
-# Camera: the peg-and-ring scene's D415-class 640x480 camera, farther back and higher, so the
-# whole board (0.96 m wide) and the hand-over point above its centre are in view.
-CAMERA_EYE = (1.32, 0.0, 0.88)
-CAMERA_TARGET = (0.48, 0.0, 0.06)
+CAMERA = dataclasses.replace(peg_ring.SCENE_CAMERA, eye=(1.32, 0.0, 0.88), target=(0.48, 0.0, 0.06))
+"""The peg-and-ring scene's D415-class camera (320x240), farther back and higher, so the
+whole board (0.96 m wide) and the hand-over point above its centre are in view."""
 
 
 def side_of(xy: Sequence[float]) -> str:
@@ -565,28 +564,5 @@ class RingTransferScene:
     # -- camera --------------------------------------------------------------------------
 
     def render(self) -> CameraFrame:
-        """Render the camera with TinyRenderer: RGB, metric depth, K and T_base_camera."""
-        width, height = peg_ring.CAMERA_WIDTH, peg_ring.CAMERA_HEIGHT
-        near, far, vfov = peg_ring.CAMERA_NEAR, peg_ring.CAMERA_FAR, peg_ring.CAMERA_VFOV_DEG
-        view = self._client.computeViewMatrix(CAMERA_EYE, CAMERA_TARGET, (0.0, 0.0, 1.0))
-        projection = self._client.computeProjectionMatrixFOV(vfov, width / height, near, far)
-        _, _, rgba, zbuffer, _ = self._client.getCameraImage(
-            width,
-            height,
-            view,
-            projection,
-            lightDirection=(0.3, 0.2, 1.0),
-            shadow=0,
-            renderer=pybullet.ER_TINY_RENDERER,
-            flags=pybullet.ER_NO_SEGMENTATION_MASK,
-        )
-        rgba = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
-        zbuffer = np.asarray(zbuffer, dtype=float).reshape(height, width)
-        return CameraFrame(
-            rgb=np.ascontiguousarray(rgba[:, :, :3]),
-            depth=depth_from_zbuffer(zbuffer, near, far),
-            K=camera_intrinsics(width, height, vfov),
-            T_base_camera=look_at_pose(CAMERA_EYE, CAMERA_TARGET),
-            width=width,
-            height=height,
-        )
+        """The scene camera's frame (``CAMERA``)."""
+        return CAMERA.render(self._client)

@@ -74,9 +74,6 @@ class ServiceClient:
     token : str or None
         Bearer token when the service requires one; default: the environment's
         ``SURGKB_TOKEN`` (empty or unset: none).
-    decision_type : type
-        The frozen dataclass the service's Decision JSON is read into (its fields are kept,
-        the service's own extras dropped): the task's decision.
     """
 
     def __init__(
@@ -87,7 +84,6 @@ class ServiceClient:
         backoff: float = 0.1,
         max_backoff: float = 2.0,
         token: str | None = None,
-        decision_type: type = Decision,
     ) -> None:
         if timeout <= 0:
             raise ValueError(f"timeout must be positive, got {timeout}")
@@ -102,8 +98,13 @@ class ServiceClient:
         self.backoff = backoff
         self.max_backoff = max_backoff
         self.retries_used = 0
-        self.decision_type = decision_type
-        self._http = httpx.Client(base_url=self.base_url, timeout=timeout, headers=headers)
+        # verify=True builds an SSL context from the CA bundle (0.4 s) that http:// never uses
+        self._http = httpx.Client(
+            base_url=self.base_url,
+            timeout=timeout,
+            headers=headers,
+            verify=not self.base_url.startswith("http://"),
+        )
 
     def close(self) -> None:
         self._http.close()
@@ -171,9 +172,12 @@ class ServiceClient:
         """``POST /v1/sessions/{id}/observations``; return the Decision."""
         response = self.request("POST", f"/v1/sessions/{session_id}/observations", json=observation)
         body = response.json()
-        # The service may add fields of its own (ids, links); the Decision keeps its own.
-        fields = self.decision_type.__dataclass_fields__
-        return self.decision_type.from_json({k: v for k, v in body.items() if k in fields})
+        # The service adds fields of its own (the decision's place in the trace, links): a
+        # Decision keeps its common fields and its parameters, which are identifiers or null.
+        common = Decision.__dataclass_fields__
+        return Decision.from_json(
+            {k: v for k, v in body.items() if k in common or v is None or isinstance(v, str)}
+        )
 
     def trace(self, session_id: str) -> list[dict]:
         """All items of ``GET /v1/sessions/{id}/trace``, following pagination."""
@@ -348,9 +352,7 @@ class Worker:
                 # A frame perception got wrong (e.g. a ring half hidden by the hand): the
                 # service stored nothing; keep doing what was decided and look again.
                 conflicts = exc.problem.get("conflicts") or [str(exc)]
-                new = self.client.decision_type(
-                    action="hold", rule="rejected", because=tuple(conflicts)
-                )
+                new = Decision(action="hold", rule="rejected", because=tuple(conflicts))
                 rejected = True
             latency_ms = (time.perf_counter() - started) * 1000.0
             if rejected:
@@ -369,7 +371,7 @@ class Worker:
                 event, run = self._apply(new, run, log)
             changed = not rejected and (
                 decision is None
-                or (new.action, new.ring) != (decision.action, decision.ring)
+                or (new.action, new.arguments) != (decision.action, decision.arguments)
                 or event == "retarget"
             )
             record = DecisionRecord(

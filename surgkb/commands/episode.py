@@ -12,9 +12,21 @@ port and stops it at the end.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 from pathlib import Path
+
+from surgkb.commands._args import (
+    UsageError,
+    nonnegative_int,
+    output_folder,
+    positive_float,
+    positive_int,
+    ray_address,
+    service_settings,
+    service_url,
+)
 
 INJECTIONS = ("none", "drop", "move")
 BACKENDS = ("asp", "owl")
@@ -40,17 +52,20 @@ def _csv(choices: tuple[str, ...]):
 def _add_timing(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--control-period",
-        type=float,
+        type=positive_float,
         default=0.1,
         help="simulated seconds between observations while an action runs (default 0.1)",
     )
     parser.add_argument(
         "--max-time",
-        type=float,
+        type=positive_float,
         help="simulated time budget per episode [s] (default 90, ring_transfer 180)",
     )
     parser.add_argument(
-        "--service", metavar="URL", help="use this running surgkb serve instead of a private one"
+        "--service",
+        type=service_url,
+        metavar="URL",
+        help="use this running surgkb serve instead of a private one",
     )
 
 
@@ -92,11 +107,10 @@ def _max_time(args: argparse.Namespace, task: str) -> float:
     return MAX_TIME[task]
 
 
-def _checked_task(args: argparse.Namespace) -> str | None:
-    """A complaint about the task options, or None."""
+def _check_task(args: argparse.Namespace) -> None:
+    """UsageError for task options that do not fit together."""
     if args.drop_during is not None and args.task != "ring_transfer":
-        return "--drop-during applies to --task ring_transfer only"
-    return None
+        raise UsageError("--drop-during applies to --task ring_transfer only")
 
 
 def _one_line(summary: dict, paths: dict) -> str:
@@ -112,25 +126,69 @@ def _one_line(summary: dict, paths: dict) -> str:
     )
 
 
+def _private_service(
+    args: argparse.Namespace,
+    backends: list[str],
+    log_dir: Path,
+    tasks: list[str],
+    reachable: bool = False,
+):
+    """A ``surgkb serve`` of its own for the command, unless ``--service URL`` was given.
+
+    It is started without waiting: the simulation's modules load and the gestures' DMPs
+    are fitted while the service boots (both take seconds); ``wait_ready`` follows. Its
+    ``SURGKB_*`` settings are checked here first, so a bad one ends the command at once.
+    ``reachable``: for the workers of a Ray cluster on other machines it listens on this
+    node's address (Ray's own idea of it) and requires a fresh bearer token, which the
+    episodes carry; else on loopback, without one.
+    """
+    from surgkb.launcher import ServiceProcess
+
+    for task in tasks:
+        if args.control_period > _max_time(args, task):
+            raise UsageError(
+                f"--control-period {args.control_period} is longer than --max-time "
+                f"{_max_time(args, task)}"
+            )
+    if args.service:
+        return None
+    service_settings(backends)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    print("starting a private surgkb serve ...", file=sys.stderr)
+    if not reachable:
+        return ServiceProcess(backends=backends, log_path=log_dir / "service.log").start(wait=False)
+    import secrets
+
+    from ray.util import get_node_ip_address
+
+    service = ServiceProcess(
+        backends=backends,
+        log_path=log_dir / "service.log",
+        host=get_node_ip_address(),
+        env={"SURGKB_TOKEN": secrets.token_urlsafe(24)},
+    )
+    return service.start(wait=False)
+
+
 def _episodes(args: argparse.Namespace, runs: list[tuple]) -> list[dict]:
     """Run episodes (backend, seed, inject, out, task, drop_during) on one service; write
     reports; print one line each."""
-    from sim.episode import run_episode
-    from sim.report import write_report
-    from sim.service_process import LocalService
-
+    service = _private_service(
+        args,
+        sorted({run[0] for run in runs}),
+        runs[0][3].parent,
+        sorted({run[4] for run in runs}),
+    )
     summaries = []
-    service = None
     try:
-        if args.service:
-            url = args.service
-        else:
-            out_root = runs[0][3].parent
-            out_root.mkdir(parents=True, exist_ok=True)
-            print("starting a private surgkb serve ...", file=sys.stderr)
-            backends = sorted({run[0] for run in runs})
-            service = LocalService(log_path=out_root / "service.log", backends=backends).start()
-            url = service.url
+        from sim.episode import run_episode
+        from sim.executor import load_gestures
+        from sim.report import write_report
+
+        load_gestures()
+        if service is not None:
+            service.wait_ready()
+        url = args.service or service.url
         for backend, seed, inject, out, task, drop_during in runs:
             result = run_episode(
                 _config(args, backend, seed, inject, task, drop_during),
@@ -148,10 +206,7 @@ def _episodes(args: argparse.Namespace, runs: list[tuple]) -> list[dict]:
 
 
 def _run(args: argparse.Namespace) -> int:
-    complaint = _checked_task(args)
-    if complaint:
-        print(f"surgkb run: {complaint}", file=sys.stderr)
-        return 2
+    _check_task(args)
     run = (args.backend, args.seed, args.inject, Path(args.out), args.task, args.drop_during)
     summaries = _episodes(args, [run])
     return 0 if summaries[0]["success"] else 1
@@ -184,21 +239,25 @@ def _eval(args: argparse.Namespace) -> int:
     from sim.episode import EpisodeConfig
     from sim.evaluate import evaluate, markdown_table
 
-    complaint = _checked_task(args)
-    if complaint:
-        print(f"surgkb eval: {complaint}", file=sys.stderr)
-        return 2
+    _check_task(args)
     out = Path(args.out)
+    remote_workers = args.ray not in (None, "local")
+    if remote_workers and importlib.util.find_spec("ray") is None:
+        raise UsageError("--ray needs Ray: pip install 'surgkb[ray]'")
+    service = _private_service(args, args.backend, out, [args.task], reachable=remote_workers)
     try:
+        if service is not None:
+            service.wait_ready()
         summary = evaluate(
             backends=args.backend,
             injects=args.inject,
             episodes=args.episodes,
             seed=args.seed,
             out=out,
+            service_url=args.service or service.url,
+            service_token=None if service is None else service.env.get("SURGKB_TOKEN"),
             workers=args.workers,
             ray_address=args.ray,
-            service_url=args.service,
             base=EpisodeConfig(
                 control_period=args.control_period,
                 max_time=_max_time(args, args.task),
@@ -209,6 +268,9 @@ def _eval(args: argparse.Namespace) -> int:
     except RuntimeError as exc:
         print(f"surgkb eval: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if service is not None:
+            service.close()
     print(markdown_table(summary["rows"]))
     print(f"wrote {out / 'summary.json'}, {out / 'summary.md'}, {out / 'summary.png'}")
     failed = [r for r in summary["rows"] if r["success"] < r["episodes"]]
@@ -222,9 +284,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "run", help="one seeded episode in simulation; exit 0 only if every ring ends on its peg"
     )
     run.add_argument("--backend", choices=BACKENDS, default="asp")
-    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--seed", type=nonnegative_int, default=0)
     run.add_argument("--inject", choices=INJECTIONS, default="none", help="fault to inject")
-    run.add_argument("--out", default="out/run", help="folder for result.json and report.html")
+    run.add_argument(
+        "--out",
+        type=output_folder,
+        default="out/run",
+        help="folder for result.json and report.html",
+    )
     run.add_argument("--video", action="store_true", help="also write camera.gif")
     _add_task(run)
     _add_timing(run)
@@ -232,16 +299,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     ev = subparsers.add_parser("eval", help="many seeded episodes in parallel; summary table")
     ev.add_argument("--backend", type=_csv(BACKENDS), default=list(BACKENDS), help="e.g. asp,owl")
-    ev.add_argument("--episodes", type=int, default=10, help="episodes per backend and fault")
-    ev.add_argument("--seed", type=int, default=0, help="first seed")
+    ev.add_argument(
+        "--episodes", type=positive_int, default=10, help="episodes per backend and fault"
+    )
+    ev.add_argument("--seed", type=nonnegative_int, default=0, help="first seed")
     ev.add_argument(
         "--inject", type=_csv(INJECTIONS), default=list(INJECTIONS), help="e.g. none,drop"
     )
-    ev.add_argument("--workers", type=int, default=2, help="parallel episode processes")
+    ev.add_argument("--workers", type=positive_int, default=2, help="parallel episode processes")
     ev.add_argument(
-        "--ray", metavar="ADDRESS", help="run on a Ray cluster ('auto', 'local' or host:port)"
+        "--ray",
+        type=ray_address,
+        metavar="ADDRESS",
+        help="run on Ray: 'local' (a cluster of its own), 'auto' or HOST:PORT (a running one)",
     )
-    ev.add_argument("--out", default="out/eval")
+    ev.add_argument("--out", type=output_folder, default="out/eval")
     _add_task(ev)
     _add_timing(ev)
     ev.set_defaults(handler=_eval)
@@ -252,13 +324,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "ring dropped during a hand-over (the README's demo)",
     )
     demo.add_argument("--backend", type=_csv(BACKENDS), default=list(BACKENDS), help="e.g. asp")
-    demo.add_argument("--seed", type=int, default=0, help="the peg-and-ring seed")
+    demo.add_argument("--seed", type=nonnegative_int, default=0, help="the peg-and-ring seed")
     demo.add_argument(
         "--transfer-seed",
-        type=int,
+        type=nonnegative_int,
         help=f"the ring_transfer seed (default {DEMO_SEEDS['ring_transfer']})",
     )
-    demo.add_argument("--out", default="out/demo")
+    demo.add_argument("--out", type=output_folder, default="out/demo")
     demo.add_argument("--video", action="store_true")
     _add_timing(demo)
     demo.set_defaults(handler=_demo)

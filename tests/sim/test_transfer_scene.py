@@ -16,15 +16,16 @@ import numpy as np
 import pybullet
 import pytest
 
+from knowledge.types import Decision
 from perception.pipeline import Perceiver
 from sim import transfer_scene as ts
 from sim.transfer_episode import ReachModel, TransferFaults, TransferPlant
 from sim.transfer_executor import (
     EXTRACT_MARGIN,
-    TransferDecision,
     TransferExecutor,
     arm_kinematics,
     quaternion_to_matrix,
+    transfer_decision,
 )
 from sim.transfer_perception import accuracy, perception_config
 
@@ -64,7 +65,7 @@ class Harness:
     def peg(self, peg_id: str) -> dict:
         return next(p for p in self.observation["pegs"] if p["id"] == peg_id)
 
-    def drive(self, decision: TransferDecision, stop=None) -> str:
+    def drive(self, decision: Decision, stop=None) -> str:
         """Run ``decision`` to its end (or until ``stop(observation)``), observing every
         control period as the worker does; returns the run's status."""
         run = self.plant.execute(decision)
@@ -87,7 +88,7 @@ class Harness:
     def grasp(self, arm: str, color: str) -> str:
         ring = self.ring(color)
         return self.drive(
-            TransferDecision(
+            transfer_decision(
                 "move_and_grasp",
                 arm=arm,
                 ring=color,
@@ -102,14 +103,14 @@ class Harness:
         peg = self.peg(ring["on_peg"])
         above = (*peg["position"][:2], peg["position"][2] + peg["height"] + 0.02)
         return self.drive(
-            TransferDecision(
+            transfer_decision(
                 "extract", arm=arm, ring=color, target=above, obstacle_radius=0.03, rule="Q3"
             )
         )
 
     def hand_over(self, arm: str, color: str, stop=None) -> str:
         return self.drive(
-            TransferDecision(
+            transfer_decision(
                 "handover",
                 arm=arm,
                 to_arm=_other(arm),
@@ -125,7 +126,7 @@ class Harness:
         peg = self.peg(color)
         release = (*peg["position"][:2], peg["position"][2] + peg["height"] + 0.02)
         return self.drive(
-            TransferDecision(
+            transfer_decision(
                 "carry_and_leave",
                 arm=arm,
                 ring=color,
@@ -368,7 +369,7 @@ def test_drop_during_a_hand_over_lands_where_an_arm_reaches(harness):
     assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
     status = h.hand_over(giver, color, stop=lambda o: o["tracking"] is False)
     assert status == "stopped" and h.faults.injected["during"] == "handover"
-    h.drive(TransferDecision("drop", arm=giver, ring=color, rule="Q6"))
+    h.drive(transfer_decision("drop", arm=giver, ring=color, rule="Q6"))
     h.scene.step(240)
     truth = _truth(h.scene, color)
     assert truth["in_gripper"] is None and truth["on_peg"] is None

@@ -20,6 +20,7 @@ DECISION = {
     "elapsed_ms": 0.4,
     "order": ["red"],
 }
+RED = (("ring", "red"), ("peg", None))  # a peg-and-ring move_and_grasp's parameters
 
 
 def client_with(handler, **options) -> ServiceClient:
@@ -82,7 +83,8 @@ def test_client_rejects_bad_options(name, value):
 class FakeRun:
     def __init__(self, plant: FakePlant, decision: Decision, steps_to_finish: int):
         self.plant = plant
-        self.name, self.ring, self.target = decision.action, decision.ring, decision.target
+        self.name, self.target = decision.action, decision.target
+        self.ring = getattr(decision, "ring", None)  # a hold made in code names no ring
         self.status = "running"
         self.atomic = False
         self.left = steps_to_finish
@@ -101,7 +103,7 @@ class FakeRun:
         return True
 
     def pursues(self, decision: Decision) -> bool:
-        return (self.name, self.ring) == (decision.action, decision.ring)
+        return (self.name, self.ring) == (decision.action, getattr(decision, "ring", None))
 
     def last_action(self) -> dict:
         return {"name": self.name, "ring": self.ring, "status": self.status}
@@ -140,14 +142,13 @@ class ScriptedClient:
     """Answers by simulated time: a moving target, then end."""
 
     retries_used = 0
-    decision_type = Decision
 
     def decide(self, session_id: str, observation: dict) -> Decision:
         t = observation["t"]
         if t < 0.25:
-            return Decision(action="move_and_grasp", ring="red", target=(0.5, 0.0, 0.01))
+            return Decision(action="move_and_grasp", arguments=RED, target=(0.5, 0.0, 0.01))
         if t < 0.45:
-            return Decision(action="move_and_grasp", ring="red", target=(0.5, 0.1, 0.01))
+            return Decision(action="move_and_grasp", arguments=RED, target=(0.5, 0.1, 0.01))
         return Decision(action="end", rule="R4")
 
 
@@ -167,7 +168,6 @@ def test_worker_keeps_running_action_retargets_moved_goal_and_stops_at_end():
 
 class HoldingClient:
     retries_used = 0
-    decision_type = Decision
 
     def decide(self, session_id: str, observation: dict) -> Decision:
         return Decision(action="hold", rule="hold", because=("R2: gripper is closed",))
@@ -186,7 +186,6 @@ class RejectingClient:
     """Rejects every observation (422, as for a ring perception misses) until ``until``."""
 
     retries_used = 0
-    decision_type = Decision
 
     def __init__(self, until: float = float("inf")):
         self.until = until
