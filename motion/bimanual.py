@@ -95,6 +95,7 @@ class ArmKinematics:
         for geometry in robot:
             geometry.geometry.computeLocalAABB()
         self._robot = list(robot)
+        self._shoulder, self._hand_length, self._wrist_reach = _reach_bound(self.panda)
 
     # -- frames -----------------------------------------------------------------------------
 
@@ -167,6 +168,15 @@ class ArmKinematics:
     def within_limits(self, q: np.ndarray) -> bool:
         return self.panda.within_limits(q)
 
+    def beyond_reach(self, position: Sequence[float], rotation: np.ndarray | None = None) -> bool:
+        """Whether no configuration puts the grasp frame at this world pose: a necessary
+        condition of reach, exact, for skipping IK that cannot succeed (see
+        :func:`_reach_bound`)."""
+        target = self.to_base(position)
+        axis = self._rotation_to_base(rotation)[:, 2]
+        wrist = target - self._hand_length * axis  # panda_joint7's origin
+        return float(np.linalg.norm(wrist - self._shoulder)) > self._wrist_reach
+
     def reaches(
         self,
         poses: Sequence[tuple[Sequence[float], np.ndarray]],
@@ -180,6 +190,8 @@ class ArmKinematics:
         previous pose's solution, with a fixed sampling seed, so the answer depends only on
         the poses.
         """
+        if any(self.beyond_reach(position, rotation) for position, rotation in poses):
+            return False
         rng = np.random.default_rng(0)
         q = READY_Q.copy() if q_seed is None else finite_array(q_seed, "q_seed", (7,))
         for position, rotation in poses:
@@ -212,6 +224,29 @@ class ArmKinematics:
                 )
             )
         return shapes
+
+
+def _reach_bound(panda: PandaKinematics) -> tuple[np.ndarray, float, float]:
+    """The Panda's reach as three numbers from its model: the shoulder (panda_joint2's
+    origin, (3,), base frame), the distance from panda_joint7's origin to the grasp frame
+    along joint 7's axis, and the largest distance from the shoulder to joint 7's origin.
+
+    Joint 2's origin lies on joint 1's axis, so it does not move. Joints 3 to 6 chain two
+    rigid segments, shoulder to joint 4's origin and joint 4's to joint 6's, whatever the
+    joints do, so joint 6's origin is at most their sum from the shoulder; joint 7's origin
+    is a fixed offset (8.8 cm) from joint 6's. The grasp frame lies on joint 7's axis, which
+    is the grasp frame's z axis. Each length is measured at the ready pose.
+    """
+    model, data = panda.model, panda.model.createData()
+    pin.framesForwardKinematics(model, data, READY_Q)
+    origin = {
+        k: data.oMi[model.getJointId(f"panda_joint{k}")].translation.copy() for k in (2, 4, 6, 7)
+    }
+    grasp = data.oMf[panda.frame_id]
+    hand_length = float((grasp.translation - origin[7]) @ grasp.rotation[:, 2])
+    segments = np.linalg.norm(origin[4] - origin[2]) + np.linalg.norm(origin[6] - origin[4])
+    offset = np.linalg.norm(origin[7] - origin[6])
+    return origin[2], hand_length, float(segments + offset) + 1e-6
 
 
 def arms_collide(

@@ -145,8 +145,9 @@ def trajectories_figure(
         if not finished:
             label += f" ({path['outcome']})"
         ax.plot(*points.T, "-" if finished else ":", color=color, lw=1.5, label=label)
-        goals = np.asarray(path["goals"])
-        ax.scatter(*goals.T, color=color, marker="x", s=40)
+        goals = np.asarray(path["goals"]).reshape(-1, 3)  # none: a line-only motion
+        if len(goals):
+            ax.scatter(*goals.T, color=color, marker="x", s=40)
         if len(goals) > 1:
             ax.scatter(*goals[0], color=color, marker="o", facecolors="none", s=50)
     every = np.concatenate([np.asarray(p["executed"]) for p in paths])

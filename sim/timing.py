@@ -1,7 +1,8 @@
 """Where an episode's wall time goes: seconds and calls per stage.
 
 The stages are the loop's: ``render`` (the camera), ``physics`` (``stepSimulation``),
-``perception``, ``ik`` (the executor's joint targets), ``http`` (decision round trips);
+``perception``, ``ik`` (the executor's joint targets), ``http`` (decision round trips),
+``reach`` (ring_transfer: each arm's workspace for the observation's ``reach`` lists);
 ``surgkb bench episode`` adds ``report``. What is left of the episode's wall time is the
 rest of the loop (DMP steps, bookkeeping).
 """

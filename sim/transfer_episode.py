@@ -21,6 +21,7 @@ peg of its color.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -137,6 +138,13 @@ class ReachModel:
         return self.ring([float(xy[0]), float(xy[1]), ts.RING_TUBE_RADIUS])
 
 
+@functools.cache
+def shared_reach() -> ReachModel:
+    """The process's one :class:`ReachModel`: the arms' bases never move, so a place's answer
+    holds for every episode (an evaluation's worker process computes it once)."""
+    return ReachModel()
+
+
 def _grid(point: np.ndarray) -> tuple[int, ...]:
     return tuple(int(v) for v in np.round(np.asarray(point, dtype=float) / REACH_GRID))
 
@@ -184,10 +192,18 @@ class TransferFaults:
         self.occurrence = int(rng.integers(0, n_rings))
         self.fraction = float(rng.uniform(0.2, 0.5))
         self.injected: dict | None = None
+        self._slipping: dict | None = None  # a drop begun: the ring has not left the hand yet
         self._seen = 0  # fault-eligible actions started so far
         self._current: Any = None
 
     def __call__(self, run: Any) -> None:
+        if self._slipping is not None:
+            if self.scene.held_ring(self._slipping["arm"]) != self._slipping["ring"]:
+                # A drop counts once the ring has physically left the fingers.
+                self.injected = {**self._slipping, "out_of_hand": self.scene.time}
+                self._slipping = None
+                logger.info("injected %s", self.injected)
+            return
         if not self.actions or self.injected is not None or run.name not in self.actions:
             return
         if run is not self._current:
@@ -226,7 +242,7 @@ class TransferFaults:
         if not self.reach.point(landing):
             return  # nobody could grasp it where it would fall
         self.scene.inject_drop(holder)
-        self.injected = {
+        self._slipping = {
             "kind": "drop",
             "during": run.name,
             "arm": holder,
@@ -235,7 +251,6 @@ class TransferFaults:
             "at": [round(float(v), 4) for v in centre],
             "landing": [round(float(v), 4) for v in landing],
         }
-        logger.info("injected %s", self.injected)
 
     def _move(self, run: Any) -> None:
         before = np.asarray(self._ring(run.ring)["position"][:2], dtype=float)
@@ -319,7 +334,9 @@ class TransferPlant:
         return facts
 
     def observe(self, last_action: dict | None) -> dict:
-        frame = self.scene.render()
+        times = self.executor.times
+        with times.measure("render"):
+            frame = self.scene.render()
         ring = None if last_action is None else last_action.get("ring")
         holder = self.executor.tracked_arm(self.run, ring) if ring else None
         hand = holder or ts.ARMS[0]
@@ -328,11 +345,10 @@ class TransferPlant:
             "gripper": self.scene.arm(hand).gripper_state(),
             "ee_position": np.asarray(self.scene.arm(hand).ee_pose()[0], dtype=float),
         }
-        perception = self.perceiver.perceive(frame, robot, carried=ring if holder else None)
-        observation = {
-            "task": TASK,
-            "arms": self.arms(),
-            "rings": [
+        with times.measure("perception"):
+            perception = self.perceiver.perceive(frame, robot, carried=ring if holder else None)
+        with times.measure("reach"):
+            rings = [
                 {
                     "color": r.color,
                     "position": _round(r.pose.center),
@@ -341,14 +357,19 @@ class TransferPlant:
                     "reach": self.reach.ring(_round(r.pose.center)),
                 }
                 for r in perception.rings
-            ],
-            "pegs": [
+            ]
+            pegs = [
                 {
                     **_peg_fact(p),
                     "reach": self.reach.peg(_round(p.pose.position), round(p.pose.height, 4)),
                 }
                 for p in perception.pegs
-            ],
+            ]
+        observation = {
+            "task": TASK,
+            "arms": self.arms(),
+            "rings": rings,
+            "pegs": pegs,
             "handover_point": list(ts.HANDOVER_POINT),
             "tracking": _tracking(last_action, perception, holder),
             "last_action": last_action,
@@ -520,7 +541,7 @@ def run_transfer_episode(
     own_client = client is None
     client = client or ServiceClient(service_url)
     try:
-        reach = ReachModel()
+        reach = shared_reach()
         faults = TransferFaults(
             config.inject, scene, np.random.default_rng([config.seed, 7]), reach, config.drop_during
         )
@@ -549,6 +570,9 @@ def run_transfer_episode(
             on_change=snapshot,
         )
         log = worker.run(session_id)
+        executor.times.add(
+            "http", sum(r.latency_ms for r in log.records) / 1000.0, len(log.records)
+        )
         scene.step(round(SETTLE_AFTER_END / ts.DT))
         truth = scene.ground_truth()
         rings = ring_outcomes(truth)
@@ -577,6 +601,7 @@ def run_transfer_episode(
             frames=plant.frames,
             predicted_contacts=executor.predicted_contacts(),
             arm_contacts=arm_contacts[0],
+            stages=executor.times.to_json(),
             failure=failure_reason(success, log, rings, reach),
         )
     finally:

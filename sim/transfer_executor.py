@@ -70,6 +70,7 @@ from sim.executor import (
     run_inflation,
     yaw_of,
 )
+from sim.timing import StageTimes
 
 logger = logging.getLogger(__name__)
 
@@ -97,6 +98,11 @@ THREAD_DEPTH = 0.030
 underside (3.9 cm above the grasp frame) then stays 1 cm above the peg's top, 5 mm more
 than the collision model's margin around the peg. The 5.2 cm hole around a 1 cm peg leaves
 the released ring nothing to catch on while it falls the rest of the way."""
+
+THREAD_SHIFT_STEP = 0.002
+THREAD_MAX_SHIFT = 0.012
+"""Steps and bound (metres) of the ring centre's shift off the peg's axis while threading
+(see ``TransferExecutor._thread_shift``)."""
 
 RETREAT_HEIGHT = 0.06
 """Straight retreat upwards after releasing a ring, metres."""
@@ -329,8 +335,10 @@ class ArmMotion:
         kinematics: ArmKinematics,
         other: Callable[[], tuple[ArmKinematics, np.ndarray]],
         rng: np.random.Generator,
+        times: StageTimes,
     ) -> None:
         self.scene = scene
+        self.times = times
         self.name = name
         self.arm = scene.arm(name)
         self.kinematics = kinematics
@@ -364,7 +372,8 @@ class ArmMotion:
 
     def command(self, position: np.ndarray, rotation: np.ndarray) -> None:
         """Send the joints of the grasp-frame pose (world frame), with the path's velocity."""
-        result = self.kinematics.ik(position, rotation, q0=self.q)
+        with self.times.measure("ik"):
+            result = self.kinematics.ik(position, rotation, q0=self.q)
         if not result.success:
             logger.debug(
                 "%s IK inexact at %s (error %.4f)", self.name, np.round(position, 4), result.error
@@ -401,13 +410,14 @@ class ArmMotion:
         """Sampled IK of a pose, collision-free against the board, the pegs and the other
         arm's current configuration (``success`` False when there is none)."""
         other, q_other = self._other()
-        result = self.kinematics.sample_ik(
-            position,
-            rotation,
-            q_prev=self.q,
-            rng=self._rng,
-            reject=lambda q: arms_collide(self.kinematics, q, other, q_other),
-        )
+        with self.times.measure("ik"):
+            result = self.kinematics.sample_ik(
+                position,
+                rotation,
+                q_prev=self.q,
+                rng=self._rng,
+                reject=lambda q: arms_collide(self.kinematics, q, other, q_other),
+            )
         if not result.success:
             logger.info(
                 "%s arm: no collision-free IK at %s (error %.3g)",
@@ -536,6 +546,8 @@ class TransferExecutor:
         does not carry).
     holder : dict[str, str]
         Ring color -> the arm the executor last closed on it and has not opened since.
+    times : StageTimes
+        Seconds spent in physics and IK (``sim.timing``), for the episode's ``stages``.
     """
 
     def __init__(
@@ -549,9 +561,12 @@ class TransferExecutor:
         self.kinematics = kinematics or {name: arm_kinematics(name) for name in ts.ARMS}
         self.gestures = gestures or load_gestures()
         self.on_step = on_step
+        self.times = StageTimes()
         rng = np.random.default_rng([scene.seed, 11])  # the sampled IK's own generator
         self.motion = {
-            name: ArmMotion(scene, name, self.kinematics[name], self._other_of(name), rng)
+            name: ArmMotion(
+                scene, name, self.kinematics[name], self._other_of(name), rng, self.times
+            )
             for name in ts.ARMS
         }
         self.observation: dict | None = None
@@ -599,7 +614,9 @@ class TransferExecutor:
         self._counts[decision.action] += 1
         for motion in self.motion.values():
             motion.sync()
-        return TransferRun(self.scene, decision, index, bodies[decision.action], self.on_step)
+        return TransferRun(
+            self.scene, decision, index, bodies[decision.action], self.on_step, self.times
+        )
 
     def hold(self) -> TransferRun:
         return self.execute(transfer_decision("hold"))
@@ -609,7 +626,9 @@ class TransferExecutor:
         the grippers as they are."""
         for motion in self.motion.values():
             motion.sync()
-        return TransferRun(self.scene, transfer_decision("hold"), 0, self._clear_view, self.on_step)
+        return TransferRun(
+            self.scene, transfer_decision("hold"), 0, self._clear_view, self.on_step, self.times
+        )
 
     @property
     def trajectories(self) -> list[dict]:
@@ -858,9 +877,11 @@ class TransferExecutor:
         # A pinched ring may hang a few degrees off level: the hand, not the ring's centre,
         # sets how low the grasp frame may go over the peg.
         lower[2] = max(top - THREAD_DEPTH - offset[2], top + HAND_TOP_CLEARANCE - HAND_UNDERSIDE)
-        if not (motion.plan(above, rotation).success and motion.plan(lower, rotation).success):
+        shift = self._thread_shift(motion, lower, rotation, offset)
+        if shift is None or not motion.plan(above + shift, rotation).success:
             trajectory.outcome = "failed"
             return "failed"
+        above, lower = above + shift, lower + shift
         yield from self._lift_clear(run, arm, trajectory)
         yield from motion.dmp(
             run,
@@ -887,6 +908,28 @@ class TransferExecutor:
         trajectory.outcome = "done"
         yield from motion.joints_to(ts.START_Q)
         return "done"
+
+    def _thread_shift(
+        self, motion: ArmMotion, lower: np.ndarray, rotation: np.ndarray, offset: np.ndarray
+    ) -> np.ndarray | None:
+        """How far (3,) to move the threading pose ``lower`` so that its IK is collision-free,
+        or None. The inner finger hangs in the ring's hole beside the peg; with the ring
+        held a few millimetres nearer the fingers than its radius (the pinch creeps) it can
+        touch the peg there. The ring's centre then moves away from the fingers, up to
+        ``THREAD_MAX_SHIFT`` from the peg's axis, which the 5.2 cm hole around a 1 cm peg
+        leaves plenty of room for."""
+        away = -np.array([offset[0], offset[1], 0.0])
+        away /= max(float(np.linalg.norm(away)), 1e-9)
+        for k in range(round(THREAD_MAX_SHIFT / THREAD_SHIFT_STEP) + 1):
+            shift_len = k * THREAD_SHIFT_STEP
+            shift = away * shift_len
+            if motion.plan(lower + shift, rotation).success:
+                if k:
+                    logger.info(
+                        "%s: threading %.0f mm off the peg's axis", motion.name, 1000 * shift_len
+                    )
+                return shift
+        return None
 
     def _handover(self, run: TransferRun) -> ActionGenerator:
         giver, receiver = run.arm, run.to_arm

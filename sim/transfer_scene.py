@@ -330,6 +330,10 @@ class RingTransferScene:
         }
         self.pegs = {peg_id: self._make_peg(spec) for peg_id, spec in self.peg_specs.items()}
         self.rings = {color: self._make_ring(color) for color in self.layout.colors}
+        for ring in self.rings.values():
+            # they lie at rest where the layout puts them (they would fall asleep after 2 s
+            # of physics at 9 ms a step); the first touch wakes them
+            c.changeDynamics(ring, -1, activationState=pybullet.ACTIVATION_STATE_SLEEP)
         for arm in self.arms.values():
             arm.reset(START_Q)
             arm.open_gripper()
@@ -400,7 +404,15 @@ class RingTransferScene:
         ring = c.createMultiBody(
             RING_MASS, collision, visual, (x, y, RING_TUBE_RADIUS), orientation
         )
-        c.changeDynamics(ring, -1, **RING_FRICTION)
+        # asleep at rest, as the peg-and-ring rings (peg_ring.RING_SLEEP_THRESHOLD): four
+        # rings around their pegs cost 9 ms a step awake, the two arms alone about 1 ms
+        c.changeDynamics(
+            ring,
+            -1,
+            activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING,
+            sleepThreshold=peg_ring.RING_SLEEP_THRESHOLD,
+            **RING_FRICTION,
+        )
         return ring
 
     # -- stepping ------------------------------------------------------------------------
@@ -491,6 +503,10 @@ class RingTransferScene:
             pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)),
         )
         self._client.resetBaseVelocity(self.rings[color], (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        # asleep, it would not feel a hand or a ring that touches it at its new place
+        self._client.changeDynamics(
+            self.rings[color], -1, activationState=pybullet.ACTIVATION_STATE_WAKE_UP
+        )
         logger.info("move_ring: %s ring moved to %s", color, xy.tolist())
         return xy
 
