@@ -170,9 +170,18 @@ def _private_service(
     return service.start(wait=False)
 
 
-def _episodes(args: argparse.Namespace, runs: list[tuple]) -> list[dict]:
-    """Run episodes (backend, seed, inject, out, task, drop_during) on one service; write
-    reports; print one line each."""
+def _episode_with_report(config, url: str, out: Path, video: bool) -> tuple[dict, dict]:
+    """One episode and its report (in a pool process for the demo): summary and paths."""
+    from sim.episode import run_episode
+    from sim.report import write_report
+
+    result = run_episode(config, url, keep_frames=video)
+    return result.summary(), write_report(result, out, video=video)
+
+
+def _episodes(args: argparse.Namespace, runs: list[tuple], workers: int = 1) -> list[dict]:
+    """Run episodes (backend, seed, inject, out, task, drop_during) on one service, in
+    ``workers`` processes; write reports; print one line each, in the order of ``runs``."""
     service = _private_service(
         args,
         sorted({run[0] for run in runs}),
@@ -180,25 +189,38 @@ def _episodes(args: argparse.Namespace, runs: list[tuple]) -> list[dict]:
         sorted({run[4] for run in runs}),
     )
     summaries = []
+    video = getattr(args, "video", False)
     try:
-        from sim.episode import run_episode
         from sim.executor import load_gestures
-        from sim.report import write_report
 
         load_gestures()
         if service is not None:
             service.wait_ready()
         url = args.service or service.url
-        for backend, seed, inject, out, task, drop_during in runs:
-            result = run_episode(
-                _config(args, backend, seed, inject, task, drop_during),
-                url,
-                keep_frames=getattr(args, "video", False),
-            )
-            paths = write_report(result, out, video=getattr(args, "video", False))
-            summary = result.summary()
-            print(_one_line(summary, paths))
-            summaries.append(summary)
+        jobs = [
+            (_config(args, backend, seed, inject, task, drop_during), url, out, video)
+            for backend, seed, inject, out, task, drop_during in runs
+        ]
+        if workers > 1 and len(jobs) > 1:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            context = multiprocessing.get_context("spawn")  # a fresh pybullet per process
+            with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context) as pool:
+                # the long ring_transfer episodes first, so that no process idles at the end
+                longest_first = sorted(jobs, key=lambda job: job[0].task != "ring_transfer")
+                futures = {
+                    id(job): pool.submit(_episode_with_report, *job) for job in longest_first
+                }
+                for job in jobs:
+                    summary, paths = futures[id(job)].result()
+                    print(_one_line(summary, paths), flush=True)
+                    summaries.append(summary)
+        else:
+            for job in jobs:
+                summary, paths = _episode_with_report(*job)
+                print(_one_line(summary, paths), flush=True)
+                summaries.append(summary)
     finally:
         if service is not None:
             service.close()
@@ -221,7 +243,7 @@ def _demo(args: argparse.Namespace) -> int:
         runs.append(
             (backend, seed, "drop", out / f"{backend}_ring_transfer", "ring_transfer", "handover")
         )
-    summaries = _episodes(args, runs)
+    summaries = _episodes(args, runs, workers=args.workers)
     print(
         "\n| task | backend | success | rings on peg | hand-overs | recoveries | decisions | sim s | wall s |"
     )
@@ -332,5 +354,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     demo.add_argument("--out", type=output_folder, default="out/demo")
     demo.add_argument("--video", action="store_true")
+    demo.add_argument(
+        "--workers", type=positive_int, default=2, help="episodes run side by side (default 2)"
+    )
     _add_timing(demo)
     demo.set_defaults(handler=_demo)

@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 
-from surgkb.commands._args import file_with_suffix, nonnegative_int
+from surgkb.commands._args import UsageError, file_with_suffix, nonnegative_int, positive_int
 
 # the worker's tolerance for "the end-effector is at the start pose" (sim.episode)
 _AT_START_TOLERANCE = 0.01
@@ -27,20 +27,17 @@ _AT_START_TOLERANCE = 0.01
 def _perceive_transfer(args: argparse.Namespace) -> int:
     from perception.drawing import annotate, write_png
     from perception.pipeline import Perceiver
-    from sim.transfer_episode import ReachModel, TransferPlant
+    from sim.transfer_episode import TransferPlant, shared_reach
     from sim.transfer_executor import TransferExecutor
     from sim.transfer_perception import accuracy, perception_config, top_view
     from sim.transfer_scene import RingTransferScene
 
     if args.accuracy is not None:
-        if args.accuracy < 1:
-            print(f"surgkb perceive: --accuracy must be >= 1, got {args.accuracy}", file=sys.stderr)
-            return 2
         print(json.dumps(accuracy(range(args.seed, args.seed + args.accuracy)), indent=2))
         return 0
     with RingTransferScene(seed=args.seed) as scene:
         executor = TransferExecutor(scene)
-        plant = TransferPlant(scene, Perceiver(perception_config()), executor, ReachModel())
+        plant = TransferPlant(scene, Perceiver(perception_config()), executor, shared_reach())
         observation = plant.observe(None)
         frame, perception = plant.last_frame, plant.last_perception
     for message in perception.diagnostics:
@@ -62,8 +59,7 @@ def _perceive(args: argparse.Namespace) -> int:
     if args.task == "ring_transfer":
         return _perceive_transfer(args)
     if args.accuracy is not None:
-        print("surgkb perceive: --accuracy applies to --task ring_transfer", file=sys.stderr)
-        return 2
+        raise UsageError("--accuracy applies to --task ring_transfer only")
     from perception.drawing import annotate, write_png
     from perception.pipeline import Perceiver
     from sim.scene import START_EE_POSITION, PegRingScene
@@ -108,7 +104,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--task", choices=("peg_and_ring", "ring_transfer"), default="peg_and_ring")
     parser.add_argument(
         "--accuracy",
-        type=int,
+        type=positive_int,
         metavar="N",
         help="ring_transfer: centre errors against ground truth over N seeds from --seed",
     )

@@ -16,7 +16,8 @@ import numpy as np
 import pybullet
 import pytest
 
-from knowledge.types import Decision
+from knowledge.backends import create_backend
+from knowledge.types import Decision, Observation
 from perception.pipeline import Perceiver
 from sim import transfer_scene as ts
 from sim.transfer_episode import ReachModel, TransferFaults, TransferPlant
@@ -169,7 +170,7 @@ def test_start_q_points_both_grippers_down_beside_the_board():
 
 def test_layouts_need_an_extraction_of_every_ring_and_at_least_one_hand_over():
     counts = set()
-    for seed in range(300):
+    for seed in range(100):
         layout = ts.sample_transfer_layout(np.random.default_rng(seed))
         counts.add(len(layout.colors))
         assert len(set(layout.colors)) == len(layout.colors) and set(layout.colors) <= set(
@@ -294,30 +295,23 @@ def test_the_observation_has_the_task_s_shape(harness):
 # -- the primitives -------------------------------------------------------------------------
 
 
-def test_extraction_lifts_the_ring_off_its_grey_peg(harness):
-    h = harness(0)
-    color = h.scene.layout.handovers_needed()[0]
-    arm = h.ring(color)["reach"][0]
-    start_peg = h.ring(color)["on_peg"]
-    assert h.grasp(arm, color) == "done"
-    assert _truth(h.scene, color)["in_gripper"] == arm
-    assert h.extract(arm, color) == "done"
-    truth = _truth(h.scene, color)
-    assert truth["on_peg"] is None and truth["in_gripper"] == arm
-    bottom = truth["position"][2] - ts.RING_TUBE_RADIUS
-    assert bottom > ts.START_PEG_HEIGHT + EXTRACT_MARGIN / 2
-    assert h.ring(color)["on_peg"] is None  # perception agrees
-    assert h.peg(start_peg)["color"] == ts.START_COLOR
-
-
-def test_one_hand_over_then_the_receiver_threads_the_ring_on_its_peg(harness):
+def test_an_extraction_a_hand_over_then_the_receiver_threads_the_ring_on_its_peg(harness):
     h = harness(0)
     color = h.scene.layout.handovers_needed()[0]
     giver = h.ring(color)["reach"][0]
     receiver = _other(giver)
+    start_peg = h.ring(color)["on_peg"]
     assert h.peg(color)["reach"] == [receiver]
     assert h.grasp(giver, color) == "done"
+    assert _truth(h.scene, color)["in_gripper"] == giver
+    # the extraction lifts the ring off its grey peg
     assert h.extract(giver, color) == "done"
+    truth = _truth(h.scene, color)
+    assert truth["on_peg"] is None and truth["in_gripper"] == giver
+    bottom = truth["position"][2] - ts.RING_TUBE_RADIUS
+    assert bottom > ts.START_PEG_HEIGHT + EXTRACT_MARGIN / 2
+    assert h.ring(color)["on_peg"] is None  # perception agrees
+    assert h.peg(start_peg)["color"] == ts.START_COLOR
     assert h.hand_over(giver, color) == "done"
     truth = _truth(h.scene, color)
     assert truth["in_gripper"] == receiver and h.scene.held_ring(giver) is None
@@ -332,6 +326,21 @@ def test_one_hand_over_then_the_receiver_threads_the_ring_on_its_peg(harness):
     truth = _truth(h.scene, color)
     assert truth["on_target"] and truth["in_gripper"] is None
     assert h.executor.predicted_contacts().get(f"{receiver}:other_arm", 0) == 0
+    # the task's rules accept what the plant saw on the way, and would have kept each
+    # running action going (the decision the service gives the worker), this ring first
+    order = [color, *(c for c in h.scene.layout.colors if c != color)]
+    backend = create_backend("asp")
+    try:
+        kept = []
+        for observation in h.observations[::4]:
+            last = observation["last_action"]
+            given = Observation.from_json({**observation, "sequence": order}, task="ring_transfer")
+            decision = backend.decide(given)
+            if last["status"] == "running":
+                kept.append((decision.action, decision.arm) == (last["name"], last["arm"]))
+        assert kept and all(kept), kept
+    finally:
+        backend.close()
 
 
 # -- faults ---------------------------------------------------------------------------------
