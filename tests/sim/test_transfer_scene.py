@@ -328,12 +328,13 @@ def test_an_extraction_a_hand_over_then_the_receiver_threads_the_ring_on_its_peg
     assert h.executor.predicted_contacts().get(f"{receiver}:other_arm", 0) == 0
     # the task's rules accept what the plant saw on the way, and would have kept each
     # running action going (the decision the service gives the worker), this ring first
-    order = [color, *(c for c in h.scene.layout.colors if c != color)]
     backend = create_backend("asp")
     try:
         kept = []
         for observation in h.observations[::4]:
             last = observation["last_action"]
+            seen = [r["color"] for r in observation["rings"]]
+            order = [color, *(c for c in seen if c != color)]
             given = Observation.from_json({**observation, "sequence": order}, task="ring_transfer")
             decision = backend.decide(given)
             if last["status"] == "running":
