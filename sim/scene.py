@@ -592,18 +592,7 @@ class PegRingScene:
                 raise ValueError(f"xy must have shape (2,), got {xy.shape}")
             if not self.is_free_place(color, xy):
                 raise ValueError(f"xy {xy.tolist()} is not a free place on the board for a ring")
-        _, orientation = self._client.getBasePositionAndOrientation(self.rings[color])
-        yaw = pybullet.getEulerFromQuaternion(orientation)[2]
-        self._client.resetBasePositionAndOrientation(
-            self.rings[color],
-            (float(xy[0]), float(xy[1]), RING_TUBE_RADIUS),
-            pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)),
-        )
-        self._client.resetBaseVelocity(self.rings[color], (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-        # asleep, it would not feel a hand or a ring that touches it at its new place
-        self._client.changeDynamics(
-            self.rings[color], -1, activationState=pybullet.ACTIVATION_STATE_WAKE_UP
-        )
+        lay_flat(self._client, self.rings[color], xy, RING_TUBE_RADIUS)
         logger.info("move_ring: %s ring moved to %s", color, xy.tolist())
         return xy
 
@@ -691,6 +680,20 @@ class PegRingScene:
     def render(self) -> CameraFrame:
         """The scene camera's frame (``camera`` given at construction)."""
         return self.camera.render(self._client)
+
+
+def lay_flat(client: BulletClient, ring: int, xy: Sequence[float], tube_radius: float) -> None:
+    """Put ``ring`` flat at rest on the board at ``xy`` (2,), keeping its yaw, and awake."""
+    _, orientation = client.getBasePositionAndOrientation(ring)
+    yaw = pybullet.getEulerFromQuaternion(orientation)[2]
+    client.resetBasePositionAndOrientation(
+        ring,
+        (float(xy[0]), float(xy[1]), tube_radius),
+        pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)),
+    )
+    client.resetBaseVelocity(ring, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    # asleep, it would not feel a hand or a ring that touches it at its new place
+    client.changeDynamics(ring, -1, activationState=pybullet.ACTIVATION_STATE_WAKE_UP)
 
 
 def ring_around_peg(

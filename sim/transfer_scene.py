@@ -48,7 +48,7 @@ from pybullet_utils.bullet_client import BulletClient
 
 from sim import scene as peg_ring
 from sim.arm import PandaArm, joint_vector
-from sim.scene import CameraFrame, torus_mesh
+from sim.scene import CameraFrame, lay_flat, torus_mesh
 
 logger = logging.getLogger(__name__)
 
@@ -495,18 +495,7 @@ class RingTransferScene:
             raise ValueError(f"xy must be a finite (2,) vector, got {xy.tolist()}")
         if not self.is_free_place(color, xy):
             raise ValueError(f"xy {xy.tolist()} is not a free place on the board for a ring")
-        _, orientation = self._client.getBasePositionAndOrientation(self.rings[color])
-        yaw = pybullet.getEulerFromQuaternion(orientation)[2]
-        self._client.resetBasePositionAndOrientation(
-            self.rings[color],
-            (float(xy[0]), float(xy[1]), RING_TUBE_RADIUS),
-            pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)),
-        )
-        self._client.resetBaseVelocity(self.rings[color], (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-        # asleep, it would not feel a hand or a ring that touches it at its new place
-        self._client.changeDynamics(
-            self.rings[color], -1, activationState=pybullet.ACTIVATION_STATE_WAKE_UP
-        )
+        lay_flat(self._client, self.rings[color], xy, RING_TUBE_RADIUS)
         logger.info("move_ring: %s ring moved to %s", color, xy.tolist())
         return xy
 
