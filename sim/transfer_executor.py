@@ -937,24 +937,31 @@ class TransferExecutor:
         run.holder = giver
         point = np.asarray(run.target if run.target is not None else ts.HANDOVER_POINT, dtype=float)
         self._refresh_in_hand(giver, run.ring)
-        give_rotation, take_grasp, take_rotations = self._handover_poses(giver, receiver, point)
-        give_goal = point - self._centre_offset(giver, give_rotation)
         trajectory = self._begin("handover", giver, run.ring)
-        presented = give.plan(give_goal, give_rotation)
-        # The receiver's poses are planned against the giver at its hand-over pose; either
-        # way round of its (symmetric) fingers will do.
-        saved, give.q = give.q, presented.q
-        take_rotation = next(
-            (
-                rotation
-                for rotation in take_rotations
-                if presented.success
-                and take.plan(take_grasp - HANDOVER_BACKOFF * rotation[:, 2], rotation).success
-                and take.plan(take_grasp, rotation).success
-            ),
-            None,
-        )
-        give.q = saved
+        # The giver comes to the ring's face from behind (+x) and the receiver from the
+        # camera's side, or, when a tall peg is in the giver's arm's way, the other way round.
+        for side in (1.0, -1.0):
+            give_rotation, take_grasp, take_rotations = self._handover_poses(
+                giver, receiver, point, side
+            )
+            give_goal = point - self._centre_offset(giver, give_rotation)
+            presented = give.plan(give_goal, give_rotation)
+            # The receiver's poses are planned against the giver at its hand-over pose;
+            # either way round of its (symmetric) fingers will do.
+            saved, give.q = give.q, presented.q
+            take_rotation = next(
+                (
+                    rotation
+                    for rotation in take_rotations
+                    if presented.success
+                    and take.plan(take_grasp - HANDOVER_BACKOFF * rotation[:, 2], rotation).success
+                    and take.plan(take_grasp, rotation).success
+                ),
+                None,
+            )
+            give.q = saved
+            if take_rotation is not None:
+                break
         if take_rotation is None:
             trajectory.outcome = "failed"
             return "failed"
@@ -990,7 +997,7 @@ class TransferExecutor:
             yield from give.line(run, None, position, straight, trajectory)
             run.phase = "look"
             yield from give.wait(PRESENT_SETTLE, trajectory)
-        seen = self._opposite_rim(run.ring, give.pose()[0], take_rotation[:, 1])
+        seen = self._opposite_rim(run.ring, give.pose()[0], take_rotation)
         if seen is not None:
             take_grasp, take_rotation = seen
             take_pre = take_grasp - HANDOVER_BACKOFF * take_rotation[:, 2]
@@ -1046,13 +1053,13 @@ class TransferExecutor:
         return "done"
 
     def _opposite_rim(
-        self, color: str, held_at: np.ndarray, finger_reference: np.ndarray
+        self, color: str, held_at: np.ndarray, planned: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """The receiver's grasp position (3,) and rotation (3, 3) from the ring perceived in
         the giver's hand at ``held_at`` (3,): the rim opposite the giver's fingers, the
-        fingers closing along that diameter (the sign nearer ``finger_reference``), the
-        hand approaching the ring's face from the camera's side. None if the ring is not
-        seen, or not where a held ring can be."""
+        fingers closing along that diameter and the hand approaching the ring's face, each
+        the way nearer the ``planned`` grasp rotation (3, 3). None if the ring is not seen,
+        or not where a held ring can be."""
         ring = self._perceived(color)
         if ring is None:
             return None
@@ -1064,8 +1071,8 @@ class TransferExecutor:
             logger.info("%s ring seen %.3f m from the giver's fingers; not used", color, length)
             return None
         diameter /= length
-        approach = -normal if normal[0] > 0.0 else normal  # from the camera's side (+x)
-        finger = diameter if diameter @ finger_reference >= 0.0 else -diameter
+        approach = normal if normal @ planned[:, 2] >= 0.0 else -normal
+        finger = diameter if diameter @ planned[:, 1] >= 0.0 else -diameter
         return centre + ts.RING_RADIUS * diameter, facing_rotation(approach, finger)
 
     def _upright_error(self, color: str) -> float | None:
@@ -1098,10 +1105,11 @@ class TransferExecutor:
             self._keep_in_hand(arm, np.asarray(ring.pose.center, dtype=float))
 
     def _handover_poses(
-        self, giver: str, receiver: str, point: np.ndarray
+        self, giver: str, receiver: str, point: np.ndarray, side: float = 1.0
     ) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
         """The giver's grasp-frame rotation, the receiver's grasp position and its rotations
-        to try, for a ring whose centre is held at ``point`` (3,).
+        to try, for a ring whose centre is held at ``point`` (3,); ``side`` -1 swaps the
+        faces the two hands come to.
 
         The ring stands vertical in the plane through the two bases (world y) and z, its
         diameter between the hands along y, the giver's fingers on its own side. A Panda
@@ -1111,7 +1119,7 @@ class TransferExecutor:
         behind (+x), the receiver from the camera's side (-x), pinching the rim opposite the
         giver's fingers with its finger axis either way along y (nearer its current first).
         """
-        x_axis, y_axis = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+        x_axis, y_axis = np.array([side, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
         toward_giver = np.array([*ts.TOWARD_BASE[giver], 0.0])
         # the finger axis sign that puts the giver's fingers on its side of the ring's centre
         local = self._in_hand.get(giver, np.array([0.0, -ts.RING_RADIUS, 0.0]))
