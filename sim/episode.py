@@ -381,7 +381,7 @@ class EpisodeResult:
                 {
                     "time": r.time,
                     "action": r.decision["action"],
-                    "ring": r.decision["ring"],
+                    "ring": r.decision.get("ring"),
                     "rule": r.decision["rule"],
                 }
                 for r in records

@@ -76,7 +76,7 @@ def timeline_figure(summary: dict) -> str:
         decision = item["decision"]
         t1 = timeline[i + 1]["time"] if i + 1 < len(timeline) else end
         row = rows.index(decision["action"])
-        color = _COLOR.get(decision["ring"] or "", "0.4")
+        color = _COLOR.get(decision.get("ring") or "", "0.4")  # a rejected frame names none
         ax.barh(row, t1 - item["time"], left=item["time"], height=0.6, color=color)
         if decision.get("arm") and item["event"] == "start":
             arms = decision["arm"][0].upper() + (
@@ -177,7 +177,7 @@ def snapshot_figure(snapshot: dict) -> str:
     arms = decision.get("arm") or ""
     if decision.get("to_arm"):
         arms += f" -> {decision['to_arm']}"
-    parameters = ", ".join(p for p in (arms, decision["ring"] or "") if p)
+    parameters = ", ".join(p for p in (arms, decision.get("ring") or "") if p)
     caption = (
         f"t = {snapshot['time']:.1f} s: {decision['action']}({parameters})"
         f"  [{decision['rule'] or ''}]"

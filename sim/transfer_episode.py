@@ -471,7 +471,7 @@ class TransferResult(EpisodeResult):
                         "action": r.decision["action"],
                         "arm": r.decision.get("arm"),
                         "to_arm": r.decision.get("to_arm"),
-                        "ring": r.decision["ring"],
+                        "ring": r.decision.get("ring"),
                         "rule": r.decision["rule"],
                     }
                     for r in records
