@@ -11,13 +11,20 @@ conflicts. Only outcomes are compared: latency lives in ``surgkb bench``.
 
 from __future__ import annotations
 
+import logging
+import multiprocessing
 import time
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
 
 from knowledge.backends import create_backend
-from knowledge.tasks import Task
+from knowledge.tasks import Task, add_task_dir, get_task, installed_tasks
 from knowledge.types import Decision, InconsistentObservation, Observation
+
+logger = logging.getLogger(__name__)
 
 
 def outcome(backend, observation: Observation) -> dict:
@@ -52,6 +59,19 @@ class Differential:
     checker: list[dict] = field(default_factory=list)
     actions: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0
+
+    def merge(self, other: Differential, keep: int = 5) -> None:
+        """Add ``other``'s counts (its kept examples while fewer than ``keep`` are)."""
+        self.states += other.states
+        self.rejected += other.rejected
+        for mine, theirs in (
+            (self.disagreements, other.disagreements),
+            (self.checker, other.checker),
+        ):
+            for entry in theirs:
+                mine.append(entry if sum(1 for e in mine if e) < keep else {})
+        for action, n in other.actions.items():
+            self.actions[action] = self.actions.get(action, 0) + n
 
     def as_dict(self) -> dict:
         return {
@@ -100,6 +120,110 @@ def differential(
             progress(result.states)
     result.seconds = time.perf_counter() - start
     return result
+
+
+def space_sizes(task: Task) -> tuple[int | None, ...]:
+    """The sizes of the task's finite state space (its ``space.SIZES``; ``(None,)`` for a
+    space without sizes, ``()`` for a task without one)."""
+    space = task.module("space")
+    return () if space is None else tuple(getattr(space, "SIZES", (None,)))
+
+
+def space_states(task: Task, size: int | None) -> Sequence[Observation]:
+    """The ``size`` space's states in order: the package's ``space.StateSpace(size)`` when
+    it has one (built on demand), else its ``exhaustive()`` listed."""
+    space = task.module("space")
+    indexed = getattr(space, "StateSpace", None)
+    if indexed is not None:
+        return indexed() if size is None else indexed(size)
+    return list(space.exhaustive() if size is None else space.exhaustive(size))
+
+
+@dataclass
+class Sweep:
+    """One size of a state space swept: asp and the checker on the states of the stride,
+    asp and owl on the seeded sample among them."""
+
+    size: int | None
+    count: int
+    checked: Differential
+    compared: Differential | None
+    seconds: float
+
+
+def sweep(
+    task: Task,
+    size: int | None,
+    *,
+    every: int = 1,
+    owl_sample: int | None = 0,
+    seed: int = 0,
+    workers: int = 1,
+    backends: dict | None = None,
+) -> Sweep:
+    """The differential over the ``size`` space: every ``every``-th state (from a seeded
+    offset) decided by asp and judged by the checker, and ``owl_sample`` of them (seeded;
+    None: all) decided by owl too. ``workers`` > 1 deals the states out to processes,
+    each with its own backends; with one, the given ``backends`` (or fresh ones) decide
+    in this process."""
+    count = len(space_states(task, size))
+    rng = np.random.default_rng(seed)
+    offset = int(rng.integers(every)) if every > 1 else 0
+    chosen = range(offset, count, every)
+    if owl_sample is None or owl_sample >= len(chosen):
+        owl = set(chosen)
+    else:
+        owl = {chosen[i] for i in rng.choice(len(chosen), owl_sample, replace=False)}
+    start = time.perf_counter()
+    shares = [(task.folder, task.name, size, chosen[w::workers], owl) for w in range(workers)]
+    if workers == 1:
+        results = [_sweep_share(*shares[0], backends=backends)]
+    else:
+        level = logging.getLogger().getEffectiveLevel()
+        with multiprocessing.get_context("spawn").Pool(
+            workers, initializer=_log_at, initargs=(level,)
+        ) as pool:
+            results = pool.starmap(_sweep_share, shares)
+    checked, compared = Differential(), Differential() if owl else None
+    for share_checked, share_compared in results:
+        checked.merge(share_checked)
+        if compared is not None:
+            compared.merge(share_compared)
+    seconds = time.perf_counter() - start
+    checked.seconds = seconds
+    if compared is not None:
+        compared.seconds = seconds
+    return Sweep(size, count, checked, compared, seconds)
+
+
+def _log_at(level: int) -> None:
+    """A sweep worker logs (its progress) at the level of the process that started it."""
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+
+
+def _sweep_share(
+    folder: Path,
+    name: str,
+    size: int | None,
+    indices: range,
+    owl: set[int],
+    backends: dict | None = None,
+) -> tuple[Differential, Differential]:
+    """One worker's share of :func:`sweep`: the differentials of its states."""
+    if name not in installed_tasks():  # a worker process: the package's folder is new here
+        add_task_dir(folder)
+    task = get_task(name)
+    states = space_states(task, size)
+    if backends is None:
+        backends = backends_for(owl=any(i in owl for i in indices))
+    checked, compared = Differential(), Differential()
+    for n, i in enumerate(indices, start=1):
+        checked.merge(differential(task, [states[i]], {"asp": backends["asp"]}))
+        if i in owl:
+            compared.merge(differential(task, [states[i]], backends))
+        if n % 5000 == 0:
+            logger.info("%s, size %s: %d of %d states", name, size, n, len(indices))
+    return checked, compared
 
 
 def scenario_failures(task: Task, backend) -> Iterator[str]:

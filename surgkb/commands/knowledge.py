@@ -20,6 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from knowledge.backends import BACKENDS
+from surgkb.commands._args import nonnegative_int, positive_int
 
 PROBLEM = "urn:surgkb:problem:"
 
@@ -228,8 +229,6 @@ def _task_compile(args: argparse.Namespace) -> int:
 
 
 def _task_check(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from knowledge import harness
     from knowledge.compiler import stale
     from knowledge.compiler.model import load_model
@@ -260,6 +259,14 @@ def _task_check(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 1
+    sizes = harness.space_sizes(task)
+    unknown = sorted(set(args.size or ()) - set(sizes))
+    if unknown:
+        print(
+            f"surgkb task check: --size {unknown[0]}: task {name}'s state space has sizes {list(sizes)}",
+            file=sys.stderr,
+        )
+        return 2
     print(f"task {name} ({task.folder})")
     print(json.dumps(harness.model_sizes(task), indent=2))
     try:
@@ -274,42 +281,43 @@ def _task_check(args: argparse.Namespace) -> int:
         for failure in failures[:5]:
             print("  " + failure)
         failed |= bool(failures)
-    space = task.module("space")
-    if space is not None:
-        states = list(space.exhaustive())
-        print(f"state space: {len(states)} observations")
-        result = harness.differential(task, states, {"asp": backends["asp"]})
-        print(f"asp vs checker: {json.dumps(result.as_dict())}")
-        failed |= bool(result.checker)
-        if "owl" in backends:
-            sample = states
-            if args.owl_sample is not None and args.owl_sample < len(states):
-                rng = np.random.default_rng(args.seed)
-                sample = [
-                    states[i]
-                    for i in sorted(rng.choice(len(states), args.owl_sample, replace=False))
-                ]
-            step = max(1, len(sample) // 20)
-            result = harness.differential(
-                task,
-                sample,
-                backends,
-                progress=lambda n: (
-                    print(f"  asp vs owl: {n}/{len(sample)}", file=sys.stderr, flush=True)
-                    if n % step == 0
-                    else None
-                ),
-            )
-            print(
-                f"asp vs owl ({'all' if sample is states else f'{len(sample)} sampled'} states): {json.dumps(result.as_dict())}"
-            )
-            for entry in [d for d in result.disagreements if d][:3]:
-                print("  " + json.dumps(entry))
-            failed |= bool(result.disagreements)
+    for size in args.size or sizes:
+        failed |= _check_space(args, task, size, backends)
     for backend in backends.values():
         backend.close()
     print("FAILED" if failed else "OK")
     return 1 if failed else 0
+
+
+def _check_space(args: argparse.Namespace, task, size: int | None, backends: dict) -> bool:
+    """Sweep one size of the task's state space; True when anything disagreed."""
+    from knowledge import harness
+
+    objects = "" if size is None else f" ({size} objects)"
+    result = harness.sweep(
+        task,
+        size,
+        every=args.every,
+        owl_sample=args.owl_sample if "owl" in backends else 0,
+        seed=args.seed,
+        workers=args.workers,
+        backends=backends if args.workers == 1 else None,
+    )
+    print(f"state space{objects}: {result.count} observations")
+    checked = result.checked
+    stride = "all states" if args.every == 1 else f"every {args.every}th state"
+    print(f"asp vs checker ({stride}): {json.dumps(checked.as_dict())}")
+    for entry in [c for c in checked.checker if c][:3]:
+        print("  " + json.dumps(entry))
+    failed = bool(checked.checker)
+    compared = result.compared
+    if compared is not None:
+        which = "all" if compared.states == checked.states else f"{compared.states} sampled"
+        print(f"asp vs owl ({which} states): {json.dumps(compared.as_dict())}")
+        for entry in [d for d in compared.disagreements if d][:3]:
+            print("  " + json.dumps(entry))
+        failed |= bool(compared.disagreements)
+    return failed
 
 
 def _task_dir_option(parser: argparse.ArgumentParser) -> None:
@@ -375,10 +383,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     check.add_argument("--no-owl", action="store_true", help="asp and the checker only")
     check.add_argument(
         "--owl-sample",
-        type=int,
+        type=nonnegative_int,
         default=None,
         metavar="N",
         help="compare owl on N seeded states of the space only (default: all)",
     )
-    check.add_argument("--seed", type=int, default=0, help="seed of --owl-sample")
+    check.add_argument(
+        "--size",
+        type=positive_int,
+        action="append",
+        metavar="N",
+        help="sweep the N-object space only (repeatable; default: every size the task has)",
+    )
+    check.add_argument(
+        "--every",
+        type=positive_int,
+        default=1,
+        metavar="K",
+        help="decide every K-th state of the space, from a seeded offset (default: all)",
+    )
+    check.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="processes sharing the sweep, each with its own backends (default 1)",
+    )
+    check.add_argument("--seed", type=int, default=0, help="seed of --owl-sample and --every")
     check.set_defaults(handler=_task_check)

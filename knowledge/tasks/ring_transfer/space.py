@@ -16,7 +16,8 @@ benchmarks: rings anywhere on their pegs or on the board, random facts.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterator
+import math
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 
@@ -30,7 +31,6 @@ ARMS = ("left", "right")
 #: Places of a ring on no peg: the left side, the right side, the centre (both arms reach).
 LOOSE = ((0.55, 0.15), (0.55, -0.15), (0.52, 0.0))
 SIZES = (2, 3)
-STATES = {2: 160_800, 3: 1_164_000}
 #: Task sizes of ``surgkb bench knowledge --task ring_transfer``.
 BENCH_SIZES = (4,)
 
@@ -89,18 +89,41 @@ def observation(colors, grippers, at_start, tracking, last, places, sequence) ->
     )
 
 
+class StateSpace(Sequence[Observation]):
+    """The ``size``-ring space (see the module docstring) as a sequence: ``space[i]`` is
+    the ``i``-th observation of :func:`exhaustive`'s order, built on demand, so a sweep can
+    take a stride or a seeded sample of a million states without building the rest."""
+
+    def __init__(self, size: int = 2):
+        self.colors = ("red", "green", "blue")[:size]
+        self._axes = (
+            tuple(itertools.product(("open", "closed"), repeat=2)),
+            tuple(itertools.product((False, True), repeat=2)),
+            (None, True, False),
+            tuple(last_actions(self.colors)),
+            tuple(itertools.product(range(5), repeat=size)),
+            (None, list(reversed(self.colors))),
+        )
+
+    def __len__(self) -> int:
+        return math.prod(len(axis) for axis in self._axes)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        if not -len(self) <= index < len(self):
+            raise IndexError(index)
+        index %= len(self)
+        values = []
+        for axis in reversed(self._axes):  # the last axis varies fastest, as in product()
+            index, at = divmod(index, len(axis))
+            values.append(axis[at])
+        return observation(self.colors, *reversed(values))
+
+
 def exhaustive(size: int = 2) -> Iterator[Observation]:
     """Every observation of the ``size``-ring space (see the module docstring)."""
-    colors = ("red", "green", "blue")[:size]
-    for grippers, at_start, tracking, last, places, sequence in itertools.product(
-        itertools.product(("open", "closed"), repeat=2),
-        itertools.product((False, True), repeat=2),
-        (None, True, False),
-        last_actions(colors),
-        itertools.product(range(5), repeat=size),
-        (None, list(reversed(colors))),
-    ):
-        yield observation(colors, grippers, at_start, tracking, last, places, sequence)
+    return iter(StateSpace(size))
 
 
 def sample(
