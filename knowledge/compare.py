@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from knowledge import harness
 from knowledge.backends import create_backend
 from knowledge.bench import percentiles
 from knowledge.harness import model_sizes
@@ -44,9 +45,11 @@ PAPER_OWL_SIZE = {
     "object_properties": 14,
     "data_properties": 17,
 }
-DEFAULT_RINGS = (3, 5, 10, 20, 50)
 #: --quick compares every QUICK_STRIDE-th state of the exhaustive 3-ring space.
 QUICK_STRIDE = 25
+#: A state space larger than this is compared on a seeded sample of this many states
+#: (the whole of it is ``surgkb task check``'s job).
+SPACE_SAMPLE = 5_000
 
 
 def outcome(backend, observation: Observation) -> Decision | tuple[str, ...]:
@@ -172,7 +175,7 @@ def _make(name: str, mode: str, notes: list[str]):
 
 
 def run(
-    rings: Sequence[int] = DEFAULT_RINGS,
+    rings: Sequence[int] | None = None,
     out: Path | str = "out/compare",
     traces: Path | str | None = None,
     quick: bool = False,
@@ -184,9 +187,9 @@ def run(
 
     Parameters
     ----------
-    rings : sequence of int
+    rings : sequence of int or None
         task sizes N (objects of the task's ``space.sample``) for the scaling study, each
-        in [1, 64].
+        in [1, the space's ``MAX_OBJECTS``, 64 by default]; None: its ``SCALING_SIZES``.
     out : path
         output folder (created).
     traces : path or None
@@ -196,22 +199,27 @@ def run(
     seed : int
         seed of the random observations.
     """
-    rings = sorted({int(n) for n in rings})
-    if not rings or rings[0] < 1 or rings[-1] > 64:
-        raise ValueError(f"rings must be integers in [1, 64], got {rings}")
+    package = get_task(task)
+    space, scenarios = package.module("space"), package.module("scenarios")
+    largest = getattr(space, "MAX_OBJECTS", 64)
+    rings = sorted({int(n) for n in (rings or getattr(space, "SCALING_SIZES", ()))})
+    if not rings or rings[0] < 1 or rings[-1] > largest:
+        raise ValueError(f"rings must be integers in [1, {largest}] for {task}, got {rings}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
-    package = get_task(task)
-    space, scenarios = package.module("space"), package.module("scenarios")
     notes: list[str] = []
     warm = {name: _make(name, "warm", notes) for name in ("asp", "owl")}
     warm = {k: v for k, v in warm.items() if v is not None}
 
     sets = {}
-    if space is not None:
-        exhaustive = list(space.exhaustive())
-        sets["exhaustive"] = exhaustive[::QUICK_STRIDE] if quick else exhaustive
+    for size in harness.space_sizes(package):
+        states = harness.space_states(package, size)
+        name = "exhaustive" if size is None else f"exhaustive, {size} objects"
+        if len(states) > SPACE_SAMPLE:  # a seeded sample of a large space, in order
+            picked = np.sort(rng.choice(len(states), SPACE_SAMPLE, replace=False))
+            states, name = [states[int(i)] for i in picked], f"{name} (sampled)"
+        sets[name] = list(states)[::QUICK_STRIDE] if quick else list(states)
     if traces is not None:
         sets["traces"] = trace_observations(Path(traces), task)
     per_n = 5 if quick else 40

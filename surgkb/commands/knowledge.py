@@ -159,7 +159,7 @@ def _compare(args: argparse.Namespace) -> int:
     if not _add_task_dirs(args, "compare") or not _known_task(args.task, "compare"):
         return 2
     try:
-        rings = [int(n) for n in args.rings.split(",") if n.strip()]
+        rings = None if args.rings is None else [int(n) for n in args.rings.split(",") if n.strip()]
     except ValueError:
         print(
             f"surgkb compare: --rings must be comma-separated integers, got {args.rings!r}",
@@ -356,7 +356,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     compare.add_argument(
         "--task", default="peg_and_ring", help="task to compare on (default peg_and_ring)"
     )
-    compare.add_argument("--rings", default="3,5,10,20,50", help="task sizes N, comma-separated")
+    compare.add_argument(
+        "--rings",
+        default=None,
+        help="task sizes N, comma-separated (default: the task's, 3,5,10,20,50 for peg_and_ring)",
+    )
     compare.add_argument("--out", default="out/compare", help="folder for compare.json/.md/.svg")
     compare.add_argument("--traces", default=None, help="folder of *.jsonl observation traces")
     compare.add_argument("--quick", action="store_true", help="subsampled, for a smoke run")

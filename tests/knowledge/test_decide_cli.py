@@ -105,3 +105,28 @@ def test_console_script_on_garbage_prints_no_traceback():
     assert result.returncode == 2
     assert "Traceback" not in result.stderr + result.stdout
     assert len(result.stdout.splitlines()) == 2
+
+
+def test_ring_transfer_json_lines_give_decisions_with_arms_or_problems(
+    backend_name, monkeypatch, capsys
+):
+    from knowledge.tasks import get_task
+
+    episode = get_task("ring_transfer").module("scenarios").drop_during_handover()
+    lines = [json.dumps(step.observation.to_json()) for step in episode.steps]
+    broken = {**episode.steps[2].observation.to_json(), "arms": []}
+    lines.insert(3, json.dumps(broken))
+    code, out = run(
+        ["--task", "ring_transfer", "--backend", backend_name],
+        "\n".join(lines),
+        monkeypatch,
+        capsys,
+    )
+    assert code == 2 and len(out) == len(lines)
+    problem = out.pop(3)
+    assert problem["type"].endswith("inconsistent-observation") and problem["line"] == 4
+    assert "the arms are not exactly left and right" in problem["conflicts"]
+    for step, decision in zip(episode.steps, out, strict=True):
+        assert decision["action"] == step.action and decision["backend"] == backend_name
+        assert {k: decision[k] for k in step.expect} == step.expect
+    assert any(d["action"] == "handover" and d["to_arm"] for d in out)

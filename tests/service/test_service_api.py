@@ -211,16 +211,18 @@ def test_openapi_documents_every_status_with_problem_examples(client):
     assert document["components"]["schemas"]["BackendName"]["enum"] == ["asp"]
     assert "HTTPValidationError" not in document["components"]["schemas"]
     # what an observation may hold is each installed task's own schema
-    body = document["components"]["schemas"]["DecideIn"]
-    assert body["properties"]["task"] == {"const": "peg_and_ring"}
-    assert body["properties"]["observation"] == {
-        "$ref": "#/components/schemas/PegAndRingObservation"
+    bodies = document["components"]["schemas"]["DecideIn"]["oneOf"]
+    assert {b["properties"]["task"]["const"]: b["properties"]["observation"] for b in bodies} == {
+        "peg_and_ring": {"$ref": "#/components/schemas/PegAndRingObservation"},
+        "ring_transfer": {"$ref": "#/components/schemas/RingTransferObservation"},
     }
+    # peg_and_ring is the default task: the first wave's bodies without "task" stay valid
+    assert [("task" in b["required"]) for b in bodies] == [False, True]
 
 
 def test_the_tasks_are_listed_with_their_schema_actions_and_rules(client):
     listed = client.get("/v1/tasks").json()
-    assert [t["name"] for t in listed] == ["peg_and_ring"]
+    assert [t["name"] for t in listed] == ["peg_and_ring", "ring_transfer"]
     assert listed[0]["actions"] == [
         "move_to_start",
         "move_and_grasp",

@@ -283,3 +283,56 @@ def test_a_database_of_the_first_wave_is_opened_and_keeps_its_sessions(tmp_path)
         }
         decision = post(client, "old", full_task(None).steps[2].observation.to_json())
         assert (decision.status_code == 200 and decision.json()["order"] is not None) or True
+
+
+RING_TRANSFER = {e.name: e for e in get_task("ring_transfer").module("scenarios").episodes()}
+
+
+def test_a_ring_transfer_session_walks_to_end_with_its_order_fixed_at_the_first_decision(
+    client,
+):
+    session_id = new_session(client, task="ring_transfer")
+    episode = RING_TRANSFER["full task, 3 rings, order blue-red-green"]
+    for position, step in enumerate(episode.steps):
+        data = step.observation.to_json()
+        if position > 2:  # the session supplies the order the first decision fixed
+            data["sequence"] = None
+        decision = post(client, session_id, data).json()
+        got = {"action": decision["action"], **{k: decision[k] for k in step.expect}}
+        assert got == {"action": step.action, **step.expect}, position
+        assert decision["position"] == position
+    state = client.get(f"/v1/sessions/{session_id}").json()
+    assert state["task"] == "ring_transfer" and state["status"] == "ended"
+    assert state["order"] == ["blue", "red", "green"]
+    assert state["counts"]["by_action"]["handover"] >= 1
+
+
+def test_a_ring_transfer_grasp_that_fails_three_times_holds_that_arm(client):
+    episode = RING_TRANSFER["missed grasp"]
+    session_id = new_session(client, task="ring_transfer")
+    start, running = episode.steps[2].observation, episode.steps[3].observation
+    grasp = post(client, session_id, start).json()
+    assert grasp["action"] == "move_and_grasp"
+    failed = running.updated(last_action={**running.to_json()["last_action"], "status": "failed"})
+    decisions = []
+    for _ in range(3):
+        post(client, session_id, running)
+        decisions.append(post(client, session_id, failed).json())
+    assert [d["action"] for d in decisions] == ["move_and_grasp", "move_and_grasp", "hold"]
+    assert decisions[0]["arm"] == grasp["arm"]
+    assert "failed 3 consecutive times" in decisions[-1]["because"][0]
+    retry = client.get(f"/v1/sessions/{session_id}").json()["retry"]
+    assert retry["failures"] == 3 and retry["arguments"]["arm"] == grasp["arm"]
+
+
+def test_a_rejected_ring_transfer_observation_stores_nothing(client):
+    session_id = new_session(client, task="ring_transfer")
+    start = RING_TRANSFER["missed grasp"].steps[2].observation.to_json()
+    bad = {**start, "pegs": [p for p in start["pegs"] if p["color"] != "red"]}
+    response = post(client, session_id, bad)
+    assert response.status_code == 422
+    assert "ring red has no peg of its color" in response.json()["conflicts"]
+    peg_and_ring = post(client, session_id, observation())  # another task's observation
+    assert peg_and_ring.status_code == 422
+    state = client.get(f"/v1/sessions/{session_id}").json()
+    assert state["status"] == "new" and state["counts"]["observations"] == 0

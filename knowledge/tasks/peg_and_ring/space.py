@@ -31,6 +31,8 @@ BY_DISTANCE = ("green", "red", "blue")
 EXHAUSTIVE_STATES = 12 * 2 * 2 * 3 * 34 * 8
 #: Task sizes of ``surgkb bench knowledge`` (rings): the board's, and a large task.
 BENCH_SIZES = (3, 50)
+#: Task sizes of ``surgkb compare``'s scaling study.
+SCALING_SIZES = (3, 5, 10, 20, 50)
 
 
 def last_actions(colors=s.COLORS) -> list[tuple | None]:

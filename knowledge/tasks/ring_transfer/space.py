@@ -33,6 +33,9 @@ LOOSE = ((0.55, 0.15), (0.55, -0.15), (0.52, 0.0))
 SIZES = (2, 3)
 #: Task sizes of ``surgkb bench knowledge --task ring_transfer``.
 BENCH_SIZES = (4,)
+#: Task sizes of ``surgkb compare``'s scaling study; :func:`sample` colors at most four.
+SCALING_SIZES = (1, 2, 3, 4)
+MAX_OBJECTS = 4
 
 
 def last_actions(colors) -> list[tuple | None]:
