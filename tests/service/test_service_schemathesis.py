@@ -1,15 +1,24 @@
-"""Schemathesis over the service's own OpenAPI document, in-process, default checks."""
+"""Schemathesis over the service's own OpenAPI document: in-process, positive cases made
+consistent; and from outside, every check against a live ``surgkb serve``."""
 
 from __future__ import annotations
 
+import re
+import subprocess
+import sys
 import tempfile
+from pathlib import Path
 
 import schemathesis
 from hypothesis import HealthCheck, settings
 from servicekit import shared_reasoners
 
 from service.app import create_app
+from service.process import ServerProcess
 from service.settings import Settings
+
+#: The repository's schemathesis configuration (why a semantic 422 is expected).
+CONFIG = Path(__file__).resolve().parents[2] / "schemathesis.toml"
 
 
 def _app(tmp_dir: str):
@@ -59,3 +68,34 @@ def test_api_conforms_to_its_openapi_document(case):
         if isinstance(observation, dict) and {"robot", "rings", "pegs"} <= set(observation):
             _make_consistent(observation)
     case.call_and_validate()
+
+
+def test_schemathesis_from_outside_finds_no_failure(tmp_path):
+    """``schemathesis run URL/openapi.json --checks all`` as a user runs it, seeded and with
+    few examples per operation; the repo's schemathesis.toml declares the semantic 422."""
+    command = [
+        str(Path(sys.executable).with_name("schemathesis")),
+        "--config-file",
+        str(CONFIG),
+        "run",
+        "--checks",
+        "all",
+        "--max-examples",
+        "10",
+        "--seed",
+        "1",
+        "--generation-database",
+        "none",
+        "--no-color",
+    ]
+    with ServerProcess(tmp_path / "st.sqlite3", env={"SURGKB_BACKENDS": "asp"}) as server:
+        run = subprocess.run(
+            [*command, f"{server.url}/openapi.json"],
+            capture_output=True,
+            text=True,
+            timeout=600,
+            cwd=tmp_path,
+        )
+    assert run.returncode == 0, run.stdout[-6000:] + run.stderr[-2000:]
+    generated = re.search(r"(\d+) generated", run.stdout)
+    assert generated is not None and int(generated.group(1)) > 100, run.stdout[-2000:]
