@@ -164,11 +164,12 @@ class PelletSession:
         Pellet checks its main timer's timeout at each step of the tableau and of the
         rules (``Timer.check``), so the timer, restarted now with the time left as its
         timeout (whole ms), ends the reasoning from within. A ``threading.Timer`` calling
-        the reasoner's ``interrupt()`` would cost a thread per decision and can be lost
-        (measured, 24 rings: an interrupt 50 ms in went unnoticed and the decision ran
-        its full 6 s), since the first check that sees the interrupt flag clears it; a
-        timeout is compared again at every check (the same 50 ms stopped Pellet 0.6 s
-        in, at its first check after loading the axioms).
+        the reasoner's ``interrupt()`` stops Pellet about as promptly (measured, 24 rings
+        on a loaded machine: 0.6-1.4 s after the call for deadlines of 0.05-0.5 s either
+        way, as Pellet checks only between its steps), but it costs a thread per
+        decision, and an interrupt that fires just after the reasoning ended stays
+        pending on the reasoner and would stop the next decision; the timeout is set
+        anew for every decision.
 
         Raises
         ------
