@@ -76,13 +76,13 @@ _held_R2_3_0 :- start; sequence_given.
 _ok_R2_3(C) :- _ok_R2_2(C); _held_R2_3_0.
 _held_R2_3_1 :- start; not sequence_given.
 _ok_R2_3(C) :- _ok_R2_2(C); _held_R2_3_1.
-_held_R2_3_2(N,R) :- last(N,done); N = carry_and_leave; last_ring(R).
+_held_R2_3_2(N,R) :- last(N,done); N = carry_and_leave; last_ring(R); _key_rings(_, R).
 _ok_R2_3(C) :- _ok_R2_2(C); _held_R2_3_2(N,R).
-_held_R2_3_3(N,R) :- last(N,done); N = drop; last_ring(R).
+_held_R2_3_3(N,R) :- last(N,done); N = drop; last_ring(R); _key_rings(_, R).
 _ok_R2_3(C) :- _ok_R2_2(C); _held_R2_3_3(N,R).
-_held_R2_3_4(C,S) :- last(move_and_grasp,S); S = running; last_ring(C).
+_held_R2_3_4(C,S) :- last(move_and_grasp,S); S = running; last_ring(C); _key_rings(_, C).
 _ok_R2_3(C) :- _ok_R2_2(C); _held_R2_3_4(C,S).
-_held_R2_3_5(C,S) :- last(move_and_grasp,S); S = failed; last_ring(C).
+_held_R2_3_5(C,S) :- last(move_and_grasp,S); S = failed; last_ring(C); _key_rings(_, C).
 _ok_R2_3(C) :- _ok_R2_2(C); _held_R2_3_5(C,S).
 _fail_R2_3(C) :- _ok_R2_2(C); not _ok_R2_3(C).
 _fired_R2(C) :- _ok_R2_3(C).
@@ -92,11 +92,11 @@ _ok_R3_0.
 _held_R3_1_0 :- gripper(closed).
 _ok_R3_1 :- _ok_R3_0; _held_R3_1_0.
 _fail_R3_1 :- _ok_R3_0; not _ok_R3_1.
-_held_R3_2_0(C) :- last(move_and_grasp,done); last_ring(C).
+_held_R3_2_0(C) :- last(move_and_grasp,done); last_ring(C); _key_rings(_, C).
 _ok_R3_2(C) :- _ok_R3_1; _held_R3_2_0(C).
-_held_R3_2_1(C,S) :- last(carry_and_leave,S); S = running; last_ring(C).
+_held_R3_2_1(C,S) :- last(carry_and_leave,S); S = running; last_ring(C); _key_rings(_, C).
 _ok_R3_2(C) :- _ok_R3_1; _held_R3_2_1(C,S).
-_held_R3_2_2(C,S) :- last(carry_and_leave,S); S = failed; last_ring(C).
+_held_R3_2_2(C,S) :- last(carry_and_leave,S); S = failed; last_ring(C); _key_rings(_, C).
 _ok_R3_2(C) :- _ok_R3_1; _held_R3_2_2(C,S).
 _fail_R3_2 :- _ok_R3_1; not _ok_R3_2(_).
 _held_R3_3_0 :- last(move_and_grasp,done).
@@ -108,7 +108,7 @@ _fired_R3(C) :- _ok_R3_3(C).
 
 % ------------------------------------------------ rule R4: end: every ring is on its peg
 _ok_R4_0.
-_held_R4_1_0(R) :- last(carry_and_leave,done); last_ring(R).
+_held_R4_1_0(R) :- last(carry_and_leave,done); last_ring(R); _key_rings(_, R).
 _ok_R4_1 :- _ok_R4_0; _held_R4_1_0(R).
 _fail_R4_1 :- _ok_R4_0; not _ok_R4_1.
 _held_R4_2_0 :- gripper(open).
@@ -121,7 +121,7 @@ _fired_R4 :- _ok_R4_3.
 
 % ------------------------------------------------ rule R5: failure: the carried ring is lost, drop it
 _ok_R5_0.
-_held_R5_1_0(C) :- last(carry_and_leave,running); last_ring(C).
+_held_R5_1_0(C) :- last(carry_and_leave,running); last_ring(C); _key_rings(_, C).
 _ok_R5_1(C) :- _ok_R5_0; _held_R5_1_0(C).
 _fail_R5_1 :- _ok_R5_0; not _ok_R5_1(_).
 _held_R5_2_0 :- tracking(false).
@@ -131,7 +131,7 @@ _fired_R5(C) :- _ok_R5_2(C).
 
 % ------------------------------------------------ rule drop: a running drop continues
 _ok_drop_0.
-_held_drop_1_0(C) :- last(drop,running); last_ring(C).
+_held_drop_1_0(C) :- last(drop,running); last_ring(C); _key_rings(_, C).
 _ok_drop_1(C) :- _ok_drop_0; _held_drop_1_0(C).
 _fail_drop_1 :- _ok_drop_0; not _ok_drop_1(_).
 _fired_drop(C) :- _ok_drop_1(C).

@@ -155,7 +155,7 @@ _ok_Q0_1 :- _ok_Q0_0; _held_Q0_1_0.
 _held_Q0_1_1 :- last(move_to_start,running).
 _ok_Q0_1 :- _ok_Q0_0; _held_Q0_1_1.
 _fail_Q0_1 :- _ok_Q0_0; not _ok_Q0_1.
-_held_Q0_2_0(A) :- arm(A); not at_start(A).
+_held_Q0_2_0(A) :- arm(A); not at_start(A); _key_arms(_, A).
 _ok_Q0_2 :- _ok_Q0_1; _held_Q0_2_0(A).
 _fail_Q0_2 :- _ok_Q0_1; not _ok_Q0_2.
 _held_Q0_3_0 :- both_open.
@@ -178,61 +178,61 @@ _held_Q2_4_0 :- start; sequence_given.
 _ok_Q2_4(R,A) :- _ok_Q2_3(R,A); _held_Q2_4_0.
 _held_Q2_4_1 :- start; not sequence_given.
 _ok_Q2_4(R,A) :- _ok_Q2_3(R,A); _held_Q2_4_1.
-_held_Q2_4_2(C,N) :- last(N,done); N = carry_and_leave; last_ring(C).
+_held_Q2_4_2(C,N) :- last(N,done); N = carry_and_leave; last_ring(C); _key_rings(_, C).
 _ok_Q2_4(R,A) :- _ok_Q2_3(R,A); _held_Q2_4_2(C,N).
-_held_Q2_4_3(C,N) :- last(N,done); N = handover; last_ring(C).
+_held_Q2_4_3(C,N) :- last(N,done); N = handover; last_ring(C); _key_rings(_, C).
 _ok_Q2_4(R,A) :- _ok_Q2_3(R,A); _held_Q2_4_3(C,N).
-_held_Q2_4_4(C,N) :- last(N,done); N = drop; last_ring(C).
+_held_Q2_4_4(C,N) :- last(N,done); N = drop; last_ring(C); _key_rings(_, C).
 _ok_Q2_4(R,A) :- _ok_Q2_3(R,A); _held_Q2_4_4(C,N).
-_held_Q2_4_5(R,S) :- last(move_and_grasp,S); S = running; last_ring(R).
+_held_Q2_4_5(R,S) :- last(move_and_grasp,S); S = running; last_ring(R); _key_rings(_, R).
 _ok_Q2_4(R,A) :- _ok_Q2_3(R,A); _held_Q2_4_5(R,S).
-_held_Q2_4_6(R,S) :- last(move_and_grasp,S); S = failed; last_ring(R).
+_held_Q2_4_6(R,S) :- last(move_and_grasp,S); S = failed; last_ring(R); _key_rings(_, R).
 _ok_Q2_4(R,A) :- _ok_Q2_3(R,A); _held_Q2_4_6(R,S).
 _fail_Q2_4(R,A) :- _ok_Q2_3(R,A); not _ok_Q2_4(R,A).
 _fired_Q2(R,A) :- _ok_Q2_4(R,A).
 
 % ------------------------------------------------ rule Q3: extract the ring off its peg
 _ok_Q3_0.
-_held_Q3_1_0(A,C,P) :- last(move_and_grasp,done); last_arm(A); last_ring(C); on(C,P); not target(C,P).
+_held_Q3_1_0(A,C,P) :- last(move_and_grasp,done); last_arm(A); last_ring(C); on(C,P); not target(C,P); _key_arms(_, A); _key_rings(_, C); _key_pegs(_, P).
 _ok_Q3_1(A,C) :- _ok_Q3_0; _held_Q3_1_0(A,C,P).
-_held_Q3_1_1(A,C,S) :- last(extract,S); S = running; last_arm(A); last_ring(C).
+_held_Q3_1_1(A,C,S) :- last(extract,S); S = running; last_arm(A); last_ring(C); _key_arms(_, A); _key_rings(_, C).
 _ok_Q3_1(A,C) :- _ok_Q3_0; _held_Q3_1_1(A,C,S).
-_held_Q3_1_2(A,C,S) :- last(extract,S); S = failed; last_arm(A); last_ring(C).
+_held_Q3_1_2(A,C,S) :- last(extract,S); S = failed; last_arm(A); last_ring(C); _key_arms(_, A); _key_rings(_, C).
 _ok_Q3_1(A,C) :- _ok_Q3_0; _held_Q3_1_2(A,C,S).
-_held_Q3_1_3(A,C,P) :- last(extract,done); last_arm(A); last_ring(C); on(C,P); not target(C,P).
+_held_Q3_1_3(A,C,P) :- last(extract,done); last_arm(A); last_ring(C); on(C,P); not target(C,P); _key_arms(_, A); _key_rings(_, C); _key_pegs(_, P).
 _ok_Q3_1(A,C) :- _ok_Q3_0; _held_Q3_1_3(A,C,P).
 _fail_Q3_1 :- _ok_Q3_0; not _ok_Q3_1(_,_).
-_held_Q3_2_0(A) :- gripper(A,closed).
+_held_Q3_2_0(A) :- gripper(A,closed); _key_arms(_, A).
 _ok_Q3_2(A,C) :- _ok_Q3_1(A,C); _held_Q3_2_0(A).
 _fail_Q3_2(A,C) :- _ok_Q3_1(A,C); not _ok_Q3_2(A,C).
 _fired_Q3(A,C) :- _ok_Q3_2(A,C).
 
 % ------------------------------------------------ rule Q4: carry the ring and leave it on its target peg
 _ok_Q4_0.
-_held_Q4_1_0(C,H) :- last(move_and_grasp,done); last_arm(H); last_ring(C); not on(C,_).
+_held_Q4_1_0(C,H) :- last(move_and_grasp,done); last_arm(H); last_ring(C); not on(C,_); _key_arms(_, H); _key_rings(_, C).
 _ok_Q4_1(C,H) :- _ok_Q4_0; _held_Q4_1_0(C,H).
-_held_Q4_1_1(C,H) :- last(extract,done); last_arm(H); last_ring(C); not on(C,_).
+_held_Q4_1_1(C,H) :- last(extract,done); last_arm(H); last_ring(C); not on(C,_); _key_arms(_, H); _key_rings(_, C).
 _ok_Q4_1(C,H) :- _ok_Q4_0; _held_Q4_1_1(C,H).
-_held_Q4_1_2(C,H,S) :- last(carry_and_leave,S); S = running; last_arm(H); last_ring(C); tracking(true).
+_held_Q4_1_2(C,H,S) :- last(carry_and_leave,S); S = running; last_arm(H); last_ring(C); tracking(true); _key_arms(_, H); _key_rings(_, C).
 _ok_Q4_1(C,H) :- _ok_Q4_0; _held_Q4_1_2(C,H,S).
-_held_Q4_1_3(C,H,S) :- last(carry_and_leave,S); S = failed; last_arm(H); last_ring(C); tracking(true).
+_held_Q4_1_3(C,H,S) :- last(carry_and_leave,S); S = failed; last_arm(H); last_ring(C); tracking(true); _key_arms(_, H); _key_rings(_, C).
 _ok_Q4_1(C,H) :- _ok_Q4_0; _held_Q4_1_3(C,H,S).
-_held_Q4_1_4(C,H) :- last(handover,done); last_to_arm(H); last_ring(C).
+_held_Q4_1_4(C,H) :- last(handover,done); last_to_arm(H); last_ring(C); _key_arms(_, H); _key_rings(_, C).
 _ok_Q4_1(C,H) :- _ok_Q4_0; _held_Q4_1_4(C,H).
-_held_Q4_1_5(C,H,A) :- last(handover,failed); last_arm(A); last_to_arm(H); last_ring(C); tracking(true); gripper(A,open).
+_held_Q4_1_5(C,H,A) :- last(handover,failed); last_arm(A); last_to_arm(H); last_ring(C); tracking(true); gripper(A,open); _key_arms(_, A); _key_arms(_, H); _key_rings(_, C).
 _ok_Q4_1(C,H) :- _ok_Q4_0; _held_Q4_1_5(C,H,A).
 _fail_Q4_1 :- _ok_Q4_0; not _ok_Q4_1(_,_).
-_held_Q4_2_0(H) :- gripper(H,closed).
+_held_Q4_2_0(H) :- gripper(H,closed); _key_arms(_, H).
 _ok_Q4_2(C,H) :- _ok_Q4_1(C,H); _held_Q4_2_0(H).
 _fail_Q4_2(C,H) :- _ok_Q4_1(C,H); not _ok_Q4_2(C,H).
-_held_Q4_3_0(C,H,P) :- target(C,P); peg_reach(P,H).
+_held_Q4_3_0(C,H,P) :- target(C,P); peg_reach(P,H); _key_pegs(_, P); _key_arms(_, H).
 _ok_Q4_3(C,H,P) :- _ok_Q4_2(C,H); _held_Q4_3_0(C,H,P).
 _fail_Q4_3(C,H) :- _ok_Q4_2(C,H); not _ok_Q4_3(C,H,_).
 _fired_Q4(C,H,P) :- _ok_Q4_3(C,H,P).
 
 % ------------------------------------------------ rule leaving: a carry that placed its ring finishes
 _ok_leaving_0.
-_held_leaving_1_0(A,C) :- last(carry_and_leave,running); last_arm(A); last_ring(C).
+_held_leaving_1_0(A,C) :- last(carry_and_leave,running); last_arm(A); last_ring(C); _key_arms(_, A); _key_rings(_, C).
 _ok_leaving_1(A,C) :- _ok_leaving_0; _held_leaving_1_0(A,C).
 _fail_leaving_1 :- _ok_leaving_0; not _ok_leaving_1(_,_).
 _held_leaving_2_0(C,P) :- placed(C); target(C,P).
@@ -242,13 +242,13 @@ _fired_leaving(A,C,P) :- _ok_leaving_2(A,C,P).
 
 % ------------------------------------------------ rule Q5: hand the ring over at the centre
 _ok_Q5_0.
-_held_Q5_1_0(A,B,C,N) :- last(N,done); N = move_and_grasp; last_arm(A); last_ring(C); not on(C,_); other(A,B); gripper(A,closed); gripper(B,open).
+_held_Q5_1_0(A,B,C,N) :- last(N,done); N = move_and_grasp; last_arm(A); last_ring(C); not on(C,_); other(A,B); gripper(A,closed); gripper(B,open); _key_arms(_, A); _key_rings(_, C); _key_arms(_, B).
 _ok_Q5_1(A,B,C) :- _ok_Q5_0; _held_Q5_1_0(A,B,C,N).
-_held_Q5_1_1(A,B,C,N) :- last(N,done); N = extract; last_arm(A); last_ring(C); not on(C,_); other(A,B); gripper(A,closed); gripper(B,open).
+_held_Q5_1_1(A,B,C,N) :- last(N,done); N = extract; last_arm(A); last_ring(C); not on(C,_); other(A,B); gripper(A,closed); gripper(B,open); _key_arms(_, A); _key_rings(_, C); _key_arms(_, B).
 _ok_Q5_1(A,B,C) :- _ok_Q5_0; _held_Q5_1_1(A,B,C,N).
-_held_Q5_1_2(A,B,C) :- last(handover,running); last_arm(A); last_to_arm(B); last_ring(C); tracking(true).
+_held_Q5_1_2(A,B,C) :- last(handover,running); last_arm(A); last_to_arm(B); last_ring(C); tracking(true); _key_arms(_, A); _key_arms(_, B); _key_rings(_, C).
 _ok_Q5_1(A,B,C) :- _ok_Q5_0; _held_Q5_1_2(A,B,C).
-_held_Q5_1_3(A,B,C) :- last(handover,failed); last_arm(A); last_to_arm(B); last_ring(C); tracking(true); gripper(A,closed).
+_held_Q5_1_3(A,B,C) :- last(handover,failed); last_arm(A); last_to_arm(B); last_ring(C); tracking(true); gripper(A,closed); _key_arms(_, A); _key_arms(_, B); _key_rings(_, C).
 _ok_Q5_1(A,B,C) :- _ok_Q5_0; _held_Q5_1_3(A,B,C).
 _fail_Q5_1 :- _ok_Q5_0; not _ok_Q5_1(_,_,_).
 _held_Q5_2_0(A,C) :- _ok_Q5_1(A,B,C); not reaches_target(A,C).
@@ -258,13 +258,13 @@ _fired_Q5(A,B,C) :- _ok_Q5_2(A,B,C).
 
 % ------------------------------------------------ rule Q6: failure: the ring is lost, drop it
 _ok_Q6_0.
-_held_Q6_1_0(A,C,N,S) :- last(N,S); N = carry_and_leave; S = running; last_arm(A); last_ring(C).
+_held_Q6_1_0(A,C,N,S) :- last(N,S); N = carry_and_leave; S = running; last_arm(A); last_ring(C); _key_arms(_, A); _key_rings(_, C).
 _ok_Q6_1(A,C) :- _ok_Q6_0; _held_Q6_1_0(A,C,N,S).
-_held_Q6_1_1(A,C,N,S) :- last(N,S); N = handover; S = running; last_arm(A); last_ring(C).
+_held_Q6_1_1(A,C,N,S) :- last(N,S); N = handover; S = running; last_arm(A); last_ring(C); _key_arms(_, A); _key_rings(_, C).
 _ok_Q6_1(A,C) :- _ok_Q6_0; _held_Q6_1_1(A,C,N,S).
-_held_Q6_1_2(A,C,N,S) :- last(N,S); N = carry_and_leave; S = failed; last_arm(A); last_ring(C).
+_held_Q6_1_2(A,C,N,S) :- last(N,S); N = carry_and_leave; S = failed; last_arm(A); last_ring(C); _key_arms(_, A); _key_rings(_, C).
 _ok_Q6_1(A,C) :- _ok_Q6_0; _held_Q6_1_2(A,C,N,S).
-_held_Q6_1_3(A,C,N,S) :- last(N,S); N = handover; S = failed; last_arm(A); last_ring(C).
+_held_Q6_1_3(A,C,N,S) :- last(N,S); N = handover; S = failed; last_arm(A); last_ring(C); _key_arms(_, A); _key_rings(_, C).
 _ok_Q6_1(A,C) :- _ok_Q6_0; _held_Q6_1_3(A,C,N,S).
 _fail_Q6_1 :- _ok_Q6_0; not _ok_Q6_1(_,_).
 _held_Q6_2_0 :- tracking(false).
@@ -277,14 +277,14 @@ _fired_Q6(A,C) :- _ok_Q6_3(A,C).
 
 % ------------------------------------------------ rule dropping: a running drop continues
 _ok_dropping_0.
-_held_dropping_1_0(A,C) :- last(drop,running); last_arm(A); last_ring(C).
+_held_dropping_1_0(A,C) :- last(drop,running); last_arm(A); last_ring(C); _key_arms(_, A); _key_rings(_, C).
 _ok_dropping_1(A,C) :- _ok_dropping_0; _held_dropping_1_0(A,C).
 _fail_dropping_1 :- _ok_dropping_0; not _ok_dropping_1(_,_).
 _fired_dropping(A,C) :- _ok_dropping_1(A,C).
 
 % ------------------------------------------------ rule Q7: end: every ring is placed
 _ok_Q7_0.
-_held_Q7_1_0(C) :- last(carry_and_leave,done); last_ring(C).
+_held_Q7_1_0(C) :- last(carry_and_leave,done); last_ring(C); _key_rings(_, C).
 _ok_Q7_1 :- _ok_Q7_0; _held_Q7_1_0(C).
 _fail_Q7_1 :- _ok_Q7_0; not _ok_Q7_1.
 _held_Q7_2_0 :- both_open.

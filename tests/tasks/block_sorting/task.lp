@@ -51,9 +51,9 @@ _held_pick_3_0 :- not last(_,_).
 _ok_pick_3(B) :- _ok_pick_2(B); _held_pick_3_0.
 _held_pick_3_1 :- last(place,done).
 _ok_pick_3(B) :- _ok_pick_2(B); _held_pick_3_1.
-_held_pick_3_2(B) :- last(pick,failed); last_block(B).
+_held_pick_3_2(B) :- last(pick,failed); last_block(B); _key_blocks(_, B).
 _ok_pick_3(B) :- _ok_pick_2(B); _held_pick_3_2(B).
-_held_pick_3_3(B) :- last(pick,running); last_block(B).
+_held_pick_3_3(B) :- last(pick,running); last_block(B); _key_blocks(_, B).
 _ok_pick_3(B) :- _ok_pick_2(B); _held_pick_3_3(B).
 _fail_pick_3(B) :- _ok_pick_2(B); not _ok_pick_3(B).
 _fired_pick(B) :- _ok_pick_3(B).
@@ -63,9 +63,9 @@ _ok_place_0.
 _held_place_1_0 :- holding.
 _ok_place_1 :- _ok_place_0; _held_place_1_0.
 _fail_place_1 :- _ok_place_0; not _ok_place_1.
-_held_place_2_0(B) :- last(pick,done); last_block(B).
+_held_place_2_0(B) :- last(pick,done); last_block(B); _key_blocks(_, B).
 _ok_place_2(B) :- _ok_place_1; _held_place_2_0(B).
-_held_place_2_1(B) :- last(place,running); last_block(B).
+_held_place_2_1(B) :- last(place,running); last_block(B); _key_blocks(_, B).
 _ok_place_2(B) :- _ok_place_1; _held_place_2_1(B).
 _fail_place_2 :- _ok_place_1; not _ok_place_2(_).
 _held_place_3_0(B,N) :- goal(B,N).
