@@ -533,13 +533,13 @@ class _Reader:
         if not IDENTIFIER.fullmatch(value):
             self.error(path, f"must match {IDENTIFIER.pattern}, got {value!r}")
             return None
-        return value
+        return str(value)  # a str subclass (numpy.str_) is stored as the plain string
 
     def choice(self, value: Any, path: str, choices: Sequence[str]) -> str | None:
         if not isinstance(value, str) or value not in choices:
             self.error(path, f"must be one of {list(choices)}, got {value!r}")
             return None
-        return value
+        return str(value)
 
     def number(self, value: Any, path: str) -> float | None:
         if isinstance(value, bool) or not isinstance(value, int | float):

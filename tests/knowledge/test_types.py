@@ -123,6 +123,18 @@ def test_identifiers_are_strict(bad):
     assert fields_of(data) == {"sequence[0]"}
 
 
+def test_string_subclasses_are_stored_as_plain_strings():
+    """numpy's str_ (what rng.permutation of colors gives) is a str, but owlready2 cannot
+    store it: identifiers and choices come out as plain strings."""
+    import numpy as np
+
+    data = copy.deepcopy(EXAMPLE)
+    data["rings"][0]["color"] = np.str_(data["rings"][0]["color"])
+    data["robot"]["gripper"] = np.str_(data["robot"]["gripper"])
+    obs = Observation.from_json(data)
+    assert type(obs.rings[0].color) is str and type(obs.to_json()["robot"]["gripper"]) is str
+
+
 def test_last_action_ring_arity_and_names():
     data = copy.deepcopy(EXAMPLE)
     data["last_action"] = {"name": "move_and_grasp", "status": "done"}
