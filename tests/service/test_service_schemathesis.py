@@ -88,7 +88,11 @@ def test_schemathesis_from_outside_finds_no_failure(tmp_path):
         "none",
         "--no-color",
     ]
-    with ServiceProcess(tmp_path / "st.sqlite3", backends=("asp",)) as server:
+    # Conformance, not latency: a fuzzed observation naming hundreds of identifiers is a
+    # new task instance to ground (about 0.5 s idle, several seconds on a loaded machine),
+    # and a 503 past the default 2 s deadline would count as a server error here.
+    relaxed = {"SURGKB_DECISION_TIMEOUT": "30"}
+    with ServiceProcess(tmp_path / "st.sqlite3", backends=("asp",), env=relaxed) as server:
         run = subprocess.run(
             [*command, f"{server.url}/openapi.json"],
             capture_output=True,
