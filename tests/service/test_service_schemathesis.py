@@ -23,7 +23,10 @@ CONFIG = Path(__file__).resolve().parents[2] / "schemathesis.toml"
 
 def _app(tmp_dir: str):
     # Shared backends: schemathesis starts and stops the app's lifespan around each call.
-    settings = Settings(db=f"{tmp_dir}/schemathesis.sqlite3", backends=("asp",))
+    # a 30 s deadline: see test_schemathesis_from_outside_finds_no_failure
+    settings = Settings(
+        db=f"{tmp_dir}/schemathesis.sqlite3", backends=("asp",), decision_timeout=30
+    )
     return create_app(settings, reasoners=shared_reasoners(("asp",)))
 
 
