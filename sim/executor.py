@@ -159,6 +159,23 @@ def clear_rim_direction(
     return best
 
 
+def command_cartesian(
+    scene: object, kinematics: object, q_previous: np.ndarray, position: np.ndarray, yaw: float
+) -> np.ndarray:
+    """Command the grasp frame to ``position`` (3,), pointing down with finger-axis ``yaw``.
+
+    IK is seeded at the previous command ``q_previous`` (7,), so the joints follow the path
+    continuously; the joint velocity sent along is the one that reaches the new target in one
+    physics step. Returns the commanded joint positions (7,).
+    """
+    result = kinematics.ik(position, down_rotation(yaw), q0=q_previous)
+    if not result.success:
+        logger.debug("IK inexact at %s (error %.4f)", np.round(position, 4), result.error)
+    q = np.asarray(result.q, dtype=float)
+    scene.set_arm_targets(q, (q - q_previous) / scene_module.DT)
+    return q
+
+
 def minimum_jerk(fraction: float) -> float:
     """The minimum-jerk profile ``10 t^3 - 15 t^4 + 6 t^5`` on [0, 1]."""
     t = min(max(fraction, 0.0), 1.0)
@@ -418,13 +435,7 @@ class Executor:
         return np.asarray(position, dtype=float), yaw_of(quaternion_to_matrix(quaternion))
 
     def _command_cartesian(self, position: np.ndarray, yaw: float) -> None:
-        result = self.kinematics.ik(position, down_rotation(yaw), q0=self._q)
-        if not result.success:
-            logger.debug("IK inexact at %s (error %.4f)", np.round(position, 4), result.error)
-        q = np.asarray(result.q, dtype=float)
-        qd = (q - self._q) / scene_module.DT
-        self._q = q
-        self.scene.set_arm_targets(q, qd)
+        self._q = command_cartesian(self.scene, self.kinematics, self._q, position, yaw)
 
     def _line(
         self,

@@ -690,15 +690,19 @@ class PegRingScene:
 
     # -- camera --------------------------------------------------------------------------
 
-    def render(self) -> CameraFrame:
-        """Render the camera with TinyRenderer: RGB, metric depth, K and T_base_camera."""
+    def render(self, width: int = CAMERA_WIDTH, height: int = CAMERA_HEIGHT) -> CameraFrame:
+        """Render the camera with TinyRenderer: RGB, metric depth, K and T_base_camera.
+
+        ``width`` x ``height`` other than the D415's 640x480 keep its vertical field of view
+        (smaller images render faster, e.g. a learner's pixel observations).
+        """
         view = self._client.computeViewMatrix(CAMERA_EYE, CAMERA_TARGET, (0.0, 0.0, 1.0))
         projection = self._client.computeProjectionMatrixFOV(
-            CAMERA_VFOV_DEG, CAMERA_WIDTH / CAMERA_HEIGHT, CAMERA_NEAR, CAMERA_FAR
+            CAMERA_VFOV_DEG, width / height, CAMERA_NEAR, CAMERA_FAR
         )
         _, _, rgba, zbuffer, _ = self._client.getCameraImage(
-            CAMERA_WIDTH,
-            CAMERA_HEIGHT,
+            width,
+            height,
             view,
             projection,
             lightDirection=(0.3, 0.2, 1.0),
@@ -706,15 +710,15 @@ class PegRingScene:
             renderer=pybullet.ER_TINY_RENDERER,
             flags=pybullet.ER_NO_SEGMENTATION_MASK,
         )
-        rgba = np.asarray(rgba, dtype=np.uint8).reshape(CAMERA_HEIGHT, CAMERA_WIDTH, 4)
-        zbuffer = np.asarray(zbuffer, dtype=float).reshape(CAMERA_HEIGHT, CAMERA_WIDTH)
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
+        zbuffer = np.asarray(zbuffer, dtype=float).reshape(height, width)
         return CameraFrame(
             rgb=np.ascontiguousarray(rgba[:, :, :3]),
             depth=depth_from_zbuffer(zbuffer, CAMERA_NEAR, CAMERA_FAR),
-            K=camera_intrinsics(CAMERA_WIDTH, CAMERA_HEIGHT, CAMERA_VFOV_DEG),
+            K=camera_intrinsics(width, height, CAMERA_VFOV_DEG),
             T_base_camera=look_at_pose(CAMERA_EYE, CAMERA_TARGET),
-            width=CAMERA_WIDTH,
-            height=CAMERA_HEIGHT,
+            width=width,
+            height=height,
         )
 
 

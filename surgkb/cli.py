@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "surgkb.commands.perception",
     "surgkb.commands.sim",
     "surgkb.commands.episode",
+    "surgkb.commands.learning",
     "surgkb.commands.bench",
 )
 

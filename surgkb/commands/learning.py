@@ -1,0 +1,141 @@
+"""``surgkb dataset``: seeded expert episodes recorded as a Minari dataset."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from typing import NoReturn
+
+TASKS = ("peg_and_ring",)
+INJECTIONS = ("none", "drop", "move")
+BACKENDS = ("asp", "owl")
+LEVELS = ("motion", "task")
+
+
+def _csv(choices: tuple[str, ...]):
+    def parse(text: str) -> list[str]:
+        items = [item.strip() for item in text.split(",") if item.strip()]
+        bad = [item for item in items if item not in choices]
+        if not items or bad:
+            raise argparse.ArgumentTypeError(f"choose from {list(choices)}, got {text!r}")
+        return list(dict.fromkeys(items))
+
+    return parse
+
+
+def _at_least(minimum: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+def _one_line_error(parser: argparse.ArgumentParser):
+    """argparse's error as one line naming the argument, exit 2 (no usage block)."""
+
+    def error(message: str) -> NoReturn:
+        print(f"{parser.prog}: {message}", file=sys.stderr)
+        sys.exit(2)
+
+    return error
+
+
+def _dataset(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from sim.envs.dataset import DATASET_IDS, plan_episodes, record
+
+    out = Path(args.out)
+    target = out / DATASET_IDS[args.level]
+    if target.exists():
+        print(
+            f"surgkb dataset: --out {out} already holds {DATASET_IDS[args.level]} "
+            f"({target}); choose another --out or remove it",
+            file=sys.stderr,
+        )
+        return 2
+    if out.exists() and not out.is_dir():
+        print(f"surgkb dataset: --out {out} is not a directory", file=sys.stderr)
+        return 2
+    plan = plan_episodes(args.episodes, args.seed, args.inject)
+    # SIGTERM stops a recording the way Ctrl-C does: complete episodes stay readable.
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    with tqdm(total=len(plan), desc="episodes", unit="ep", file=sys.stderr) as bar:
+
+        def progress(metadata: dict) -> None:
+            bar.set_postfix_str(
+                f"seed {metadata['seed']} {metadata['inject']}: "
+                f"{'success' if metadata['success'] else 'FAILURE'}, "
+                f"{metadata['steps']} steps, {metadata['recoveries']} recoveries"
+            )
+            bar.update()
+
+        recording = record(
+            out,
+            plan,
+            level=args.level,
+            backend=args.backend,
+            max_steps=args.max_steps,
+            on_episode=progress,
+        )
+    print(
+        f"{recording.episodes} episodes ({recording.successes} successful, {recording.steps} "
+        f"steps, {recording.sim_time:.1f} s simulated) in {recording.wall_time:.1f} s: "
+        f"{recording.steps_per_second:.2f} steps/s"
+    )
+    print(f"dataset {recording.dataset_id} in {recording.path}")
+    print(
+        f'load it: MINARI_DATASETS_PATH={out} python -c "import minari; '
+        f"print(minari.load_dataset('{recording.dataset_id}'))\""
+    )
+    if recording.interrupted:
+        print("interrupted: the complete episodes above were kept", file=sys.stderr)
+        return 130
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    dataset = subparsers.add_parser(
+        "dataset",
+        help="record seeded expert episodes (reasoner + DMPs) as a Minari dataset",
+        description=(
+            "Record expert episodes of the Gymnasium environments as a Minari dataset with "
+            "--out as its datasets root (MINARI_DATASETS_PATH=OUT minari.load_dataset(ID))."
+        ),
+    )
+    dataset.error = _one_line_error(dataset)
+    dataset.add_argument("--task", choices=TASKS, default="peg_and_ring")
+    dataset.add_argument(
+        "--episodes", type=_at_least(1), default=10, help="episodes per fault (default 10)"
+    )
+    dataset.add_argument("--seed", type=_at_least(0), default=0, help="first seed (default 0)")
+    dataset.add_argument(
+        "--inject",
+        type=_csv(INJECTIONS),
+        default=list(INJECTIONS),
+        help="faults, each with the same seeds (default none,drop,move)",
+    )
+    dataset.add_argument("--out", required=True, help="the Minari datasets root to write into")
+    dataset.add_argument(
+        "--level",
+        choices=LEVELS,
+        default="motion",
+        help="motion: PegAndRingMotion-v0 (default); task: PegAndRing-v0",
+    )
+    dataset.add_argument("--backend", choices=BACKENDS, default="asp", help="the reasoner")
+    dataset.add_argument(
+        "--max-steps",
+        type=_at_least(1),
+        default=None,
+        help="truncate every episode after this many steps (default: the environment's limit)",
+    )
+    dataset.set_defaults(handler=_dataset)
