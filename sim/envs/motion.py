@@ -135,11 +135,13 @@ class PegAndRingMotionEnv(SceneEnv):
     def step(self, action: Any):
         if self.scene is None:
             raise RuntimeError("call reset() before step()")
-        array = np.asarray(action, dtype=np.float32)
-        if not self.action_space.contains(array) or not np.all(np.isfinite(array)):
+        try:
+            array = np.asarray(action, dtype=np.float32)
+        except (TypeError, ValueError):
+            array = None
+        if array is None or not self.action_space.contains(array):
             raise InvalidAction(
-                f"action must be 5 finite numbers in [-1, 1] (dx, dy, dz, dyaw, gripper), "
-                f"got {action!r}"
+                f"action must be 5 numbers in [-1, 1] (dx, dy, dz, dyaw, gripper), got {action!r}"
             )
         scene = self.scene
         if array[4] > 0 and scene.gripper_state() != "closed":
