@@ -25,6 +25,7 @@ import logging
 import os
 import signal
 import time
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -212,18 +213,23 @@ def _write(collector: Any, dataset: Any, dataset_id: str, level: str, backend: s
     if dataset is not None:
         collector.add_to_dataset(dataset)
         return dataset
-    return collector.create_dataset(
-        dataset_id=dataset_id,
-        algorithm_name=f"surgkb expert: {backend} reasoner + DMPs ({level} level)",
-        author="surgkb",
-        code_permalink="https://github.com/surgkb/surgkb",
-        description=(
-            f"Seeded expert episodes of {ENV_IDS[level]}: the {backend} reasoner decides, the "
-            "DMP executor moves; faults (a ring dropped mid-carry, a ring moved during the "
-            "approach) and the recoveries in each episode's metadata."
-        ),
-        requirements=["surgkb[learning]"],
-    )
+    with warnings.catch_warnings():
+        # minari asks for a contact e-mail and a versioned code link: the project has neither
+        # to give (the version is in the requirements and in each episode's config)
+        warnings.filterwarnings("ignore", message="`author_email` is set to None")
+        warnings.filterwarnings("ignore", message="`code_permalink` is set to None")
+        return collector.create_dataset(
+            dataset_id=dataset_id,
+            eval_env=ENV_IDS[level],
+            algorithm_name=f"surgkb expert: {backend} reasoner + DMPs ({level} level)",
+            author="surgkb",
+            description=(
+                f"Seeded expert episodes of {ENV_IDS[level]}: the {backend} reasoner decides, "
+                "the DMP executor moves; faults (a ring dropped mid-carry, a ring moved during "
+                "the approach) and the recoveries in each episode's metadata."
+            ),
+            requirements=["surgkb[learning]"],
+        )
 
 
 def _task_episode(env: gym.Env, seed: int, inject: str) -> dict:
