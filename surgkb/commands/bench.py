@@ -29,6 +29,7 @@ BENCHMARKS = {
     "motion": "motion.bench",
     "perception": "perception.bench",
     "episode": "sim.bench",
+    "learning": "sim.envs.bench",
 }
 
 _LIBRARIES = (
@@ -43,6 +44,8 @@ _LIBRARIES = (
     "pin",
     "pybullet",
     "opencv-python-headless",
+    "gymnasium",
+    "minari",
 )
 
 
