@@ -122,6 +122,7 @@ def record(
     backend: str = "asp",
     max_steps: int | None = None,
     on_episode: Callable[[dict], None] | None = None,
+    env_kwargs: dict | None = None,
 ) -> Recording:
     """Record the expert's episodes of ``plan`` (``(seed, inject)`` pairs) into ``out``.
 
@@ -137,6 +138,8 @@ def record(
         Truncate every episode after this many steps (default: the environment's limit).
     on_episode : callable or None
         Called with each episode's metadata once it is written (progress).
+    env_kwargs : dict or None
+        Extra arguments of the environment (e.g. ``control_period``).
 
     Raises
     ------
@@ -161,7 +164,9 @@ def record(
     sim_time = 0.0
     interrupted = False
     with datasets_root(out):
-        kwargs: dict[str, Any] = {} if max_steps is None else {"max_episode_steps": max_steps}
+        kwargs: dict[str, Any] = dict(env_kwargs or {})
+        if max_steps is not None:
+            kwargs["max_episode_steps"] = max_steps
         if level == "task":
             kwargs["expert"] = backend
         env = gym.make(ENV_IDS[level], **kwargs)

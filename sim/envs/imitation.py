@@ -56,8 +56,13 @@ def evaluate(
 ) -> list[dict]:
     """Run ``classifier`` as the policy of ``PegAndRing-v0`` once per seed.
 
+    The policy takes the classifier's most probable choice; after a refused one it tries the
+    next most probable on the same observation (a deterministic policy would otherwise repeat
+    the refused choice until the step limit).
+
     Returns one dict per episode: ``seed``, ``success``, ``steps``, ``refused`` (choices the
-    checker refused), ``agreement`` (share of steps choosing the expert's action).
+    checker refused), ``agreement`` (share of observations whose first choice was the
+    expert's).
     """
     env = gym.make(TASK_ENV_ID, **env_kwargs)
     space = env.observation_space
@@ -65,12 +70,18 @@ def evaluate(
     try:
         for seed in seeds:
             observation, info = env.reset(seed=int(seed), options={"inject": inject})
-            steps = refused = agreed = 0
+            env.action_space.seed(int(seed))  # choices the classifier never saw, when all failed
+            steps = refused = agreed = decided = 0
+            ranking: list[int] = []
             terminated = truncated = False
             while not (terminated or truncated):
-                features = spaces.flatten(space, observation).astype(np.float32)[None]
-                action = int(classifier.predict(features)[0])
-                agreed += action == info["expert_action"]
+                if "refused" not in info:
+                    features = spaces.flatten(space, observation).astype(np.float32)[None]
+                    probabilities = classifier.predict_proba(features)[0]
+                    ranking = [int(classifier.classes_[i]) for i in np.argsort(-probabilities)]
+                    decided += 1
+                    agreed += ranking[0] == info["expert_action"]
+                action = ranking.pop(0) if ranking else int(env.action_space.sample())
                 observation, _, terminated, truncated, info = env.step(action)
                 steps += 1
                 refused += "refused" in info
@@ -81,7 +92,7 @@ def evaluate(
                     "success": bool(info.get("is_success", False)),
                     "steps": steps,
                     "refused": refused,
-                    "agreement": agreed / steps,
+                    "agreement": agreed / decided,
                 }
             )
     finally:
