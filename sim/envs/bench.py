@@ -12,7 +12,6 @@ import time
 from collections.abc import Callable
 
 import gymnasium as gym
-import numpy as np
 
 from sim.envs import MOTION_ENV_ID, TASK_ENV_ID
 
@@ -38,7 +37,7 @@ def _timed(run: Callable[[], tuple[int, float, int, int]]) -> dict:
 
 def _task_level(seeds: list[int], policy: str) -> tuple[int, float, int, int]:
     env = gym.make(TASK_ENV_ID)
-    rng = np.random.default_rng(0)
+    env.action_space.seed(0)
     steps = successes = 0
     sim_s = 0.0
     try:
@@ -46,7 +45,7 @@ def _task_level(seeds: list[int], policy: str) -> tuple[int, float, int, int]:
             _, info = env.reset(seed=seed)
             done = False
             while not done:
-                action = info["expert_action"] if policy == "expert" else int(rng.integers(15))
+                action = info["expert_action"] if policy == "expert" else env.action_space.sample()
                 _, _, terminated, truncated, info = env.step(action)
                 steps += 1
                 done = terminated or truncated
@@ -119,7 +118,7 @@ def run(quick: bool) -> dict:
             "decision executed to its end: a camera frame and perception every 0.1 s of it; a "
             "refused choice executes nothing. A motion-level step is 0.1 s (24 physics steps, "
             "IK at each); the expert's steps also render and perceive the 640x480 camera.",
-            "The random task-level policy draws uniformly from the 15 choices until the step "
-            "limit (200) or the end; the random motion policy samples the action space.",
+            "The random policies sample the action space (seeded): at the task level until the "
+            "step limit (200) or the end, at the motion level for the episode's step count.",
         ],
     }

@@ -20,6 +20,7 @@ complete episodes readable and no partial one.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import logging
 import os
@@ -122,6 +123,7 @@ def record(
     backend: str = "asp",
     max_steps: int | None = None,
     on_episode: Callable[[dict], None] | None = None,
+    on_step: Callable[[int, str, int], None] | None = None,
     env_kwargs: dict | None = None,
 ) -> Recording:
     """Record the expert's episodes of ``plan`` (``(seed, inject)`` pairs) into ``out``.
@@ -138,6 +140,8 @@ def record(
         Truncate every episode after this many steps (default: the environment's limit).
     on_episode : callable or None
         Called with each episode's metadata once it is written (progress).
+    on_step : callable or None
+        Called with ``(seed, inject, steps so far)`` after every step of an episode.
     env_kwargs : dict or None
         Extra arguments of the environment (e.g. ``control_period``).
 
@@ -179,10 +183,11 @@ def record(
         dataset = None
         try:
             for seed, inject in plan:
+                stepped = None if on_step is None else functools.partial(on_step, seed, inject)
                 if level == "motion":
-                    metadata = expert.run_episode(seed, inject).metadata()
+                    metadata = expert.run_episode(seed, inject, stepped).metadata()
                 else:
-                    metadata = _task_episode(collector, seed, inject)
+                    metadata = _task_episode(collector, seed, inject, stepped)
                 with _interrupts_held():
                     dataset = _write(collector, dataset, dataset_id, level, backend)
                     dataset.storage.update_episode_metadata(
@@ -237,12 +242,18 @@ def _write(collector: Any, dataset: Any, dataset_id: str, level: str, backend: s
         )
 
 
-def _task_episode(env: gym.Env, seed: int, inject: str) -> dict:
+def _task_episode(
+    env: gym.Env, seed: int, inject: str, on_step: Callable[[int], None] | None
+) -> dict:
     """One task-level episode following ``info["expert_action"]``; its metadata."""
     _, info = env.reset(seed=seed, options={"inject": inject})
     terminated = truncated = False
+    steps = 0
     while not (terminated or truncated):
         _, _, terminated, truncated, info = env.step(info["expert_action"])
+        steps += 1
+        if on_step is not None:
+            on_step(steps)
     record = env.unwrapped.episode_record()
     record.terminated, record.truncated = terminated, truncated
     if record.result.log.outcome == "running":

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -125,10 +126,12 @@ class MotionExpert:
         self.max_time = float(max_time)
         self.hold_timeout = float(hold_timeout)
 
-    def run_episode(self, seed: int, inject: str = "none") -> EpisodeRecord:
+    def run_episode(
+        self, seed: int, inject: str = "none", on_step: Callable[[int], None] | None = None
+    ) -> EpisodeRecord:
         """Reset the environment with ``seed`` and drive it until the worker stops or the
         environment's episode is over; after ``end``, hold still up to ``SETTLE_AFTER_END``
-        for the environment's success test."""
+        for the environment's success test. ``on_step(n)`` follows every step (progress)."""
         from perception.pipeline import Perceiver
         from sim.executor import Executor
 
@@ -156,6 +159,8 @@ class MotionExpert:
             _, _, terminated, truncated, _ = self.env.step(action)
             planning.begin_period()
             episode["steps"] += 1
+            if on_step is not None:
+                on_step(episode["steps"])
             episode["terminated"] |= terminated
             episode["truncated"] |= truncated
             plant.over = terminated or truncated

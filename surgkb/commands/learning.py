@@ -79,6 +79,10 @@ def _dataset(args: argparse.Namespace) -> int:
             )
             bar.update()
 
+        def stepping(seed: int, inject: str, steps: int) -> None:
+            if steps % 10 == 0:
+                bar.set_postfix_str(f"seed {seed} {inject}: step {steps}")
+
         recording = record(
             out,
             plan,
@@ -86,6 +90,7 @@ def _dataset(args: argparse.Namespace) -> int:
             backend=args.backend,
             max_steps=args.max_steps,
             on_episode=progress,
+            on_step=stepping,
         )
     print(
         f"{recording.episodes} episodes ({recording.successes} successful, {recording.steps} "
