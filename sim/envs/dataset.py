@@ -158,7 +158,7 @@ def record(
         raise ValueError("plan must hold at least one episode")
     if max_steps is not None and max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-    out = Path(out)
+    out = Path(out).resolve()  # minari's storage loses its way in a relative datasets root
     dataset_id = DATASET_IDS[level]
     if (out / dataset_id).exists():
         raise ValueError(f"{out / dataset_id} already holds dataset {dataset_id}")

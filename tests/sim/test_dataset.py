@@ -119,11 +119,13 @@ def test_plan_gives_each_fault_the_same_seeds():
         plan_episodes(0, 5, ["none"])
 
 
-def test_the_command_records_and_refuses_to_overwrite(tmp_path, capsys):
+def test_the_command_records_and_refuses_to_overwrite(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a relative --out, as typed
     args = ["dataset", "--episodes", "1", "--seed", "35", "--inject", "none"]
-    args += ["--max-steps", "3", "--out", str(tmp_path)]
+    args += ["--max-steps", "3", "--out", "data"]
     assert main(args) == 0
     assert "dataset surgkb/PegAndRingMotion/expert-v0 in" in capsys.readouterr().out
+    assert _load(tmp_path / "data").total_steps == 3
     assert main(args) == 2
     error = capsys.readouterr().err.strip()
     assert (
