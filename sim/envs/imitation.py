@@ -101,19 +101,17 @@ def evaluate(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    import os
-
     import minari
 
-    from sim.envs.dataset import DATASET_IDS
+    from sim.envs.dataset import DATASET_IDS, datasets_root
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--datasets", required=True, help="the Minari datasets root")
     parser.add_argument("--seeds", required=True, help="held-out seeds, e.g. 1000,1001")
     parser.add_argument("--inject", default="none", help="faults to evaluate, e.g. none,drop")
     args = parser.parse_args(argv)
-    os.environ["MINARI_DATASETS_PATH"] = args.datasets
-    dataset = minari.load_dataset(DATASET_IDS["task"])
+    with datasets_root(args.datasets):
+        dataset = minari.load_dataset(DATASET_IDS["task"])
     classifier = fit_policy(dataset)
     seeds = [int(s) for s in args.seeds.split(",")]
     for inject in args.inject.split(","):
