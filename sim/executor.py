@@ -160,7 +160,12 @@ def clear_rim_direction(
 
 
 def command_cartesian(
-    scene: object, kinematics: object, q_previous: np.ndarray, position: np.ndarray, yaw: float
+    scene: object,
+    kinematics: object,
+    q_previous: np.ndarray,
+    position: np.ndarray,
+    yaw: float,
+    max_iterations: int = 200,
 ) -> np.ndarray:
     """Command the grasp frame to ``position`` (3,), pointing down with finger-axis ``yaw``.
 
@@ -168,7 +173,9 @@ def command_cartesian(
     continuously; the joint velocity sent along is the one that reaches the new target in one
     physics step. Returns the commanded joint positions (7,).
     """
-    result = kinematics.ik(position, down_rotation(yaw), q0=q_previous)
+    result = kinematics.ik(
+        position, down_rotation(yaw), q0=q_previous, max_iterations=max_iterations
+    )
     if not result.success:
         logger.debug("IK inexact at %s (error %.4f)", np.round(position, 4), result.error)
     q = np.asarray(result.q, dtype=float)

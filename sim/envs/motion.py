@@ -40,10 +40,17 @@ MAX_ROTATION = 0.5
 """Radians of wrist yaw per control period at action 1 (5 rad/s; the expert turns at most
 about 1.5 rad/s)."""
 
-WORKSPACE_LOW = np.array([0.2, -0.45, 0.005])
-WORKSPACE_HIGH = np.array([0.8, 0.45, 0.45])
-"""Box of grasp-frame targets (metres): the board (x 0.2..0.9, y -0.45..0.45) within the
-arm's reach pointing down, from 5 mm above the board (finger tips touch it) up to 45 cm."""
+WORKSPACE_LOW = np.array([0.25, -0.35, 0.005])
+WORKSPACE_HIGH = np.array([0.72, 0.35, 0.35])
+"""Box of grasp-frame targets (metres): the rings' and pegs' area (x 0.35..0.65, y
+-0.25..0.25) and 7-10 cm around it, from 5 mm above the board (the finger tips touch it) up
+to 35 cm. Pointing down, the Panda reaches x = 0.72 at y = +-0.32 only low over the board
+(measured with ``PandaKinematics.ik``): a box twice as large had IK chase unreachable targets
+for most of a random policy's steps."""
+
+IK_ITERATIONS = 10
+"""IK iterations per physics step: seeded at the last step's joints, a target a few mm away
+converges in one to three; an unreachable one gets this much effort per step, not 200."""
 
 OBS_MODES = ("state", "rgb", "state+rgb")
 MAX_SPEED = 10.0
@@ -157,7 +164,12 @@ class PegAndRingMotionEnv(SceneEnv):
         for k in range(1, self.steps_per_period + 1):
             s = k / self.steps_per_period
             self._q = command_cartesian(
-                scene, self.kinematics, self._q, start + s * (goal - start), start_yaw + s * turn
+                scene,
+                self.kinematics,
+                self._q,
+                start + s * (goal - start),
+                start_yaw + s * turn,
+                max_iterations=IK_ITERATIONS,
             )
             scene.step()
         self._command = (goal, start_yaw + turn)
