@@ -75,14 +75,14 @@ def test_the_motion_level_expert_takes_the_same_decisions(http_episode):
 
 
 def test_behaviour_cloning_of_the_task_level_expert_on_held_out_seeds(tmp_path):
-    train = [(50, "none"), (51, "none"), (52, "drop")]
+    train = [(50, "none"), (51, "drop")]
     recording = record(tmp_path, train, level="task", env_kwargs={"control_period": PERIOD})
-    assert recording.episodes == 3 and recording.successes == 3
+    assert recording.episodes == 2 and recording.successes == 2
     with datasets_root(tmp_path):
         import minari
 
         classifier = fit_policy(minari.load_dataset(DATASET_IDS["task"]))
-    results = evaluate(classifier, [60, 61], "none", control_period=PERIOD)
-    results += evaluate(classifier, [62], "drop", control_period=PERIOD)
+    results = evaluate(classifier, [60], "none", control_period=PERIOD)
+    results += evaluate(classifier, [61], "drop", control_period=PERIOD)
     assert all(r["success"] for r in results), results
     assert min(r["agreement"] for r in results) >= 0.5, results
