@@ -119,6 +119,29 @@ class SceneEnv(gym.Env):
         super().close()
 
 
+def episode_result(
+    config: Any, log: Any, scene: PegRingScene, fault: dict | None, corrections: list, wall: float
+) -> Any:
+    """An environment episode as :class:`sim.episode.EpisodeResult`, its outcome from the
+    scene's ground truth now (every ring around the peg of its color)."""
+    from sim.episode import EpisodeResult, ring_outcomes
+
+    truth = scene.ground_truth()
+    rings = ring_outcomes(truth)
+    return EpisodeResult(
+        config=config,
+        session_id="in-process",
+        log=log,
+        success=all(r["on_its_peg"] for r in rings),
+        rings=rings,
+        pegs=[{k: p[k] for k in ("color", "position", "height")} for p in truth["pegs"]],
+        sim_time=scene.time,
+        wall_time=wall,
+        fault=fault,
+        corrections=corrections,
+    )
+
+
 @dataclasses.dataclass
 class EpisodeRecord:
     """One environment episode as ``surgkb run`` reports one, and how the environment ended.

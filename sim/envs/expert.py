@@ -26,17 +26,10 @@ import gymnasium as gym
 import numpy as np
 
 from sim import scene as scene_module
-from sim.envs.base import EpisodeRecord, shared_gestures, shared_kinematics
+from sim.envs.base import EpisodeRecord, episode_result, shared_gestures, shared_kinematics
 from sim.envs.motion import MAX_ROTATION, MAX_TRANSLATION, wrap_angle
 from sim.envs.reasoner import InProcessClient
-from sim.episode import (
-    SETTLE_AFTER_END,
-    EpisodeConfig,
-    EpisodeResult,
-    FaultInjector,
-    SimPlant,
-    ring_outcomes,
-)
+from sim.episode import SETTLE_AFTER_END, EpisodeConfig, FaultInjector, SimPlant
 from sim.executor import yaw_of
 from sim.worker import Worker
 
@@ -176,22 +169,9 @@ class MotionExpert:
         while log.outcome == "end" and not plant.over and settle > 0:
             act(None)  # the last command, held
             settle -= 1
-        truth = scene.ground_truth()
-        rings = ring_outcomes(truth)
-        result = EpisodeResult(
-            config=config,
-            session_id="in-process",
-            log=log,
-            success=all(r["on_its_peg"] for r in rings),
-            rings=rings,
-            pegs=[{k: p[k] for k in ("color", "position", "height")} for p in truth["pegs"]],
-            sim_time=scene.time,
-            wall_time=time.perf_counter() - started,
-            fault=injector.injected,
-            corrections=plant.corrections,
-        )
+        wall = time.perf_counter() - started
         return EpisodeRecord(
-            result,
+            episode_result(config, log, scene, injector.injected, plant.corrections, wall),
             episode["steps"],
             episode["terminated"],
             episode["truncated"],

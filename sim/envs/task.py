@@ -41,6 +41,7 @@ from sim import scene as scene_module
 from sim.envs.base import (
     EpisodeRecord,
     SceneEnv,
+    episode_result,
     rings_on_peg,
     shared_gestures,
     shared_kinematics,
@@ -51,10 +52,8 @@ from sim.episode import (
     INJECTIONS,
     SETTLE_AFTER_END,
     EpisodeConfig,
-    EpisodeResult,
     FaultInjector,
     SimPlant,
-    ring_outcomes,
 )
 from sim.worker import DecisionRecord, WorkerLog
 
@@ -347,19 +346,8 @@ class PegAndRingEnv(SceneEnv):
     def episode_record(self) -> EpisodeRecord:
         """The episode so far as ``surgkb run`` reports one (refused choices are decisions
         with event ``refused``), its outcome from ground truth now."""
-        truth = self.scene.ground_truth()
-        rings = ring_outcomes(truth)
-        result = EpisodeResult(
-            config=self.config,
-            session_id="in-process",
-            log=self.log,
-            success=all(r["on_its_peg"] for r in rings),
-            rings=rings,
-            pegs=[{k: p[k] for k in ("color", "position", "height")} for p in truth["pegs"]],
-            sim_time=self.scene.time,
-            wall_time=0.0,
-            fault=self.fault.injected,
-            corrections=self._plant.corrections,
+        result = episode_result(
+            self.config, self.log, self.scene, self.fault.injected, self._plant.corrections, 0.0
         )
         return EpisodeRecord(result, self._steps, *self._ended)
 
