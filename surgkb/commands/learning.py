@@ -80,8 +80,7 @@ def _dataset(args: argparse.Namespace) -> int:
             bar.update()
 
         def stepping(seed: int, inject: str, steps: int) -> None:
-            if steps % 10 == 0:
-                bar.set_postfix_str(f"seed {seed} {inject}: step {steps}")
+            bar.set_postfix_str(f"seed {seed} {inject}: step {steps}")
 
         recording = record(
             out,
