@@ -32,6 +32,7 @@ import numpy as np
 
 from knowledge.types import Decision
 from sim import scene as scene_module
+from sim.timing import StageTimes
 
 logger = logging.getLogger(__name__)
 
@@ -111,14 +112,10 @@ def nearest_equivalent_yaw(yaw: float, reference: float) -> float:
     return min(candidates, key=lambda c: abs(c - reference))
 
 
-HAND_HALF_LENGTH = 0.105
-"""Half the Panda hand's length along the finger axis, metres (the hand is 0.21 m wide)."""
-
-HAND_HALF_WIDTH = 0.035
-"""Half the hand's thickness across the finger axis, metres."""
-
-PEG_MARGIN = 0.015
-"""Clearance kept between the hand's footprint and a peg's surface, metres."""
+PEG_MARGIN = 0.018
+"""Clearance kept between the hand's footprint (``scene.HAND_HALF_EXTENTS``) and a peg's
+surface, metres: with the mesh's footprint, 18 mm keeps what the grasp planning kept before
+the footprint was defined once (15 mm around one 3 mm wider)."""
 
 
 def hand_clearance(grasp_xy: np.ndarray, axis: np.ndarray, pegs_xy: np.ndarray) -> float:
@@ -130,9 +127,10 @@ def hand_clearance(grasp_xy: np.ndarray, axis: np.ndarray, pegs_xy: np.ndarray) 
     """
     if len(pegs_xy) == 0:
         return math.inf
+    half_across, half_along = scene_module.HAND_HALF_EXTENTS
     d = pegs_xy - grasp_xy
-    along = np.abs(d @ axis) - HAND_HALF_LENGTH
-    across = np.abs(d @ np.array([-axis[1], axis[0]])) - HAND_HALF_WIDTH
+    along = np.abs(d @ axis) - half_along
+    across = np.abs(d @ np.array([-axis[1], axis[0]])) - half_across
     return float(np.min(np.maximum(along, across)) - scene_module.PEG_RADIUS)
 
 
@@ -271,9 +269,11 @@ class ActionRun:
         index: int,
         body: Callable[[ActionRun], ActionGenerator],
         on_step: Callable[[ActionRun], None] | None = None,
+        times: StageTimes | None = None,
     ) -> None:
         self.scene = scene
         self.on_step = on_step
+        self.times = times or StageTimes()
         self.name = decision.action
         self.ring = decision.ring
         self.peg = decision.peg
@@ -299,7 +299,8 @@ class ActionRun:
                     logger.debug(
                         "%s(%s) %s at %.2f s", self.name, self.ring, self.status, self.scene.time
                     )
-            self.scene.step()
+            with self.times.measure("physics"):
+                self.scene.step()
             if self.on_step is not None:
                 self.on_step(self)
         return self.status
@@ -327,6 +328,8 @@ class Executor:
     on_step : callable or None
         Called with the running action after every physics step (fault injection
         at an exact moment).
+    times : StageTimes or None
+        Where the physics and IK time is added up (default: a new one, ``times``).
 
     Attributes
     ----------
@@ -340,7 +343,9 @@ class Executor:
         kinematics: object = None,
         gestures: dict | None = None,
         on_step: Callable[[ActionRun], None] | None = None,
+        times: StageTimes | None = None,
     ):
+        self.times = times or StageTimes()
         if kinematics is None:
             from motion.kinematics import PandaKinematics
 
@@ -376,7 +381,9 @@ class Executor:
         index = self._counts[decision.action]
         self._counts[decision.action] += 1
         self._q = np.asarray(self.scene.arm_positions(), dtype=float)
-        return ActionRun(self.scene, decision, index, bodies[decision.action], self.on_step)
+        return ActionRun(
+            self.scene, decision, index, bodies[decision.action], self.on_step, self.times
+        )
 
     def hold(self) -> ActionRun:
         return self.execute(Decision(action="hold"))
@@ -385,7 +392,9 @@ class Executor:
         """A hold that first takes the arm out of the camera's view (up, then the start
         pose), the gripper as it is: what the arm hides, perception cannot report."""
         self._q = np.asarray(self.scene.arm_positions(), dtype=float)
-        return ActionRun(self.scene, Decision(action="hold"), 0, self._clear_view, self.on_step)
+        return ActionRun(
+            self.scene, Decision(action="hold"), 0, self._clear_view, self.on_step, self.times
+        )
 
     # -- geometry from the observation ---------------------------------------------------
 
@@ -442,7 +451,8 @@ class Executor:
         return np.asarray(position, dtype=float), yaw_of(quaternion_to_matrix(quaternion))
 
     def _command_cartesian(self, position: np.ndarray, yaw: float) -> None:
-        self._q = command_cartesian(self.scene, self.kinematics, self._q, position, yaw)
+        with self.times.measure("ik"):
+            self._q = command_cartesian(self.scene, self.kinematics, self._q, position, yaw)
 
     def _line(
         self,

@@ -103,7 +103,7 @@ class SceneEnv(gym.Env):
         return np.random.default_rng([self.layout_seed, FAULT_STREAM])
 
     def render(self) -> np.ndarray | None:
-        """``rgb_array``: the scene camera's 640x480 RGB frame, shape (480, 640, 3), uint8."""
+        """``rgb_array``: the scene camera's RGB frame, (height, width, 3) uint8 (``scene.camera``)."""
         if self.render_mode != "rgb_array" or self.scene is None:
             return None
         return self.scene.render().rgb

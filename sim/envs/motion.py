@@ -20,6 +20,7 @@ in the hand: the success test of ``surgkb run``, from ground truth.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -27,7 +28,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.error import InvalidAction
 
-from knowledge.types import MAX_COORDINATE
+from knowledge.vocabulary import MAX_COORDINATE
 from sim import scene as scene_module
 from sim.envs.base import SceneEnv, rings_on_peg, shared_kinematics
 from sim.executor import command_cartesian, quaternion_to_matrix, yaw_of
@@ -78,7 +79,7 @@ class PegAndRingMotionEnv(SceneEnv):
     control_period : float
         Simulated seconds per step.
     render_mode : str or None
-        ``"rgb_array"``: ``render()`` returns the scene camera's 640x480 RGB frame.
+        ``"rgb_array"``: ``render()`` returns the scene camera's RGB frame (``scene.SCENE_CAMERA``).
     """
 
     def __init__(
@@ -98,6 +99,9 @@ class PegAndRingMotionEnv(SceneEnv):
             raise ValueError(f"control_period must be positive, got {control_period!r}")
         self.obs_mode = obs_mode
         self.image_size = (height, width)
+        self.pixel_camera = dataclasses.replace(
+            scene_module.SCENE_CAMERA, width=width, height=height
+        )
         self.control_period = float(control_period)
         self.steps_per_period = max(1, round(control_period / scene_module.DT))
         self.action_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
@@ -214,8 +218,7 @@ class PegAndRingMotionEnv(SceneEnv):
             observation["gripper_closed"] = int(self.scene.gripper_state() == "closed")
             observation["ring_on_peg"] = np.array([r["on_peg"] for r in rings], dtype=np.int8)
         if "rgb" in self.obs_mode:
-            height, width = self.image_size
-            observation["rgb"] = self.scene.render(width, height).rgb
+            observation["rgb"] = self.pixel_camera.render(self.scene.client).rgb
         return observation
 
     def _info(self) -> dict:

@@ -19,16 +19,18 @@ from collections.abc import Mapping
 from types import ModuleType
 from typing import Any
 
+from knowledge.tasks import get_task
 from knowledge.types import Decision, InconsistentObservation, InvalidObservation, Observation
 from sim.worker import ServiceError
 
+TASK = "peg_and_ring"
+"""The task package both environments play (``knowledge/tasks/peg_and_ring/``)."""
+
 
 def task_checker() -> ModuleType:
-    """The peg-and-ring task's independent precondition checker (``check_decision``,
-    ``observation_conflicts``, ``ring_order``)."""
-    from knowledge import checker
-
-    return checker
+    """The task package's independent precondition checker (``check_decision``,
+    ``observation_conflicts``, ``ring_order``, ``release_point`` and the obstacle radii)."""
+    return get_task(TASK).module("checker")
 
 
 class ReasonerSession:
@@ -52,7 +54,7 @@ class ReasonerSession:
         InvalidObservation
             listing every schema problem.
         """
-        observation = Observation.from_json(data)
+        observation = Observation.from_json(data, task=TASK)
         if observation.sequence is None and self.order is not None:
             observation = observation.with_sequence(self.order)
         return observation

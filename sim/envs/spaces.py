@@ -8,7 +8,7 @@ value 0, so an observation and its encoding say the same thing.
 
 Actions: the task's actions that take a ring (``move_and_grasp``, ``carry_and_leave``,
 ``drop``) once per ring slot, the others (``move_to_start``, ``end``, ``hold``) once, in the
-order of :data:`knowledge.types.ACTIONS`.
+order of the task's vocabulary (``knowledge/tasks/peg_and_ring/vocabulary.toml``), then ``hold``.
 """
 
 from __future__ import annotations
@@ -18,15 +18,21 @@ from collections.abc import Sequence
 import numpy as np
 from gymnasium import spaces
 
-from knowledge.types import (
-    ACTIONS,
-    EXECUTED_ACTIONS,
-    GRIPPER_STATES,
-    MAX_COORDINATE,
-    RING_ACTIONS,
-    STATUSES,
-    Observation,
-)
+from knowledge.tasks import get_task
+from knowledge.types import Observation
+from knowledge.vocabulary import MAX_COORDINATE
+from sim.envs.reasoner import TASK
+
+_VOCABULARY = get_task(TASK).vocabulary
+EXECUTED_ACTIONS: tuple[str, ...] = tuple(_VOCABULARY.actions)
+"""The task's actions, which an observation can report as ``last_action``."""
+ACTIONS = (*EXECUTED_ACTIONS, "hold")
+RING_ACTIONS = tuple(name for name, a in _VOCABULARY.actions.items() if "ring" in a.params)
+"""The actions that take a ring: one choice per ring slot."""
+STATUSES = _VOCABULARY.parts["last_action"].field("status").values
+GRIPPER_STATES = _VOCABULARY.parts["robot"].field("gripper").values
+PARAMS = tuple(_VOCABULARY.params)
+"""A decision's parameters (``ring``, ``peg``), in the order the backends give them."""
 
 
 def observation_space(max_rings: int) -> spaces.Dict:

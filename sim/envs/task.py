@@ -30,13 +30,7 @@ from typing import Any
 
 from gymnasium.error import InvalidAction
 
-from knowledge.types import (
-    CARRY_OBSTACLE_RADIUS,
-    GRASP_OBSTACLE_RADIUS,
-    Decision,
-    InconsistentObservation,
-    Observation,
-)
+from knowledge.types import Decision, InconsistentObservation, Observation
 from sim import scene as scene_module
 from sim.envs.base import (
     EpisodeRecord,
@@ -47,7 +41,7 @@ from sim.envs.base import (
     shared_kinematics,
 )
 from sim.envs.reasoner import ReasonerSession, task_checker
-from sim.envs.spaces import ActionTable, encode_observation, observation_space
+from sim.envs.spaces import PARAMS, ActionTable, encode_observation, observation_space
 from sim.episode import (
     INJECTIONS,
     SETTLE_AFTER_END,
@@ -76,6 +70,11 @@ worker's default)."""
 
 def _distance(a: Any, b: Any) -> float:
     return math.dist(tuple(a), tuple(b))
+
+
+def _arguments(**given: str | None) -> tuple[tuple[str, str | None], ...]:
+    """A Decision's ``arguments``: every parameter of the task in order, None unless given."""
+    return tuple((name, given.get(name)) for name in PARAMS)
 
 
 class PegAndRingEnv(SceneEnv):
@@ -185,7 +184,9 @@ class PegAndRingEnv(SceneEnv):
         self._steps += 1
         decision, problems = self.judge(int(action))
         if decision is None:
-            refused = Decision(action="hold", rule="refused", because=tuple(problems))
+            refused = Decision(
+                action="hold", arguments=_arguments(), rule="refused", because=tuple(problems)
+            )
             self._record(refused, "refused")
             info = self._info()
             info["refused"] = problems
@@ -242,9 +243,9 @@ class PegAndRingEnv(SceneEnv):
                 return None, f"move_and_grasp: ring {ring} is not in the observation"
             return Decision(
                 action=name,
-                ring=ring,
+                arguments=_arguments(ring=ring),
                 target=seen.grasp_point,
-                obstacle_radius=GRASP_OBSTACLE_RADIUS,
+                obstacle_radius=self.checker.GRASP_OBSTACLE_RADIUS,
                 order=self.checker.ring_order(observation),
             ), ""
         if name == "carry_and_leave":
@@ -253,12 +254,11 @@ class PegAndRingEnv(SceneEnv):
                 return None, f"carry_and_leave: peg {ring} is not in the observation"
             return Decision(
                 action=name,
-                ring=ring,
-                peg=ring,
-                target=peg.release_point(),
-                obstacle_radius=CARRY_OBSTACLE_RADIUS,
+                arguments=_arguments(ring=ring, peg=ring),
+                target=self.checker.release_point(peg),
+                obstacle_radius=self.checker.CARRY_OBSTACLE_RADIUS,
             ), ""
-        return Decision(action=name, ring=ring), ""
+        return Decision(action=name, arguments=_arguments(ring=ring)), ""
 
     # -- execution -----------------------------------------------------------------------
 
@@ -382,7 +382,9 @@ class PegAndRingEnv(SceneEnv):
 
     def _expert(self) -> Decision:
         if isinstance(self._outcome, InconsistentObservation):
-            return Decision(action="hold", rule="hold", because=self._outcome.conflicts)
+            return Decision(
+                action="hold", arguments=_arguments(), rule="hold", because=self._outcome.conflicts
+            )
         return self.session.decide(self._outcome)
 
     def close(self) -> None:

@@ -211,7 +211,9 @@ def test_observation_encoding_stays_in_the_space_and_names_unknown_colors():
 
 def test_in_process_sessions_fix_the_order_and_reject_like_the_service():
     from knowledge.backends import create_backend
-    from knowledge.scenarios import full_task
+    from knowledge.tasks import get_task
+
+    full_task = get_task("peg_and_ring").module("scenarios").full_task
 
     backend = create_backend("asp")
     try:

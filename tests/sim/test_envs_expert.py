@@ -15,7 +15,7 @@ from sim.envs.dataset import DATASET_IDS, datasets_root, record
 from sim.envs.expert import MotionExpert
 from sim.envs.imitation import evaluate, fit_policy
 from sim.episode import EpisodeConfig, run_episode
-from sim.service_process import LocalService
+from surgkb.launcher import ServiceProcess
 
 pytestmark = pytest.mark.slow
 
@@ -34,7 +34,7 @@ def _starts(records) -> list[tuple]:
 
 @pytest.fixture(scope="module")
 def http_episode():
-    with LocalService(backends=("asp",)) as service:
+    with ServiceProcess(backends=("asp",)) as service:
         config = EpisodeConfig(backend="asp", seed=SEED, inject=INJECT, control_period=PERIOD)
         return run_episode(config, service.url, keep_trajectories=False)
 
