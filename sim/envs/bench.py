@@ -14,6 +14,7 @@ from collections.abc import Callable
 import gymnasium as gym
 
 from sim.envs import MOTION_ENV_ID, TASK_ENV_ID
+from sim.scene import SCENE_CAMERA
 
 FIRST_SEED = 1000
 
@@ -109,6 +110,7 @@ def run(quick: bool) -> dict:
             ),
         ),
     ]
+    camera = f"{SCENE_CAMERA.width}x{SCENE_CAMERA.height}"
     rows = [{"environment": name, "policy": policy, **_timed(case)} for name, policy, case in cases]
     return {
         "title": "Learning: environment steps per second and recording rate",
@@ -117,7 +119,7 @@ def run(quick: bool) -> dict:
             f"Seeds {seeds[0]}..{seeds[-1]} (not used by any test). A task-level step is one "
             "decision executed to its end: a camera frame and perception every 0.1 s of it; a "
             "refused choice executes nothing. A motion-level step is 0.1 s (24 physics steps, "
-            "IK at each); the expert's steps also render and perceive the 640x480 camera.",
+            f"IK at each); the expert's steps also render and perceive the {camera} camera.",
             "The random policies sample the action space (seeded): at the task level until the "
             "step limit (200) or the end, at the motion level for the episode's step count.",
         ],

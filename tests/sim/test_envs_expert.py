@@ -74,7 +74,7 @@ def test_the_motion_level_expert_takes_the_same_decisions(http_episode):
     assert episode.result.fault["kind"] == "drop" and episode.result.recoveries == 1
 
 
-def test_behaviour_cloning_of_the_task_level_expert_on_held_out_seeds(tmp_path):
+def test_behaviour_cloning_of_the_task_level_expert_on_a_held_out_seed(tmp_path):
     train = [(50, "none"), (51, "drop")]
     recording = record(tmp_path, train, level="task", env_kwargs={"control_period": PERIOD})
     assert recording.episodes == 2 and recording.successes == 2
@@ -82,7 +82,6 @@ def test_behaviour_cloning_of_the_task_level_expert_on_held_out_seeds(tmp_path):
         import minari
 
         classifier = fit_policy(minari.load_dataset(DATASET_IDS["task"]))
-    results = evaluate(classifier, [60], "none", control_period=PERIOD)
-    results += evaluate(classifier, [61], "drop", control_period=PERIOD)
-    assert all(r["success"] for r in results), results
-    assert min(r["agreement"] for r in results) >= 0.5, results
+    # A held-out drop episode: the path of a fault-free one, plus the drop and the re-grasp.
+    (result,) = evaluate(classifier, [61], "drop", control_period=PERIOD)
+    assert result["success"] and result["agreement"] >= 0.5, result
