@@ -41,6 +41,19 @@ def positive_float(text: str) -> float:
     return value
 
 
+def choice_list(choices: Sequence[str]) -> Callable[[str], list[str]]:
+    """A comma-separated list of ``choices`` (e.g. ``none,drop``), each named once."""
+
+    def parse(text: str) -> list[str]:
+        items = [item.strip() for item in text.split(",") if item.strip()]
+        bad = [item for item in items if item not in choices]
+        if not items or bad:
+            raise argparse.ArgumentTypeError(f"choose from {list(choices)}, got {text!r}")
+        return list(dict.fromkeys(items))
+
+    return parse
+
+
 def _int(text: str) -> int:
     try:
         return int(text)

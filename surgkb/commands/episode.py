@@ -17,6 +17,7 @@ from pathlib import Path
 
 from surgkb.commands._args import (
     UsageError,
+    choice_list,
     nonnegative_int,
     output_folder,
     positive_float,
@@ -28,17 +29,6 @@ from surgkb.commands._args import (
 
 INJECTIONS = ("none", "drop", "move")
 BACKENDS = ("asp", "owl")
-
-
-def _csv(choices: tuple[str, ...]):
-    def parse(text: str) -> list[str]:
-        items = [item.strip() for item in text.split(",") if item.strip()]
-        bad = [item for item in items if item not in choices]
-        if not items or bad:
-            raise argparse.ArgumentTypeError(f"choose from {list(choices)}, got {text!r}")
-        return items
-
-    return parse
 
 
 def _add_timing(parser: argparse.ArgumentParser) -> None:
@@ -228,13 +218,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.set_defaults(handler=_run)
 
     ev = subparsers.add_parser("eval", help="many seeded episodes in parallel; summary table")
-    ev.add_argument("--backend", type=_csv(BACKENDS), default=list(BACKENDS), help="e.g. asp,owl")
+    ev.add_argument(
+        "--backend", type=choice_list(BACKENDS), default=list(BACKENDS), help="e.g. asp,owl"
+    )
     ev.add_argument(
         "--episodes", type=positive_int, default=10, help="episodes per backend and fault"
     )
     ev.add_argument("--seed", type=nonnegative_int, default=0, help="first seed")
     ev.add_argument(
-        "--inject", type=_csv(INJECTIONS), default=list(INJECTIONS), help="e.g. none,drop"
+        "--inject", type=choice_list(INJECTIONS), default=list(INJECTIONS), help="e.g. none,drop"
     )
     ev.add_argument("--workers", type=positive_int, default=2, help="parallel episode processes")
     ev.add_argument(

@@ -5,67 +5,33 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-from typing import NoReturn
+
+from surgkb.commands._args import (
+    UsageError,
+    choice_list,
+    nonnegative_int,
+    output_folder,
+    positive_int,
+)
+from surgkb.commands.episode import BACKENDS, INJECTIONS
 
 TASKS = ("peg_and_ring",)
-INJECTIONS = ("none", "drop", "move")
-BACKENDS = ("asp", "owl")
+"""The tasks with a simulated scene (``ring_transfer`` has none yet)."""
 LEVELS = ("motion", "task")
 
 
-def _csv(choices: tuple[str, ...]):
-    def parse(text: str) -> list[str]:
-        items = [item.strip() for item in text.split(",") if item.strip()]
-        bad = [item for item in items if item not in choices]
-        if not items or bad:
-            raise argparse.ArgumentTypeError(f"choose from {list(choices)}, got {text!r}")
-        return list(dict.fromkeys(items))
-
-    return parse
-
-
-def _at_least(minimum: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
-        return value
-
-    return parse
-
-
-def _one_line_error(parser: argparse.ArgumentParser):
-    """argparse's error as one line naming the argument, exit 2 (no usage block)."""
-
-    def error(message: str) -> NoReturn:
-        print(f"{parser.prog}: {message}", file=sys.stderr)
-        sys.exit(2)
-
-    return error
-
-
 def _dataset(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from tqdm import tqdm
 
     from sim.envs.dataset import DATASET_IDS, plan_episodes, record
 
-    out = Path(args.out)
+    out = args.out
     target = out / DATASET_IDS[args.level]
     if target.exists():
-        print(
-            f"surgkb dataset: --out {out} already holds {DATASET_IDS[args.level]} "
-            f"({target}); choose another --out or remove it",
-            file=sys.stderr,
+        raise UsageError(
+            f"--out {out} already holds {DATASET_IDS[args.level]} ({target}); "
+            "choose another --out or remove it"
         )
-        return 2
-    if out.exists() and not out.is_dir():
-        print(f"surgkb dataset: --out {out} is not a directory", file=sys.stderr)
-        return 2
     plan = plan_episodes(args.episodes, args.seed, args.inject)
     # SIGTERM stops a recording the way Ctrl-C does: complete episodes stay readable.
     signal.signal(signal.SIGTERM, signal.default_int_handler)
@@ -116,19 +82,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "--out as its datasets root (MINARI_DATASETS_PATH=OUT minari.load_dataset(ID))."
         ),
     )
-    dataset.error = _one_line_error(dataset)
     dataset.add_argument("--task", choices=TASKS, default="peg_and_ring")
     dataset.add_argument(
-        "--episodes", type=_at_least(1), default=10, help="episodes per fault (default 10)"
+        "--episodes", type=positive_int, default=10, help="episodes per fault (default 10)"
     )
-    dataset.add_argument("--seed", type=_at_least(0), default=0, help="first seed (default 0)")
+    dataset.add_argument("--seed", type=nonnegative_int, default=0, help="first seed (default 0)")
     dataset.add_argument(
         "--inject",
-        type=_csv(INJECTIONS),
+        type=choice_list(INJECTIONS),
         default=list(INJECTIONS),
         help="faults, each with the same seeds (default none,drop,move)",
     )
-    dataset.add_argument("--out", required=True, help="the Minari datasets root to write into")
+    dataset.add_argument(
+        "--out", type=output_folder, required=True, help="the Minari datasets root to write into"
+    )
     dataset.add_argument(
         "--level",
         choices=LEVELS,
@@ -138,7 +105,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     dataset.add_argument("--backend", choices=BACKENDS, default="asp", help="the reasoner")
     dataset.add_argument(
         "--max-steps",
-        type=_at_least(1),
+        type=positive_int,
         default=None,
         help="truncate every episode after this many steps (default: the environment's limit)",
     )

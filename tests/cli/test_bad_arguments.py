@@ -37,6 +37,9 @@ CASES = [
     (["plot", "dmp", "--gesture", "wave"], {}, "--gesture"),
     (["plot", "dmp", "--dpi", "0"], {}, "--dpi"),
     (["plot", "dmp", "--out", "fig.bmp"], {}, "--out"),
+    (["dataset", "--out", "data", "--episodes", "0"], {}, "--episodes"),
+    (["dataset", "--out", "data", "--inject", "none,fire"], {}, "--inject"),
+    (["dataset", "--out", "/etc/hostname"], {}, "--out"),
     (["bench", "telepathy"], {}, "telepathy"),
     (["bench", "--out", "/etc/hostname"], {}, "--out"),
 ]
