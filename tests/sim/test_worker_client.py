@@ -22,6 +22,11 @@ DECISION = {
 }
 
 
+def decision(action: str, ring: str | None = None, **fields) -> Decision:
+    """A peg-and-ring decision as the service sends it: every parameter, None unless given."""
+    return Decision.from_json({"action": action, "ring": ring, "peg": None, **fields})
+
+
 def client_with(handler, **options) -> ServiceClient:
     client = ServiceClient("http://service.test", backoff=0.001, max_backoff=0.002, **options)
     client._http = httpx.Client(base_url=client.base_url, transport=httpx.MockTransport(handler))
@@ -39,7 +44,7 @@ def test_client_retries_transport_errors_and_503_then_succeeds():
             raise httpx.ConnectError("connection refused", request=request)
         if answer == 503:
             return httpx.Response(503, headers={"Retry-After": "0"}, json={"title": "busy"})
-        return httpx.Response(200, json={**DECISION, "links": {"self": "/x"}})
+        return httpx.Response(200, json={**DECISION, "position": 3})  # its place in the trace
 
     client = client_with(handler)
     decision = client.decide("s1", {"robot": {}})
@@ -122,10 +127,10 @@ class FakePlant:
         return self.runs[-1]
 
     def hold(self) -> FakeRun:
-        return self.execute(Decision(action="hold"))
+        return self.execute(decision("hold"))
 
     def clear_view(self) -> FakeRun:
-        run = self.execute(Decision(action="hold"))
+        run = self.execute(decision("hold"))
         run.clears_view = True
         return run
 
@@ -138,10 +143,10 @@ class ScriptedClient:
     def decide(self, session_id: str, observation: dict) -> Decision:
         t = observation["t"]
         if t < 0.25:
-            return Decision(action="move_and_grasp", ring="red", target=(0.5, 0.0, 0.01))
+            return decision("move_and_grasp", "red", target=[0.5, 0.0, 0.01])
         if t < 0.45:
-            return Decision(action="move_and_grasp", ring="red", target=(0.5, 0.1, 0.01))
-        return Decision(action="end", rule="R4")
+            return decision("move_and_grasp", "red", target=[0.5, 0.1, 0.01])
+        return decision("end", rule="R4")
 
 
 def test_worker_keeps_running_action_retargets_moved_goal_and_stops_at_end():
@@ -162,7 +167,7 @@ class HoldingClient:
     retries_used = 0
 
     def decide(self, session_id: str, observation: dict) -> Decision:
-        return Decision(action="hold", rule="hold", because=("R2: gripper is closed",))
+        return decision("hold", rule="hold", because=["R2: gripper is closed"])
 
 
 def test_worker_stops_after_a_bounded_hold():
@@ -185,7 +190,7 @@ class RejectingClient:
     def decide(self, session_id: str, observation: dict) -> Decision:
         if observation["t"] < self.until:
             raise ServiceError(422, {"conflicts": ["last_action names unknown ring red"]})
-        return Decision(action="end", rule="R4")
+        return decision("end", rule="R4")
 
 
 def test_rejected_frames_while_idle_clear_the_view_once_then_hold():
