@@ -14,8 +14,8 @@ from hypothesis import HealthCheck, settings
 from servicekit import shared_reasoners
 
 from service.app import create_app
-from service.process import ServerProcess
 from service.settings import Settings
+from surgkb.launcher import ServiceProcess
 
 #: The repository's schemathesis configuration (why a semantic 422 is expected).
 CONFIG = Path(__file__).resolve().parents[2] / "schemathesis.toml"
@@ -88,7 +88,7 @@ def test_schemathesis_from_outside_finds_no_failure(tmp_path):
         "none",
         "--no-color",
     ]
-    with ServerProcess(tmp_path / "st.sqlite3", env={"SURGKB_BACKENDS": "asp"}) as server:
+    with ServiceProcess(tmp_path / "st.sqlite3", backends=("asp",)) as server:
         run = subprocess.run(
             [*command, f"{server.url}/openapi.json"],
             capture_output=True,
