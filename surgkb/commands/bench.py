@@ -32,6 +32,7 @@ BENCHMARKS = {
     "motion": "motion.bench",
     "perception": "perception.bench",
     "episode": "sim.bench",
+    "learning": "sim.envs.bench",
 }
 
 _LIBRARIES = (
@@ -46,6 +47,8 @@ _LIBRARIES = (
     "pin",
     "pybullet",
     "opencv-python-headless",
+    "gymnasium",
+    "minari",
 )
 
 
