@@ -90,6 +90,8 @@ def test_schemathesis_from_outside_finds_no_failure(tmp_path):
         "--generation-database",
         "none",
         "--no-color",
+        "--request-timeout",  # the relaxed deadline below, not schemathesis's own 10 s
+        "40",
     ]
     # Conformance, not latency: a fuzzed observation naming hundreds of identifiers is a
     # new task instance to ground (about 0.5 s idle, several seconds on a loaded machine),
