@@ -19,6 +19,7 @@ from pathlib import Path
 
 from surgkb.commands._args import (
     UsageError,
+    choice_list,
     nonnegative_int,
     output_folder,
     positive_float,
@@ -36,17 +37,6 @@ MAX_TIME = {"peg_and_ring": 90.0, "ring_transfer": 180.0}
 """Default simulated time budgets [s]: ring_transfer's hand-overs take 11 s each."""
 DEMO_SEEDS = {"peg_and_ring": 0, "ring_transfer": 3}
 """The demo's seeds: ring_transfer seed 3 drops its ring while handing it over."""
-
-
-def _csv(choices: tuple[str, ...]):
-    def parse(text: str) -> list[str]:
-        items = [item.strip() for item in text.split(",") if item.strip()]
-        bad = [item for item in items if item not in choices]
-        if not items or bad:
-            raise argparse.ArgumentTypeError(f"choose from {list(choices)}, got {text!r}")
-        return items
-
-    return parse
 
 
 def _add_timing(parser: argparse.ArgumentParser) -> None:
@@ -320,13 +310,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.set_defaults(handler=_run)
 
     ev = subparsers.add_parser("eval", help="many seeded episodes in parallel; summary table")
-    ev.add_argument("--backend", type=_csv(BACKENDS), default=list(BACKENDS), help="e.g. asp,owl")
+    ev.add_argument(
+        "--backend", type=choice_list(BACKENDS), default=list(BACKENDS), help="e.g. asp,owl"
+    )
     ev.add_argument(
         "--episodes", type=positive_int, default=10, help="episodes per backend and fault"
     )
     ev.add_argument("--seed", type=nonnegative_int, default=0, help="first seed")
     ev.add_argument(
-        "--inject", type=_csv(INJECTIONS), default=list(INJECTIONS), help="e.g. none,drop"
+        "--inject", type=choice_list(INJECTIONS), default=list(INJECTIONS), help="e.g. none,drop"
     )
     ev.add_argument("--workers", type=positive_int, default=2, help="parallel episode processes")
     ev.add_argument(
@@ -345,7 +337,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="per backend: peg-and-ring with a ring dropped mid-carry, ring_transfer with a "
         "ring dropped during a hand-over (the README's demo)",
     )
-    demo.add_argument("--backend", type=_csv(BACKENDS), default=list(BACKENDS), help="e.g. asp")
+    demo.add_argument(
+        "--backend", type=choice_list(BACKENDS), default=list(BACKENDS), help="e.g. asp"
+    )
     demo.add_argument("--seed", type=nonnegative_int, default=0, help="the peg-and-ring seed")
     demo.add_argument(
         "--transfer-seed",
