@@ -157,6 +157,30 @@ def clear_rim_direction(
     return best
 
 
+def command_cartesian(
+    scene: object,
+    kinematics: object,
+    q_previous: np.ndarray,
+    position: np.ndarray,
+    yaw: float,
+    max_iterations: int = 200,
+) -> np.ndarray:
+    """Command the grasp frame to ``position`` (3,), pointing down with finger-axis ``yaw``.
+
+    IK is seeded at the previous command ``q_previous`` (7,), so the joints follow the path
+    continuously; the joint velocity sent along is the one that reaches the new target in one
+    physics step. Returns the commanded joint positions (7,).
+    """
+    result = kinematics.ik(
+        position, down_rotation(yaw), q0=q_previous, max_iterations=max_iterations
+    )
+    if not result.success:
+        logger.debug("IK inexact at %s (error %.4f)", np.round(position, 4), result.error)
+    q = np.asarray(result.q, dtype=float)
+    scene.set_arm_targets(q, (q - q_previous) / scene_module.DT)
+    return q
+
+
 def minimum_jerk(fraction: float) -> float:
     """The minimum-jerk profile ``10 t^3 - 15 t^4 + 6 t^5`` on [0, 1]."""
     t = min(max(fraction, 0.0), 1.0)
@@ -251,8 +275,9 @@ class ActionRun:
         self.on_step = on_step
         self.times = times or StageTimes()
         self.name = decision.action
-        self.ring = decision.ring
-        self.peg = decision.peg
+        # a hold made in code names no parameters; the service's name them all
+        self.ring = getattr(decision, "ring", None)
+        self.peg = getattr(decision, "peg", None)
         self.obstacle_radius = decision.obstacle_radius
         self.index = index
         self.target = decision.target
@@ -280,6 +305,14 @@ class ActionRun:
             if self.on_step is not None:
                 self.on_step(self)
         return self.status
+
+    def pursues(self, decision: Decision) -> bool:
+        """Whether ``decision`` asks for what this run does (its action, on its ring)."""
+        return (self.name, self.ring) == (decision.action, getattr(decision, "ring", None))
+
+    def last_action(self) -> dict:
+        """This run as the ``last_action`` of the next observation."""
+        return {"name": self.name, "ring": self.ring, "status": self.status}
 
     def retarget(self, target: tuple[float, float, float]) -> bool:
         """Change the goal online; refused outside the approach phase."""
@@ -428,13 +461,7 @@ class Executor:
 
     def _command_cartesian(self, position: np.ndarray, yaw: float) -> None:
         with self.times.measure("ik"):
-            result = self.kinematics.ik(position, down_rotation(yaw), q0=self._q)
-        if not result.success:
-            logger.debug("IK inexact at %s (error %.4f)", np.round(position, 4), result.error)
-        q = np.asarray(result.q, dtype=float)
-        qd = (q - self._q) / scene_module.DT
-        self._q = q
-        self.scene.set_arm_targets(q, qd)
+            self._q = command_cartesian(self.scene, self.kinematics, self._q, position, yaw)
 
     def _line(
         self,

@@ -157,9 +157,13 @@ class ServiceClient:
             f"last: {last_error}"
         )
 
-    def create_session(self, backend: str, sequence: list[str] | None = None) -> str:
-        """``POST /v1/sessions``; return the new session's id."""
+    def create_session(
+        self, backend: str, sequence: list[str] | None = None, task: str | None = None
+    ) -> str:
+        """``POST /v1/sessions`` (for ``task``, default the service's); return its id."""
         body: dict[str, Any] = {"backend": backend}
+        if task is not None:
+            body["task"] = task
         if sequence is not None:
             body["sequence"] = list(sequence)
         return str(self.request("POST", "/v1/sessions", json=body).json()["id"])
@@ -168,8 +172,12 @@ class ServiceClient:
         """``POST /v1/sessions/{id}/observations``; return the Decision."""
         response = self.request("POST", f"/v1/sessions/{session_id}/observations", json=observation)
         body = response.json()
-        # A session's answer adds the decision's place in the trace; the Decision keeps the rest.
-        return Decision.from_json({k: v for k, v in body.items() if k != "position"})
+        # The service adds fields of its own (the decision's place in the trace, links): a
+        # Decision keeps its common fields and its parameters, which are identifiers or null.
+        common = Decision.__dataclass_fields__
+        return Decision.from_json(
+            {k: v for k, v in body.items() if k in common or v is None or isinstance(v, str)}
+        )
 
     def trace(self, session_id: str) -> list[dict]:
         """All items of ``GET /v1/sessions/{id}/trace``, following pagination."""
@@ -204,6 +212,12 @@ class ActionRun(Protocol):
 
     def retarget(self, target: tuple[float, float, float]) -> bool:
         """Change the goal online; False when the action can no longer take it."""
+
+    def pursues(self, decision: Decision) -> bool:
+        """Whether ``decision`` asks for what this run does."""
+
+    def last_action(self) -> dict:
+        """This run as the ``last_action`` of the next observation."""
 
 
 class Plant(Protocol):
@@ -357,7 +371,7 @@ class Worker:
                 event, run = self._apply(new, run, log)
             changed = not rejected and (
                 decision is None
-                or (new.action, new.ring) != (decision.action, decision.ring)
+                or (new.action, new.arguments) != (decision.action, decision.arguments)
                 or event == "retarget"
             )
             record = DecisionRecord(
@@ -389,7 +403,7 @@ class Worker:
             while run.status == "running" and run.atomic and self.plant.time < self.config.max_time:
                 self._advance(run)
             if run.name != "hold":
-                last_action = {"name": run.name, "ring": run.ring, "status": run.status}
+                last_action = run.last_action()
         else:
             log.outcome = "timeout"
         log.retries = self.client.retries_used - retries_before
@@ -411,12 +425,7 @@ class Worker:
             if run is not None and run.name == "hold":
                 return "hold", run
             return "hold", self.plant.hold()
-        same_action = (
-            run is not None
-            and run.status == "running"
-            and run.name == new.action
-            and run.ring == new.ring
-        )
+        same_action = run is not None and run.status == "running" and run.pursues(new)
         if same_action:
             if (
                 new.action == "move_and_grasp"

@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "surgkb.commands.perception",
     "surgkb.commands.sim",
     "surgkb.commands.episode",
+    "surgkb.commands.learning",
     "surgkb.commands.bench",
 )
 
