@@ -72,20 +72,6 @@ class DecisionOut(BaseModel):
         extra="allow",
         json_schema_extra={
             "additionalProperties": {"anyOf": [{"type": "string"}, {"type": "null"}]},
-            "examples": [
-                {
-                    "action": "carry_and_leave",
-                    "ring": "red",
-                    "peg": "red",
-                    "target": [0.55, 0.15, 0.12],
-                    "obstacle_radius": 0.08,
-                    "rule": "R3",
-                    "because": ["last action move_and_grasp(red) is done", "gripper is closed"],
-                    "backend": "asp",
-                    "elapsed_ms": 0.4,
-                    "order": None,
-                }
-            ],
         },
     )
     action: Identifier = Field(description="one of the task's actions, or `hold`")

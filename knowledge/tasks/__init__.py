@@ -101,6 +101,20 @@ class Task:
         }
 
 
+def _check_compiled(folder: Path) -> None:
+    """Refuse a package whose task.lp or task.owl were not generated from its current
+    sources: its backends and its readback would disagree."""
+    from knowledge.compiler import unstamped
+
+    old = unstamped(folder)
+    if old:
+        raise TaskFileError(
+            old[0],
+            None,
+            f"not generated from the current sources (run surgkb task compile {folder})",
+        )
+
+
 class _Registry:
     def __init__(self) -> None:
         self._lock = threading.Lock()
@@ -134,6 +148,7 @@ class _Registry:
             for folder in self.folders():
                 try:
                     task = Task(folder.resolve(), load_model(folder))
+                    _check_compiled(folder)
                 except TaskFileError as exc:
                     logger.error("task package %s is not served: %s", folder, exc)
                     self._errors[folder] = exc

@@ -139,14 +139,13 @@ def test_a_broken_package_is_refused_with_file_line_and_reason(tmp_path, case, c
     reload_tasks()
     try:
         assert "peg_and_ring" in installed_tasks() and "block_sorting" not in installed_tasks()
-        if case != "SWRL cannot express":  # that one loads; its SWRL fails when compiled
-            assert folder in task_errors()
+        assert folder in task_errors()
     finally:
         monkeypatch.delenv(ENVIRONMENT)
         reload_tasks()
 
 
-def test_stale_artefacts_are_found_and_rewritten(tmp_path):
+def test_stale_artefacts_are_found_refused_and_rewritten(tmp_path, monkeypatch):
     folder = tmp_path / "block_sorting"
     shutil.copytree(TOY, folder)
     (folder / "rules.kb").write_text(
@@ -154,8 +153,19 @@ def test_stale_artefacts_are_found_and_rewritten(tmp_path):
     )
     assert sorted(p.name for p in stale(folder)) == ["task.lp", "task.owl"]
     assert main(["task", "compile", str(folder), "--check"]) == 1
-    assert sorted(p.name for p in write(folder)) == ["task.lp", "task.owl"]
-    assert stale(folder) == []
+    # an edited package is not served until it is compiled again
+    monkeypatch.setenv(ENVIRONMENT, str(tmp_path))
+    reload_tasks()
+    try:
+        assert "block_sorting" not in installed_tasks()
+        assert "run surgkb task compile" in task_errors()[folder].reason
+        assert sorted(p.name for p in write(folder)) == ["task.lp", "task.owl"]
+        assert stale(folder) == []
+        reload_tasks()
+        assert installed_tasks()["block_sorting"].folder == folder.resolve()
+    finally:
+        monkeypatch.delenv(ENVIRONMENT)
+        reload_tasks()
 
 
 def _action_names() -> set[str]:
