@@ -47,8 +47,10 @@ PAPER_OWL_SIZE = {
 }
 #: --quick compares every QUICK_STRIDE-th state of the exhaustive 3-ring space.
 QUICK_STRIDE = 25
-#: A state space larger than this is compared on a seeded sample of this many states
-#: (the whole of it is ``surgkb task check``'s job).
+#: A state space of more than WHOLE_SPACE states (peg-and-ring's 39,168 are compared whole)
+#: is compared on a seeded sample of SPACE_SAMPLE states; the whole of it is
+#: ``surgkb task check``'s job.
+WHOLE_SPACE = 50_000
 SPACE_SAMPLE = 5_000
 
 
@@ -216,7 +218,7 @@ def run(
     for size in harness.space_sizes(package):
         states = harness.space_states(package, size)
         name = "exhaustive" if size is None else f"exhaustive, {size} objects"
-        if len(states) > SPACE_SAMPLE:  # a seeded sample of a large space, in order
+        if len(states) > WHOLE_SPACE:  # a seeded sample of a large space, in order
             picked = np.sort(rng.choice(len(states), SPACE_SAMPLE, replace=False))
             states, name = [states[int(i)] for i in picked], f"{name} (sampled)"
         sets[name] = list(states)[::QUICK_STRIDE] if quick else list(states)
