@@ -1150,12 +1150,14 @@ def encode(model: TaskModel) -> Encoding:
     c = _Compiler(model)
     for plan in model.conflicts:
         c.label, c.line = f"conflict {plan.template!r}", plan.line
-        head = c.output(asp.conflict_name(plan), plan.variables, ("conflicts", plan.key))
+        for name in plan.variables:  # what a variable ranges over is this conflict's own
+            c.var_part.pop(name, None)
         body = (
             _constraint(c, plan)
             if plan.constraint
             else c.conjunction(plan.body.elements, set(), keep=set(plan.variables))
         )
+        head = c.output(asp.conflict_name(plan), plan.variables, ("conflicts", plan.key))
         c.emit(head, body)
     for plan in model.rules:
         _encode_rule(c, plan)
