@@ -66,7 +66,7 @@ _FORBID = ConfigDict(extra="forbid")
 
 class DecisionOut(BaseModel):
     """The next action and why (DESIGN.md, "Decision (response) - v1"); the action's
-    parameters are the task's (peg-and-ring: `ring`, `peg`)."""
+    parameters are the task's (`GET /v1/tasks/{task}`)."""
 
     model_config = ConfigDict(
         extra="allow",
@@ -99,7 +99,7 @@ class CompareIn(BaseModel):
 
 class CompareOut(BaseModel):
     decisions: dict[str, DecisionOut] = Field(description="one decision per served backend")
-    agree: bool = Field(description="all decisions make the same choice (action, ring, ...)")
+    agree: bool = Field(description="all decisions make the same choice (action and parameters)")
     elapsed_ms: dict[str, float] = Field(description="each backend's reasoning time")
 
 
@@ -109,7 +109,7 @@ class SessionIn(BaseModel):
     task: TaskName = Field(DEFAULT_TASK, description="the session's task, for all its observations")
     sequence: Colors | None = Field(
         None,
-        description="ring order for the whole session; default: fixed by the first decision",
+        description="the task's order for the whole session; default: fixed by the first decision",
         json_schema_extra={"uniqueItems": True},
     )
 
@@ -132,7 +132,7 @@ class SessionCounts(BaseModel):
 
 class RetryOut(BaseModel):
     action: str | None = Field(description="action whose failures are being counted")
-    arguments: dict[str, str] = Field(description="its parameters (peg-and-ring: the ring)")
+    arguments: dict[str, str] = Field(description="its parameters, as the task names them")
     failures: int = Field(ge=0, description="consecutive failed outcomes")
     budget: int = Field(ge=1, description="failures after which the session holds")
 
@@ -145,7 +145,7 @@ class SessionOut(BaseModel):
         description="new: no observation yet; ended: the last decision was `end`"
     )
     sequence: list[str] | None = Field(description="the order the session was created with")
-    order: list[str] | None = Field(description="the ring order fixed for the session")
+    order: list[str] | None = Field(description="the task's order fixed for the session")
     current_action: DecisionOut | None = Field(description="the latest decision")
     counts: SessionCounts
     retry: RetryOut
