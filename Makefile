@@ -20,10 +20,12 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/surgkb demo
 
+# -n 2 --dist loadfile: both cores, and each test module (with its module-scoped fixtures:
+# the exhaustive outcomes, a JVM) on one worker, so that nothing expensive is built twice.
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadfile
 
 lint: $(STAMP)
 	$(BIN)/ruff check --fix .

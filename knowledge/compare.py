@@ -46,7 +46,7 @@ PAPER_OWL_SIZE = {
     "data_properties": 17,
 }
 #: --quick compares every QUICK_STRIDE-th state of the exhaustive 3-ring space.
-QUICK_STRIDE = 25
+QUICK_STRIDE = 100
 #: A state space of more than WHOLE_SPACE states (peg-and-ring's 39,168 are compared whole)
 #: is compared on a seeded sample of SPACE_SAMPLE states; the whole of it is
 #: ``surgkb task check``'s job.
