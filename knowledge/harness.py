@@ -226,6 +226,27 @@ def _sweep_share(
     return checked, compared
 
 
+@dataclass(frozen=True)
+class Step:
+    """One scripted observation and the decision the rules prescribe for it (``expect``:
+    the decision's parameters that must have these values). A package's ``scenarios``
+    module lists them in :class:`Episode` s."""
+
+    observation: Observation
+    action: str
+    expect: dict = field(default_factory=dict)
+
+    @property
+    def ring(self) -> str | None:
+        return self.expect.get("ring")
+
+
+@dataclass(frozen=True)
+class Episode:
+    name: str
+    steps: tuple[Step, ...]
+
+
 def scenario_failures(task: Task, backend) -> Iterator[str]:
     """Each step of the package's scripted episodes that ``backend`` decides otherwise."""
     scenarios = task.module("scenarios")

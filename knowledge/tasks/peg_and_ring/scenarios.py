@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
+from knowledge.harness import Episode, Step
 from knowledge.types import Observation
 
 COLORS = ("red", "green", "blue")
@@ -37,26 +37,6 @@ GRASP_OFFSET = 0.015
 BOARD_Z = 0.01
 #: Order without a sequence: nearest to the base in the xy-plane first.
 DISTANCE_ORDER = ("green", "red", "blue")
-
-
-@dataclass(frozen=True)
-class Step:
-    """One observation and the decision the rules prescribe for it (``expect``: the
-    decision's parameters that must have these values)."""
-
-    observation: Observation
-    action: str
-    expect: dict = field(default_factory=dict)
-
-    @property
-    def ring(self) -> str | None:
-        return self.expect.get("ring")
-
-
-@dataclass(frozen=True)
-class Episode:
-    name: str
-    steps: tuple[Step, ...]
 
 
 def _grasp_point(position: Sequence[float]) -> tuple[float, float, float]:

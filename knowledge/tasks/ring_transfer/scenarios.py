@@ -17,8 +17,8 @@ hand-over.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
+from knowledge.harness import Episode, Step
 from knowledge.types import Observation
 
 COLORS = ("red", "green", "blue", "yellow")
@@ -49,21 +49,6 @@ def reach_of(xy: Sequence[float]) -> list[str]:
 def grasp_point(position: Sequence[float]) -> list[float]:
     x, y, z = position
     return [round(x - 0.012, 4), round(y, 4), z]
-
-
-@dataclass(frozen=True)
-class Step:
-    """One observation and the decision the rules prescribe (``expect``: parameters)."""
-
-    observation: Observation
-    action: str
-    expect: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Episode:
-    name: str
-    steps: tuple[Step, ...]
 
 
 class _Script:

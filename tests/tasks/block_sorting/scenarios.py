@@ -2,27 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
+from knowledge.harness import Episode, Step
 from knowledge.types import Observation
 
 BINS = [
     {"name": "left", "accepts": "red", "position": [0.5, -0.2, 0.0]},
     {"name": "right", "accepts": "blue", "position": [0.5, 0.2, 0.0]},
 ]
-
-
-@dataclass(frozen=True)
-class Step:
-    observation: Observation
-    action: str
-    expect: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Episode:
-    name: str
-    steps: tuple
 
 
 def observation(bins_of: dict, holding=False, last=None) -> Observation:
