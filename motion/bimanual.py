@@ -95,6 +95,7 @@ class ArmKinematics:
         for geometry in robot:
             geometry.geometry.computeLocalAABB()
         self._robot = list(robot)
+        self._shapes_at: tuple[bytes, list[LinkShape]] | None = None  # the last link_shapes
         self._shoulder, self._hand_length, self._wrist_reach = _reach_bound(self.panda)
 
     # -- frames -----------------------------------------------------------------------------
@@ -204,8 +205,14 @@ class ArmKinematics:
     # -- arm against arm --------------------------------------------------------------------
 
     def link_shapes(self, q: Sequence[float]) -> list[LinkShape]:
-        """The arm's collision geometries placed in the world at ``q`` (7,)."""
+        """The arm's collision geometries placed in the world at ``q`` (7,).
+
+        The last configuration's are kept: a sampled IK tests its candidates against one
+        configuration of the other arm, and an arm at rest is checked at the same one."""
         q = finite_array(q, "q", (self.panda.n_joints,))
+        key = q.tobytes()
+        if self._shapes_at is not None and self._shapes_at[0] == key:
+            return list(self._shapes_at[1])
         panda = self.panda
         pin.updateGeometryPlacements(
             panda.model, panda.data, panda.geometry, panda.geometry_data, q
@@ -223,7 +230,8 @@ class ArmKinematics:
                     float(shape.aabb_radius),
                 )
             )
-        return shapes
+        self._shapes_at = (key, shapes)
+        return list(shapes)
 
 
 def _reach_bound(panda: PandaKinematics) -> tuple[np.ndarray, float, float]:
@@ -271,23 +279,27 @@ def touching_links(
     import coal  # pinocchio's collision library, installed with pin
 
     request, result = coal.CollisionRequest(), coal.CollisionResult()
-    shapes = second.link_shapes(q_second)
+    ours, theirs = first.link_shapes(q_first), second.link_shapes(q_second)
+    # every pair's bounding spheres in one array operation; coal's exact test runs only for
+    # the pairs whose spheres meet, row by row as the nested loops would take them
+    centres = np.array([a.center for a in ours]), np.array([b.center for b in theirs])
+    radii = np.array([a.radius for a in ours]), np.array([b.radius for b in theirs])
+    gaps = np.linalg.norm(centres[0][:, None] - centres[1][None], axis=2)
+    close = np.argwhere(gaps <= radii[0][:, None] + radii[1][None])  # in the loops' order
     touching = []
-    for a in first.link_shapes(q_first):
-        for b in shapes:
-            if np.linalg.norm(a.center - b.center) > a.radius + b.radius:
-                continue
-            result.clear()
-            coal.collide(
-                a.geometry,
-                coal.Transform3s(a.placement.rotation, a.placement.translation),
-                b.geometry,
-                coal.Transform3s(b.placement.rotation, b.placement.translation),
-                request,
-                result,
-            )
-            if result.isCollision():
-                touching.append((a.name, b.name))
-                if first_only:
-                    return touching
+    for i, j in close:
+        a, b = ours[i], theirs[j]
+        result.clear()
+        coal.collide(
+            a.geometry,
+            coal.Transform3s(a.placement.rotation, a.placement.translation),
+            b.geometry,
+            coal.Transform3s(b.placement.rotation, b.placement.translation),
+            request,
+            result,
+        )
+        if result.isCollision():
+            touching.append((a.name, b.name))
+            if first_only:
+                return touching
     return touching

@@ -512,11 +512,14 @@ class Perceiver:
         self._board = plane
         return plane
 
-    def _color_clusters(self, cloud: _Points) -> list[Cluster]:
-        """Euclidean clusters of ``cloud``, each colorID (and the uncolored) apart."""
+    def _color_clusters(self, cloud: _Points, only: set[int] | None = None) -> list[Cluster]:
+        """Euclidean clusters of ``cloud``, each colorID (and the uncolored) apart; with
+        ``only``, of those colorIDs alone (each colorID is clustered by itself)."""
         config = self.config
         clusters = []
         for label in np.unique(cloud.labels):
+            if only is not None and int(label) not in only:
+                continue
             members = np.flatnonzero(cloud.labels == label)
             ids = cluster_euclidean(
                 cloud.points[members], config.cluster_tolerance, config.min_cluster_points
@@ -536,10 +539,11 @@ class Perceiver:
         config = self.config
         basis = plane_basis(plane[:3])
         located = {peg.color for peg in self._pegs.values()}
+        # a layout without some color leaves its peg missing in every frame: only the
+        # colors still missing are clustered (a third of a frame's time otherwise)
+        missing = {i for i, name in enumerate(config.colors.names) if name not in located}
         found: dict[str, list[tuple[int, Cluster, np.ndarray]]] = {}
-        for cluster in self._color_clusters(objects):
-            if cluster.color is None or cluster.color in located:
-                continue
+        for cluster in self._color_clusters(objects, only=missing):
             evidence = (
                 config.start_peg_min_height
                 if cluster.color in config.start_peg_colors

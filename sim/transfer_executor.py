@@ -520,7 +520,7 @@ class ArmMotion:
 
     def record(self, trajectory: Trajectory | None) -> None:
         if trajectory is not None:
-            trajectory.executed.append(self.pose()[0].tolist())
+            trajectory.executed.append(self.arm.ee_pose()[0].tolist())
 
 
 class TransferExecutor:

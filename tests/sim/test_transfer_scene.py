@@ -248,6 +248,25 @@ def test_same_seed_same_physics_at_every_step_and_scenes_do_not_interfere():
         assert np.ptp(moved[:, -13 * len(a.rings) + 2]) > 0.05  # the tossed ring fell
 
 
+def test_a_frame_is_the_whole_scene_s_frame_pixel_for_pixel():
+    # ``render`` draws the board and pegs once and the moving bodies every frame; the twin
+    # scene is drawn whole by TinyRenderer at the same states: arms swinging over the board,
+    # hands closing, a ring tossed into the air
+    with ts.RingTransferScene(5) as composed, ts.RingTransferScene(5) as whole:
+        frames = []
+        for k in range(120):
+            for scene in (composed, whole):
+                _swing(scene, k)
+                scene.step(2)
+            if k % 20 == 0:
+                frame, reference = composed.render(), ts.CAMERA.render(whole.client)
+                np.testing.assert_array_equal(frame.rgb, reference.rgb, err_msg=f"step {k}")
+                np.testing.assert_array_equal(frame.depth, reference.depth, err_msg=f"step {k}")
+                frames.append(frame)
+        assert np.isfinite(frames[0].depth).mean() > 0.5  # the board fills the view
+        assert np.any(frames[0].rgb != frames[-1].rgb)  # and the arms moved in it
+
+
 # -- each arm's workspace and perception ----------------------------------------------------
 
 
