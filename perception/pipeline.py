@@ -320,7 +320,7 @@ class Perceiver:
         self._last_seen: dict[str, RingDetection] = {}
         self._settled: dict[str, RingDetection] = {}
         self._board: np.ndarray | None = None
-        self._ring_fits: dict[str, tuple[np.ndarray, RingPose]] = {}
+        self._ring_fits: dict[str, tuple[np.ndarray, RingPose, np.ndarray]] = {}
         self._camera_rays: tuple[tuple, np.ndarray] | None = None
 
     @property
@@ -628,8 +628,7 @@ class Perceiver:
             candidate = self._ring_candidate(color, by_color.get(color, []), others, diagnostics)
             if candidate is None:
                 continue
-            pose = self._fit_ring(color, candidate.points)
-            grasp = rim_grasp_point(pose.center, pose.axis, pose.radius)
+            pose, grasp = self._fit_ring(color, candidate.points)
             around = [p.id for p in self.pegs if ring_around_peg(pose, p.pose)]
             around_peg = around[0] if around else None
             if around_peg not in (None, color) and around_peg not in self._start_peg_ids():
@@ -642,18 +641,20 @@ class Perceiver:
                 diagnostics.append(f"peg: no {color} peg located")
         return tuple(rings), tuple(others)
 
-    def _fit_ring(self, color: str, points: np.ndarray) -> RingPose:
-        """``fit_ring``, or the last frame's fit when the ring's points are the same.
+    def _fit_ring(self, color: str, points: np.ndarray) -> tuple[RingPose, np.ndarray]:
+        """``fit_ring`` and the fit's ``rim_grasp_point`` (3,), or the last frame's when the
+        ring's points are the same.
 
         A ring at rest that nothing passes in front of gives the very same points in every
         frame of the fixed camera; only a ring that moved, or whose view changed, is fitted.
         """
         last = self._ring_fits.get(color)
         if last is not None and np.array_equal(last[0], points):
-            return last[1]
+            return last[1], last[2]
         pose = fit_ring(points)
-        self._ring_fits[color] = (points, pose)
-        return pose
+        grasp = rim_grasp_point(pose.center, pose.axis, pose.radius)
+        self._ring_fits[color] = (points, pose, grasp)
+        return pose, grasp
 
     def _with_hidden(
         self,
