@@ -616,9 +616,10 @@ def nearer_surface(behind: CameraFrame, front: CameraFrame) -> CameraFrame:
     """One frame (of one camera) of two sets of bodies drawn apart: per pixel, the nearer
     surface's color and depth (``behind``'s where they are equally far, as far as the
     depth images tell; where neither shows anything, the cleared background)."""
-    take = ~np.isnan(front.depth) & ~(behind.depth <= front.depth)
-    return dataclasses.replace(
-        front,
-        rgb=np.where(take[..., None], front.rgb, behind.rgb),
-        depth=np.where(take, front.depth, behind.depth),
-    )
+    # the moving bodies cover a few percent of the pixels: copy those (np.where over the
+    # whole image took three times as long)
+    take = np.flatnonzero(~np.isnan(front.depth) & ~(behind.depth <= front.depth))
+    rgb, depth = behind.rgb.copy(), behind.depth.copy()
+    rgb.reshape(-1, 3)[take] = np.take(front.rgb.reshape(-1, 3), take, axis=0)
+    depth.reshape(-1)[take] = front.depth.reshape(-1)[take]
+    return dataclasses.replace(front, rgb=rgb, depth=depth)
