@@ -320,7 +320,7 @@ class Perceiver:
         self._last_seen: dict[str, RingDetection] = {}
         self._settled: dict[str, RingDetection] = {}
         self._board: np.ndarray | None = None
-        self._ring_fits: dict[str, tuple[np.ndarray, RingPose]] = {}
+        self._ring_fits: dict[str, tuple[np.ndarray, RingPose, np.ndarray]] = {}
         self._camera_rays: tuple[tuple, np.ndarray] | None = None
 
     @property
@@ -512,11 +512,14 @@ class Perceiver:
         self._board = plane
         return plane
 
-    def _color_clusters(self, cloud: _Points) -> list[Cluster]:
-        """Euclidean clusters of ``cloud``, each colorID (and the uncolored) apart."""
+    def _color_clusters(self, cloud: _Points, only: set[int] | None = None) -> list[Cluster]:
+        """Euclidean clusters of ``cloud``, each colorID (and the uncolored) apart; with
+        ``only``, of those colorIDs alone (each colorID is clustered by itself)."""
         config = self.config
         clusters = []
         for label in np.unique(cloud.labels):
+            if only is not None and int(label) not in only:
+                continue
             members = np.flatnonzero(cloud.labels == label)
             ids = cluster_euclidean(
                 cloud.points[members], config.cluster_tolerance, config.min_cluster_points
@@ -536,10 +539,11 @@ class Perceiver:
         config = self.config
         basis = plane_basis(plane[:3])
         located = {peg.color for peg in self._pegs.values()}
+        # a layout without some color leaves its peg missing in every frame: only the
+        # colors still missing are clustered (a third of a frame's time otherwise)
+        missing = {i for i, name in enumerate(config.colors.names) if name not in located}
         found: dict[str, list[tuple[int, Cluster, np.ndarray]]] = {}
-        for cluster in self._color_clusters(objects):
-            if cluster.color is None or cluster.color in located:
-                continue
+        for cluster in self._color_clusters(objects, only=missing):
             evidence = (
                 config.start_peg_min_height
                 if cluster.color in config.start_peg_colors
@@ -624,8 +628,7 @@ class Perceiver:
             candidate = self._ring_candidate(color, by_color.get(color, []), others, diagnostics)
             if candidate is None:
                 continue
-            pose = self._fit_ring(color, candidate.points)
-            grasp = rim_grasp_point(pose.center, pose.axis, pose.radius)
+            pose, grasp = self._fit_ring(color, candidate.points)
             around = [p.id for p in self.pegs if ring_around_peg(pose, p.pose)]
             around_peg = around[0] if around else None
             if around_peg not in (None, color) and around_peg not in self._start_peg_ids():
@@ -638,18 +641,20 @@ class Perceiver:
                 diagnostics.append(f"peg: no {color} peg located")
         return tuple(rings), tuple(others)
 
-    def _fit_ring(self, color: str, points: np.ndarray) -> RingPose:
-        """``fit_ring``, or the last frame's fit when the ring's points are the same.
+    def _fit_ring(self, color: str, points: np.ndarray) -> tuple[RingPose, np.ndarray]:
+        """``fit_ring`` and the fit's ``rim_grasp_point`` (3,), or the last frame's when the
+        ring's points are the same.
 
         A ring at rest that nothing passes in front of gives the very same points in every
         frame of the fixed camera; only a ring that moved, or whose view changed, is fitted.
         """
         last = self._ring_fits.get(color)
         if last is not None and np.array_equal(last[0], points):
-            return last[1]
+            return last[1], last[2]
         pose = fit_ring(points)
-        self._ring_fits[color] = (points, pose)
-        return pose
+        grasp = rim_grasp_point(pose.center, pose.axis, pose.radius)
+        self._ring_fits[color] = (points, pose, grasp)
+        return pose, grasp
 
     def _with_hidden(
         self,
