@@ -20,12 +20,10 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/surgkb demo
 
-# -n 2 --dist loadfile: both cores, and each test module (with its module-scoped fixtures:
-# the exhaustive outcomes, a JVM) on one worker, so that nothing expensive is built twice.
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -n 2 --dist loadfile
+	$(BIN)/python -m pytest
 
 lint: $(STAMP)
 	$(BIN)/ruff check --fix .
