@@ -35,8 +35,11 @@ TASKS = ("peg_and_ring", "ring_transfer")
 DROP_DURING = ("carry_and_leave", "handover")
 MAX_TIME = {"peg_and_ring": 90.0, "ring_transfer": 180.0}
 """Default simulated time budgets [s]: ring_transfer's hand-overs take 11 s each."""
-DEMO_SEEDS = {"peg_and_ring": 0, "ring_transfer": 3}
-"""The demo's seeds: ring_transfer seed 3 drops its ring while handing it over."""
+DEMO_SEEDS = {"peg_and_ring": 0, "ring_transfer": 14}
+"""The demo's seeds. ring_transfer seed 14 (2 rings, 1 hand-over) drops its yellow ring
+while the left arm brings it to the hand-over point, and the right arm re-grasps it. A
+drop fault fires at a seeded occurrence of its action, so a seed with fewer hand-overs
+than that occurrence (seed 3: 4 rings, 2 hand-overs) never drops during one."""
 
 
 def _add_timing(parser: argparse.ArgumentParser) -> None:
