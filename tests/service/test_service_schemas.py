@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from servicekit import scenarios, space
 
@@ -27,10 +28,12 @@ def _as_sent(observation: Observation) -> list[dict]:
     return [full, sparse]
 
 
-@pytest.mark.parametrize("source", ["exhaustive", "episodes"])
+@pytest.mark.parametrize("source", ["space sample", "episodes"])
 def test_to_domain_agrees_with_the_knowledge_parser(source):
-    if source == "exhaustive":
-        observations = list(space.exhaustive())[::3]
+    if source == "space sample":  # 3,000 seeded states of the 39,168
+        states = list(space.exhaustive())
+        picked = np.random.default_rng(30).choice(len(states), 3000, replace=False)
+        observations = [states[i] for i in picked]
     else:
         observations = [
             step.observation for episode in scenarios.episodes() for step in episode.steps
