@@ -441,59 +441,22 @@ class PegRingScene:
     # -- building ------------------------------------------------------------------------
 
     def _make_board(self) -> int:
-        c = self._client
-        half = _BOARD_HALF_EXTENTS
-        collision = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
-        visual = c.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=_BOARD_RGBA)
-        board = c.createMultiBody(0.0, collision, visual, (*_BOARD_CENTER, -half[2]))
-        c.changeDynamics(board, -1, lateralFriction=0.8, spinningFriction=0.001)
-        return board
+        return make_board(self._client, _BOARD_CENTER, _BOARD_HALF_EXTENTS)
 
     def _make_peg(self, color: str) -> int:
-        c = self._client
-        collision = c.createCollisionShape(
-            pybullet.GEOM_CYLINDER, radius=PEG_RADIUS, height=PEG_HEIGHT
-        )
-        visual = c.createVisualShape(
-            pybullet.GEOM_CYLINDER, radius=PEG_RADIUS, length=PEG_HEIGHT, rgbaColor=_RGBA[color]
-        )
-        x, y = self._layout.peg_xy[color]
-        peg = c.createMultiBody(0.0, collision, visual, (x, y, PEG_HEIGHT / 2.0))
-        c.changeDynamics(peg, -1, lateralFriction=0.1)
-        return peg
+        return make_peg(self._client, self._layout.peg_xy[color], PEG_HEIGHT, _RGBA[color])
 
     def _make_ring(self, color: str) -> int:
-        c = self._client
-        lengths, positions, orientations = _ring_pieces(RING_RADIUS, RING_PIECES)
-        collision = c.createCollisionShapeArray(
-            shapeTypes=[pybullet.GEOM_CAPSULE] * RING_PIECES,
-            radii=[RING_TUBE_RADIUS] * RING_PIECES,
-            lengths=lengths,
-            collisionFramePositions=positions,
-            collisionFrameOrientations=orientations,
+        return make_ring(
+            self._client,
+            self._layout.ring_xy[color],
+            self._layout.ring_yaw[color],
+            _RGBA[color],
+            radius=RING_RADIUS,
+            pieces=RING_PIECES,
+            mass=RING_MASS,
+            friction=_RING_FRICTION,
         )
-        vertices, normals, triangles = torus_mesh(RING_RADIUS, RING_TUBE_RADIUS)
-        visual = c.createVisualShape(
-            pybullet.GEOM_MESH,
-            vertices=vertices.tolist(),
-            normals=normals.tolist(),
-            indices=triangles.ravel().tolist(),
-            rgbaColor=_RGBA[color],
-            specularColor=(0.1, 0.1, 0.1),
-        )
-        x, y = self._layout.ring_xy[color]
-        orientation = pybullet.getQuaternionFromEuler((0.0, 0.0, self._layout.ring_yaw[color]))
-        ring = c.createMultiBody(
-            RING_MASS, collision, visual, (x, y, RING_TUBE_RADIUS), orientation
-        )
-        c.changeDynamics(
-            ring,
-            -1,
-            activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING,
-            sleepThreshold=RING_SLEEP_THRESHOLD,
-            **_RING_FRICTION,
-        )
-        return ring
 
     # -- stepping ------------------------------------------------------------------------
 
@@ -680,6 +643,80 @@ class PegRingScene:
     def render(self) -> CameraFrame:
         """The scene camera's frame (``camera`` given at construction)."""
         return self.camera.render(self._client)
+
+
+def make_board(client: BulletClient, center: Sequence[float], half_extents: Sequence[float]) -> int:
+    """The static board: a box whose top face is z = 0, centred at ``center`` (2,)."""
+    collision = client.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half_extents)
+    visual = client.createVisualShape(
+        pybullet.GEOM_BOX, halfExtents=half_extents, rgbaColor=_BOARD_RGBA
+    )
+    board = client.createMultiBody(0.0, collision, visual, (*center, -half_extents[2]))
+    client.changeDynamics(board, -1, lateralFriction=0.8, spinningFriction=0.001)
+    return board
+
+
+def make_peg(
+    client: BulletClient, xy: Sequence[float], height: float, rgba: Sequence[float]
+) -> int:
+    """A static cylinder of ``PEG_RADIUS`` standing on the board at ``xy`` (2,)."""
+    collision = client.createCollisionShape(
+        pybullet.GEOM_CYLINDER, radius=PEG_RADIUS, height=height
+    )
+    visual = client.createVisualShape(
+        pybullet.GEOM_CYLINDER, radius=PEG_RADIUS, length=height, rgbaColor=rgba
+    )
+    peg = client.createMultiBody(0.0, collision, visual, (xy[0], xy[1], height / 2.0))
+    client.changeDynamics(peg, -1, lateralFriction=0.1)
+    return peg
+
+
+def make_ring(
+    client: BulletClient,
+    xy: Sequence[float],
+    yaw: float,
+    rgba: Sequence[float],
+    *,
+    radius: float,
+    pieces: int,
+    mass: float,
+    friction: dict,
+    mesh_segments: int = 48,
+) -> int:
+    """A ring lying flat at ``xy`` (2,): ``pieces`` capsules of ``RING_TUBE_RADIUS`` around
+    a centreline of ``radius`` for contact (a concave torus cannot be one convex shape), a
+    torus mesh of ``mesh_segments`` for the camera. It sleeps at rest
+    (``RING_SLEEP_THRESHOLD``) and wakes at a touch: four awake rings around their pegs
+    cost ring_transfer 9 ms a step, its two arms alone about 1 ms."""
+    lengths, positions, orientations = _ring_pieces(radius, pieces)
+    collision = client.createCollisionShapeArray(
+        shapeTypes=[pybullet.GEOM_CAPSULE] * pieces,
+        radii=[RING_TUBE_RADIUS] * pieces,
+        lengths=lengths,
+        collisionFramePositions=positions,
+        collisionFrameOrientations=orientations,
+    )
+    vertices, normals, triangles = torus_mesh(radius, RING_TUBE_RADIUS, segments=mesh_segments)
+    visual = client.createVisualShape(
+        pybullet.GEOM_MESH,
+        vertices=vertices.tolist(),
+        normals=normals.tolist(),
+        indices=triangles.ravel().tolist(),
+        rgbaColor=rgba,
+        specularColor=(0.1, 0.1, 0.1),
+    )
+    orientation = pybullet.getQuaternionFromEuler((0.0, 0.0, yaw))
+    ring = client.createMultiBody(
+        mass, collision, visual, (xy[0], xy[1], RING_TUBE_RADIUS), orientation
+    )
+    client.changeDynamics(
+        ring,
+        -1,
+        activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING,
+        sleepThreshold=RING_SLEEP_THRESHOLD,
+        **friction,
+    )
+    return ring
 
 
 def lay_flat(client: BulletClient, ring: int, xy: Sequence[float], tube_radius: float) -> None:

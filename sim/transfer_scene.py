@@ -48,7 +48,7 @@ from pybullet_utils.bullet_client import BulletClient
 
 from sim import scene as peg_ring
 from sim.arm import PandaArm, joint_vector
-from sim.scene import CameraFrame, lay_flat, torus_mesh
+from sim.scene import CameraFrame, lay_flat, make_board, make_peg, make_ring
 
 logger = logging.getLogger(__name__)
 
@@ -356,65 +356,24 @@ class RingTransferScene:
     # -- building ------------------------------------------------------------------------
 
     def _make_board(self) -> int:
-        c = self._client
-        half = BOARD_HALF_EXTENTS
-        collision = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
-        visual = c.createVisualShape(
-            pybullet.GEOM_BOX, halfExtents=half, rgbaColor=peg_ring._BOARD_RGBA
-        )
-        board = c.createMultiBody(0.0, collision, visual, (*BOARD_CENTER, -half[2]))
-        c.changeDynamics(board, -1, lateralFriction=0.8, spinningFriction=0.001)
-        return board
+        return make_board(self._client, BOARD_CENTER, BOARD_HALF_EXTENTS)
 
     def _make_peg(self, spec: PegSpec) -> int:
-        c = self._client
-        collision = c.createCollisionShape(
-            pybullet.GEOM_CYLINDER, radius=PEG_RADIUS, height=spec.height
-        )
-        visual = c.createVisualShape(
-            pybullet.GEOM_CYLINDER,
-            radius=PEG_RADIUS,
-            length=spec.height,
-            rgbaColor=_RGBA[spec.color],
-        )
-        peg = c.createMultiBody(0.0, collision, visual, (*spec.xy, spec.height / 2.0))
-        c.changeDynamics(peg, -1, lateralFriction=0.1)
-        return peg
+        return make_peg(self._client, spec.xy, spec.height, _RGBA[spec.color])
 
     def _make_ring(self, color: str) -> int:
-        c = self._client
-        lengths, positions, orientations = peg_ring._ring_pieces(RING_RADIUS, RING_PIECES)
-        collision = c.createCollisionShapeArray(
-            shapeTypes=[pybullet.GEOM_CAPSULE] * RING_PIECES,
-            radii=[RING_TUBE_RADIUS] * RING_PIECES,
-            lengths=lengths,
-            collisionFramePositions=positions,
-            collisionFrameOrientations=orientations,
+        # a finer mesh than peg-and-ring's: these rings are twice as large in the image
+        return make_ring(
+            self._client,
+            self.layout.start_pegs[self.layout.ring_start[color]],
+            self.layout.ring_yaw[color],
+            _RGBA[color],
+            radius=RING_RADIUS,
+            pieces=RING_PIECES,
+            mass=RING_MASS,
+            friction=RING_FRICTION,
+            mesh_segments=64,
         )
-        vertices, normals, triangles = torus_mesh(RING_RADIUS, RING_TUBE_RADIUS, segments=64)
-        visual = c.createVisualShape(
-            pybullet.GEOM_MESH,
-            vertices=vertices.tolist(),
-            normals=normals.tolist(),
-            indices=triangles.ravel().tolist(),
-            rgbaColor=_RGBA[color],
-            specularColor=(0.1, 0.1, 0.1),
-        )
-        x, y = self.layout.start_pegs[self.layout.ring_start[color]]
-        orientation = pybullet.getQuaternionFromEuler((0.0, 0.0, self.layout.ring_yaw[color]))
-        ring = c.createMultiBody(
-            RING_MASS, collision, visual, (x, y, RING_TUBE_RADIUS), orientation
-        )
-        # asleep at rest, as the peg-and-ring rings (peg_ring.RING_SLEEP_THRESHOLD): four
-        # rings around their pegs cost 9 ms a step awake, the two arms alone about 1 ms
-        c.changeDynamics(
-            ring,
-            -1,
-            activationState=pybullet.ACTIVATION_STATE_ENABLE_SLEEPING,
-            sleepThreshold=peg_ring.RING_SLEEP_THRESHOLD,
-            **RING_FRICTION,
-        )
-        return ring
 
     # -- stepping ------------------------------------------------------------------------
 
