@@ -41,7 +41,8 @@ import logging
 import math
 import os
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from typing import Self
 
 import numpy as np
 import pybullet
@@ -363,7 +364,73 @@ def _pairwise(points: np.ndarray) -> list[float]:
     return [float(np.linalg.norm(points[i] - points[j])) for i in range(n) for j in range(i + 1, n)]
 
 
-class PegRingScene:
+class BulletWorld:
+    """A scene's own pybullet world (``DIRECT``, one per scene so scenes never share state)
+    and what every scene does with it: the physics settings, stepping, closing. A subclass
+    builds its bodies in ``reset`` (after :meth:`_reset_world`) and lists its arms in
+    :meth:`_arms`."""
+
+    def __init__(self, seed: int) -> None:
+        _check_seed(seed)
+        with _stdout_silenced():
+            self._client = BulletClient(connection_mode=pybullet.DIRECT)
+        self._client.setAdditionalSearchPath(pybullet_data.getDataPath())
+        self.reset(seed)
+
+    @property
+    def client(self) -> BulletClient:
+        """The scene's pybullet client (for tests and tools, e.g. pybullet's own IK)."""
+        return self._client
+
+    def reset(self, seed: int) -> None:
+        raise NotImplementedError
+
+    def _reset_world(self, seed: int) -> None:
+        """An empty world for ``seed``: its RNG, 240 Hz with 50 solver iterations and
+        deterministic pair order (the same seed, the same physics at every step)."""
+        _check_seed(seed)
+        self.seed = int(seed)
+        self._rng = np.random.default_rng(self.seed)
+        c = self._client
+        c.resetSimulation()
+        c.setPhysicsEngineParameter(
+            fixedTimeStep=DT, numSolverIterations=50, deterministicOverlappingPairs=1
+        )
+        c.setGravity(0.0, 0.0, -9.81)
+        self._steps = 0
+
+    def _arms(self) -> Iterable[PandaArm]:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Disconnect the scene's physics server."""
+        if self._client is not None:
+            self._client.disconnect()
+            self._client = None
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def time(self) -> float:
+        """Simulated seconds since the last reset."""
+        return self._steps * DT
+
+    def step(self, n: int = 1) -> None:
+        """Advance the physics by ``n`` steps of ``DT``."""
+        if n < 0:
+            raise ValueError(f"n must be >= 0, got {n}")
+        for _ in range(n):
+            self._client.stepSimulation()
+            self._steps += 1
+            for arm in self._arms():
+                arm.after_step()
+
+
+class PegRingScene(BulletWorld):
     """The peg-and-ring scene in its own pybullet world.
 
     Parameters
@@ -387,32 +454,15 @@ class PegRingScene:
     """
 
     def __init__(self, seed: int = 0, camera: CameraConfig = SCENE_CAMERA) -> None:
-        _check_seed(seed)
         self.camera = camera
-        with _stdout_silenced():
-            self._client = BulletClient(connection_mode=pybullet.DIRECT)
-        self._client.setAdditionalSearchPath(pybullet_data.getDataPath())
-        self.reset(seed)
-
-    @property
-    def client(self) -> BulletClient:
-        """The scene's pybullet client (for tests and tools, e.g. pybullet's own IK)."""
-        return self._client
+        super().__init__(seed)
 
     # -- lifecycle -------------------------------------------------------------------------
 
     def reset(self, seed: int) -> None:
         """Rebuild the world with a fresh layout drawn from ``seed``; the arm at ``START_Q``."""
-        _check_seed(seed)
-        self.seed = int(seed)
-        self._rng = np.random.default_rng(self.seed)
+        self._reset_world(seed)
         c = self._client
-        c.resetSimulation()
-        c.setPhysicsEngineParameter(
-            fixedTimeStep=DT, numSolverIterations=50, deterministicOverlappingPairs=1
-        )
-        c.setGravity(0.0, 0.0, -9.81)
-        self._steps = 0
         self._layout = sample_layout(self._rng)
         self._board = self._make_board()
         self.arm = PandaArm(c, FINGER_OPEN)
@@ -426,17 +476,8 @@ class PegRingScene:
             "scene seed %d: pegs %s rings %s", seed, self._layout.peg_xy, self._layout.ring_xy
         )
 
-    def close(self) -> None:
-        """Disconnect the scene's physics server."""
-        if self._client is not None:
-            self._client.disconnect()
-            self._client = None
-
-    def __enter__(self) -> PegRingScene:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def _arms(self) -> Iterable[PandaArm]:
+        return (self.arm,)
 
     # -- building ------------------------------------------------------------------------
 
@@ -457,22 +498,6 @@ class PegRingScene:
             mass=RING_MASS,
             friction=_RING_FRICTION,
         )
-
-    # -- stepping ------------------------------------------------------------------------
-
-    @property
-    def time(self) -> float:
-        """Simulated seconds since the last reset."""
-        return self._steps * DT
-
-    def step(self, n: int = 1) -> None:
-        """Advance the physics by ``n`` steps of ``DT``."""
-        if n < 0:
-            raise ValueError(f"n must be >= 0, got {n}")
-        for _ in range(n):
-            self._client.stepSimulation()
-            self._steps += 1
-            self.arm.after_step()
 
     # -- arm (the Panda's own behaviour lives in sim.arm.PandaArm) ---------------------------
 

@@ -39,11 +39,10 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 import pybullet
-import pybullet_data
 from pybullet_utils.bullet_client import BulletClient
 
 from sim import scene as peg_ring
@@ -264,7 +263,7 @@ class PegSpec:
     height: float
 
 
-class RingTransferScene:
+class RingTransferScene(peg_ring.BulletWorld):
     """The ring_transfer scene in its own pybullet world.
 
     Parameters
@@ -287,31 +286,14 @@ class RingTransferScene:
     """
 
     def __init__(self, seed: int = 0) -> None:
-        peg_ring._check_seed(seed)
-        with peg_ring._stdout_silenced():
-            self._client = BulletClient(connection_mode=pybullet.DIRECT)
-        self._client.setAdditionalSearchPath(pybullet_data.getDataPath())
-        self.reset(seed)
-
-    @property
-    def client(self) -> BulletClient:
-        """The scene's pybullet client (for tests and tools)."""
-        return self._client
+        super().__init__(seed)
 
     # -- lifecycle -------------------------------------------------------------------------
 
     def reset(self, seed: int) -> None:
         """Rebuild the world with a fresh layout drawn from ``seed``; both arms at ``START_Q``."""
-        peg_ring._check_seed(seed)
-        self.seed = int(seed)
-        self._rng = np.random.default_rng(self.seed)
+        self._reset_world(seed)
         c = self._client
-        c.resetSimulation()
-        c.setPhysicsEngineParameter(
-            fixedTimeStep=DT, numSolverIterations=50, deterministicOverlappingPairs=1
-        )
-        c.setGravity(0.0, 0.0, -9.81)
-        self._steps = 0
         self._still: CameraFrame | None = None  # the board and pegs as the camera sees them
         self.layout = sample_transfer_layout(self._rng)
         self._board = self._make_board()
@@ -341,17 +323,8 @@ class RingTransferScene:
             arm.reset_fingers(FINGER_OPEN)
         logger.debug("ring_transfer scene seed %d: %s", seed, self.layout)
 
-    def close(self) -> None:
-        """Disconnect the scene's physics server."""
-        if self._client is not None:
-            self._client.disconnect()
-            self._client = None
-
-    def __enter__(self) -> RingTransferScene:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def _arms(self) -> Iterable[PandaArm]:
+        return self.arms.values()
 
     # -- building ------------------------------------------------------------------------
 
@@ -374,23 +347,6 @@ class RingTransferScene:
             friction=RING_FRICTION,
             mesh_segments=64,
         )
-
-    # -- stepping ------------------------------------------------------------------------
-
-    @property
-    def time(self) -> float:
-        """Simulated seconds since the last reset."""
-        return self._steps * DT
-
-    def step(self, n: int = 1) -> None:
-        """Advance the physics by ``n`` steps of ``DT``."""
-        if n < 0:
-            raise ValueError(f"n must be >= 0, got {n}")
-        for _ in range(n):
-            self._client.stepSimulation()
-            self._steps += 1
-            for arm in self.arms.values():
-                arm.after_step()
 
     def arm(self, name: str) -> PandaArm:
         """The arm called ``name``; ValueError for any other name."""
