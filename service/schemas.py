@@ -31,7 +31,7 @@ BackendName.__doc__ = "A reasoning backend (the served ones are listed by GET /v
 Identifier = Annotated[
     str,
     Strict(),
-    Field(pattern=IDENTIFIER.pattern, examples=["red"], description="an identifier"),
+    Field(pattern=IDENTIFIER.pattern, description="an identifier"),
 ]
 TaskName = Annotated[
     str,
@@ -54,7 +54,7 @@ Vector3Out = Annotated[
         }
     ),
 ]
-Colors = Annotated[list[Identifier], Field(max_length=MAX_ITEMS)]
+Identifiers = Annotated[list[Identifier], Field(max_length=MAX_ITEMS)]
 #: The schema of an observation of any installed task; the app's OpenAPI document
 #: replaces it by the installed tasks' own (``service.observations``).
 ObservationJSON = Annotated[
@@ -107,7 +107,7 @@ class SessionIn(BaseModel):
     model_config = _FORBID
     backend: BackendName  # type: ignore[valid-type]
     task: TaskName = Field(DEFAULT_TASK, description="the session's task, for all its observations")
-    sequence: Colors | None = Field(
+    sequence: Identifiers | None = Field(
         None,
         description="the task's order for the whole session; default: fixed by the first decision",
         json_schema_extra={"uniqueItems": True},
@@ -117,7 +117,7 @@ class SessionIn(BaseModel):
     @classmethod
     def _distinct(cls, value: list[str] | None) -> list[str] | None:
         if value is not None and len(set(value)) != len(value):
-            raise ValueError("sequence must not repeat a color")
+            raise ValueError("sequence must not repeat an identifier")
         return value
 
 
