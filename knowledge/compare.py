@@ -1,16 +1,17 @@
 """Comparing the OWL and ASP planners: agreement, latency, scaling with the task, model size.
 
 :func:`run` writes ``compare.json``, ``compare.md`` and ``latency.svg`` (log-log latency
-against the number of rings) into a folder; ``surgkb compare`` is its command line.
+against the task's size) into a folder; ``surgkb compare`` is its command line.
 
 - Agreement on (a) the exhaustive 3-ring space, (b) observations recorded in trace
   files (JSON Lines, one observation or ``{"observation": ...}`` per line), (c) random
-  observations with more rings. Two outcomes agree when both backends reject the
+  observations of larger tasks. Two outcomes agree when both backends reject the
   observation with the same conflicts, or choose the same decision (``same_choice``).
 - Latency per backend and mode (asp warm/cold; owl warm; owl cold, the paper's setup).
-- Scaling: decision latency and process memory per backend for one task of N rings and
-  pegs per N (random states; the observations that follow a sequence share it, as in an
-  episode), and the exponent k of a fit ``latency ~ N^k``.
+- Scaling: decision latency and process memory per backend for one task of size N (the
+  objects the space's ``SIZE_UNIT`` names, e.g. rings and their pegs) per N (random states;
+  the observations that follow a sequence share it, as in an episode), and the exponent k
+  of a fit ``latency ~ N^k``.
 """
 
 from __future__ import annotations
@@ -128,11 +129,11 @@ def resident_mb() -> float:
     return math.nan
 
 
-def fit_exponent(rings: Sequence[int], values: Sequence[float]) -> float | None:
+def fit_exponent(sizes: Sequence[int], values: Sequence[float]) -> float | None:
     """k of the least-squares fit ``log value = k log N + c`` (None with fewer than 2 N)."""
-    if len(rings) < 2:
+    if len(sizes) < 2:
         return None
-    return float(np.polyfit(np.log(rings), np.log(values), 1)[0])
+    return float(np.polyfit(np.log(sizes), np.log(values), 1)[0])
 
 
 #: Scaling-table column -> row key of Pellet's work per decision (owl rows only).
@@ -177,7 +178,7 @@ def _make(name: str, mode: str, notes: list[str]):
 
 
 def run(
-    rings: Sequence[int] | None = None,
+    sizes: Sequence[int] | None = None,
     out: Path | str = "out/compare",
     traces: Path | str | None = None,
     quick: bool = False,
@@ -189,7 +190,7 @@ def run(
 
     Parameters
     ----------
-    rings : sequence of int or None
+    sizes : sequence of int or None
         task sizes N (objects of the task's ``space.sample``) for the scaling study, each
         in [1, the space's ``MAX_OBJECTS``, 64 by default]; None: its ``SCALING_SIZES``.
     out : path
@@ -204,9 +205,10 @@ def run(
     package = get_task(task)
     space, scenarios = package.module("space"), package.module("scenarios")
     largest = getattr(space, "MAX_OBJECTS", 64)
-    rings = sorted({int(n) for n in (rings or getattr(space, "SCALING_SIZES", ()))})
-    if not rings or rings[0] < 1 or rings[-1] > largest:
-        raise ValueError(f"rings must be integers in [1, {largest}] for {task}, got {rings}")
+    unit = getattr(space, "SIZE_UNIT", "objects")
+    sizes = sorted({int(n) for n in (sizes or getattr(space, "SCALING_SIZES", ()))})
+    if not sizes or sizes[0] < 1 or sizes[-1] > largest:
+        raise ValueError(f"{unit} must be integers in [1, {largest}] for {task}, got {sizes}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -226,7 +228,7 @@ def run(
         sets["traces"] = trace_observations(Path(traces), task)
     per_n = 5 if quick else 40
     if space is not None:
-        sets["random"] = [o for n in rings for o in space.sample(rng, n, per_n)]
+        sets["random"] = [o for n in sizes for o in space.sample(rng, n, per_n)]
 
     agreement_rows, disagreements = {}, []
     for set_name, observations in sets.items():
@@ -260,7 +262,7 @@ def run(
 
     scaling = []
     for name, backend in warm.items():
-        for n in rings if space is not None else ():
+        for n in sizes if space is not None else ():
             observations = space.sample(rng, n, 5 if quick else 30, one_task=True)
             outcome(backend, observations[0])
             before = _pellet_timers(backend, task)
@@ -268,7 +270,7 @@ def run(
             scaling.append(
                 {
                     "backend": name,
-                    "rings": n,
+                    unit: n,
                     "p50_ms": stats["p50_ms"],
                     "p95_ms": stats["p95_ms"],
                     "cpu_p50_ms": stats["cpu_p50_ms"],
@@ -278,7 +280,7 @@ def run(
             )
     exponents = {
         name: fit_exponent(
-            [r["rings"] for r in scaling if r["backend"] == name],
+            [r[unit] for r in scaling if r["backend"] == name],
             [r["p50_ms"] for r in scaling if r["backend"] == name],
         )
         for name in warm
@@ -293,6 +295,7 @@ def run(
         "disagreements": len(disagreements),
         "sets": agreement_rows,
         "latency_ms": latency_ms,
+        "size_unit": unit,
         "scaling": scaling,
         "exponents": exponents,
         "model_size": {**model_sizes(package), "paper_owl": PAPER_OWL_SIZE},
@@ -303,7 +306,7 @@ def run(
     with (out / "disagreements.jsonl").open("w") as stream:
         for d in disagreements:
             stream.write(json.dumps(d) + "\n")
-    (out / "latency.svg").write_text(loglog_svg(scaling))
+    (out / "latency.svg").write_text(loglog_svg(scaling, unit))
     (out / "compare.md").write_text(render_markdown(report))
     return report
 
@@ -341,12 +344,13 @@ def render_markdown(report: dict) -> str:
         "\nCPU p50 is this process's CPU time per decision, all its threads (the warm JVM's"
         " included); owl cold runs Pellet in a child `java` process, which it does not count.\n"
     )
-    parts.append("\n## Scaling with the number of rings\n\n![latency](latency.svg)\n\n")
+    unit = report["size_unit"]
+    parts.append(f"\n## Scaling with the number of {unit}\n\n![latency](latency.svg)\n\n")
     parts.append(
         _table(
-            ["backend", "rings", "p50 ms", "p95 ms", "CPU p50 ms", "RSS MB", *PELLET_COLUMNS],
+            ["backend", unit, "p50 ms", "p95 ms", "CPU p50 ms", "RSS MB", *PELLET_COLUMNS],
             [
-                [r["backend"], r["rings"], r["p50_ms"], r["p95_ms"], r["cpu_p50_ms"], r["rss_mb"]]
+                [r["backend"], r[unit], r["p50_ms"], r["p95_ms"], r["cpu_p50_ms"], r["rss_mb"]]
                 + [r.get(k, "") for k in PELLET_COLUMNS.values()]
                 for r in report["scaling"]
             ],
@@ -393,19 +397,19 @@ def _advice(report: dict) -> str:
     )
     if "owl/cold" in lat:
         text += f"; OWL cold (a JVM per call, the paper's setup) takes {lat['owl/cold']['p50_ms']:.0f} ms"
-    exps = report["exponents"]
+    exps, unit = report["exponents"], report["size_unit"]
     if exps.get("asp") is not None and exps.get("owl") is not None:
         text += (
-            f". With N rings ASP grows like N^{exps['asp']:.2f} and OWL like N^{exps['owl']:.2f}"
+            f". With N {unit} ASP grows like N^{exps['asp']:.2f} and OWL like N^{exps['owl']:.2f}"
         )
     largest = max(
         (r for r in report["scaling"] if r.get("rule_rounds")),
-        key=lambda r: r["rings"],
+        key=lambda r: r[unit],
         default=None,
     )
     if largest is not None:
         text += (
-            f"; at {largest['rings']} rings Pellet runs {largest['rule_rounds']:.0f} rounds of rules "
+            f"; at {largest[unit]} {unit} Pellet runs {largest['rule_rounds']:.0f} rounds of rules "
             f"per decision ({largest['tableau_ms']:.0f} ms of tableau, {largest['rete_ms']:.0f} ms "
             "of Rete): SWRL has no negation or aggregates, so the compiler's universals walk "
             "a tree over the listed objects, one level per round"
@@ -417,11 +421,11 @@ def _advice(report: dict) -> str:
     )
 
 
-def loglog_svg(scaling: list[dict], width: int = 480, height: int = 320) -> str:
-    """A log-log plot of p50 latency against N, one polyline per backend (plain SVG)."""
+def loglog_svg(scaling: list[dict], unit: str, width: int = 480, height: int = 320) -> str:
+    """A log-log plot of p50 latency against N ``unit``, one polyline per backend (plain SVG)."""
     if not scaling:
         return f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}"></svg>'
-    xs = [math.log10(r["rings"]) for r in scaling]
+    xs = [math.log10(r[unit]) for r in scaling]
     ys = [math.log10(max(r["p50_ms"], 1e-3)) for r in scaling]
     x0, x1 = min(xs), max(xs) + 1e-9
     y0, y1 = math.floor(min(ys)), math.ceil(max(ys) + 1e-9)
@@ -444,15 +448,15 @@ def loglog_svg(scaling: list[dict], width: int = 480, height: int = 320) -> str:
             f'<line x1="{pad}" x2="{width - pad}" y1="{y:.1f}" y2="{y:.1f}" stroke="#ddd"/>'
         )
         parts.append(f'<text x="5" y="{y + 4:.1f}">{10.0**decade:g} ms</text>')
-    for n in sorted({r["rings"] for r in scaling}):
+    for n in sorted({r[unit] for r in scaling}):
         x, _ = px(math.log10(n), y0)
         parts.append(f'<text x="{x - 6:.1f}" y="{height - pad + 15}">{n}</text>')
-    parts.append(f'<text x="{width / 2 - 30}" y="{height - 10}">rings N (log)</text>')
+    parts.append(f'<text x="{width / 2 - 30}" y="{height - 10}">{unit} N (log)</text>')
     colors = {"asp": "#1f77b4", "owl": "#d62728"}
     for i, name in enumerate(sorted({r["backend"] for r in scaling})):
-        rows = sorted((r for r in scaling if r["backend"] == name), key=lambda r: r["rings"])
+        rows = sorted((r for r in scaling if r["backend"] == name), key=lambda r: r[unit])
         points = " ".join(
-            "{:.1f},{:.1f}".format(*px(math.log10(r["rings"]), math.log10(max(r["p50_ms"], 1e-3))))
+            "{:.1f},{:.1f}".format(*px(math.log10(r[unit]), math.log10(max(r["p50_ms"], 1e-3))))
             for r in rows
         )
         color = colors.get(name, "#333")

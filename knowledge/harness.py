@@ -236,10 +236,6 @@ class Step:
     action: str
     expect: dict = field(default_factory=dict)
 
-    @property
-    def ring(self) -> str | None:
-        return self.expect.get("ring")
-
 
 @dataclass(frozen=True)
 class Episode:

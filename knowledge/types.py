@@ -2,16 +2,15 @@
 
 Both are task-generic. An observation is an instance of its task's frozen dataclass,
 made from the task's vocabulary (``knowledge/tasks/<task>/vocabulary.toml``): its
-attributes are the observation's parts (``observation.rings[0].color``) and
+attributes are the observation's parts (``observation.<part>[0].<field>``) and
 :meth:`Observation.from_json` parses JSON strictly, reporting every schema problem at
 once as ``InvalidObservation.errors``. The cross-references between facts (a ring
 without a peg of its color, an unknown color in ``sequence``...) are the reasoners' job
 and surface as ``InconsistentObservation.conflicts``.
 
-A :class:`Decision` carries the action, its parameters as the task declares them
-(``ring`` and ``peg`` for peg-and-ring; ``arm``, ``to_arm``, ``ring``, ``peg`` for
-ring-transfer), readable as attributes (``decision.ring``), the gesture's target and
-obstacle radius, the rule that fired and why.
+A :class:`Decision` carries the action, its parameters as the task's vocabulary declares
+them (``[decision.params]``), readable as attributes, the gesture's target and obstacle
+radius, the rule that fired and why.
 
 Positions are metres in the robot base frame. Distances compared by the rules are
 computed on integer millimetres, :func:`to_millimetres` (round half to even).
@@ -206,11 +205,11 @@ def _optional_vector(value: Any, name: str) -> Vector | None:
 class Decision:
     """The next action and why.
 
-    ``arguments`` are the action's parameters in the task's order (``(("ring", "red"),
-    ("peg", None))``), also readable as attributes (``decision.ring``); ``rule`` names
-    the rule that fired (``"hold"`` when none did); ``because`` lists the preconditions
-    that held (for ``hold``: per rule, the one that failed); ``order`` is the order the
-    decision fixed, when its rule reports one.
+    ``arguments`` are the action's parameters in the task's order (``(("block", "b1"),
+    ("bin", None))`` in the toy block-sorting task), also readable as attributes
+    (``decision.block``); ``rule`` names the rule that fired (``"hold"`` when none did);
+    ``because`` lists the preconditions that held (for ``hold``: per rule, the one that
+    failed); ``order`` is the order the decision fixed, when its rule reports one.
     """
 
     action: str

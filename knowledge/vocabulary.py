@@ -129,11 +129,13 @@ class Action:
     params: tuple[str, ...]
     doc: str = ""
     cls: str | None = None
+    #: the task's last action: a session whose latest decision it is has ended
+    final: bool = False
 
 
 @dataclass(frozen=True)
 class Param:
-    """A field of the Decision naming an object (e.g. ``ring``): the key of part ``to``."""
+    """A field of the Decision naming an object: the key of an item of list part ``to``."""
 
     name: str
     to: str
@@ -389,6 +391,11 @@ class Vocabulary:
 
     def executed_actions(self) -> tuple[str, ...]:
         return tuple(self.actions)
+
+    @property
+    def final_action(self) -> str:
+        """The action that ends the task (declared ``final = true``)."""
+        return next(a.name for a in self.actions.values() if a.final)
 
     @property
     def sequence(self) -> str | None:
@@ -859,12 +866,24 @@ def load_vocabulary(path: str | Path) -> Vocabulary:
         raise toml.fail("[observation] declares no parts", "observation")
     actions = {}
     for name, raw in data.get("actions", {}).items():
-        raw = _expect(toml, raw, ("actions", name), {"params", "doc", "class"})
+        raw = _expect(toml, raw, ("actions", name), {"params", "doc", "class", "final"})
+        if not isinstance(raw.get("final", False), bool):
+            raise toml.fail(f"action {name}: `final` must be true or false", "actions", name)
         actions[_identifier(toml, name, "actions", name)] = Action(
-            name, tuple(raw.get("params", ())), str(raw.get("doc", "")), raw.get("class")
+            name,
+            tuple(raw.get("params", ())),
+            str(raw.get("doc", "")),
+            raw.get("class"),
+            raw.get("final", False),
         )
     if not actions:
         raise toml.fail("[actions] declares no actions", "actions")
+    finals = [a.name for a in actions.values() if a.final]
+    if len(finals) != 1:
+        raise toml.fail(
+            f"[actions] must mark exactly one action `final = true` (the task's last), got {finals}",
+            "actions",
+        )
     if "hold" in actions:
         raise toml.fail(
             "`hold` is every task's own action (no rule applies): do not declare it",

@@ -28,7 +28,7 @@ from knowledge.types import InvalidObservation, Observation
 from knowledge.vocabulary import IDENTIFIER, MAX_COORDINATE, MAX_ITEMS, Part, Vocabulary
 from knowledge.vocabulary import Field as VocabularyField
 
-Identifier = Annotated[str, Strict(), Field(pattern=IDENTIFIER.pattern, examples=["red"])]
+Identifier = Annotated[str, Strict(), Field(pattern=IDENTIFIER.pattern, examples=["item_1"])]
 Coordinate = Annotated[
     float, Strict(), Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE, allow_inf_nan=False)
 ]

@@ -100,7 +100,7 @@ class ProblemError(Exception):
 
 
 def field_path(location: Sequence[str | int]) -> str:
-    """``("observation", "rings", 0, "color")`` -> ``"observation.rings[0].color"``."""
+    """``("observation", "items", 0, "id")`` -> ``"observation.items[0].id"``."""
     path = ""
     for part in location:
         if isinstance(part, int):

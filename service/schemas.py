@@ -142,7 +142,7 @@ class SessionOut(BaseModel):
     backend: str
     task: str
     status: Literal["new", "active", "ended"] = Field(
-        description="new: no observation yet; ended: the last decision was `end`"
+        description="new: no observation yet; ended: the last decision was the task's final action"
     )
     sequence: list[str] | None = Field(description="the order the session was created with")
     order: list[str] | None = Field(description="the task's order fixed for the session")

@@ -772,7 +772,7 @@ class _Compiler:
         """``body`` and ``heads`` with each ``equal`` builtin of a variable and an
         identifier (or of two identifier variables) applied as a substitution: Pellet
         matches a rule's atoms in its Rete network, but a builtin only afterwards, one
-        binding of the other atoms at a time (``equal(?N, "drop")`` after every value of
+        binding of the other atoms at a time (``equal(?N, "x")`` after every value of
         ``last__name``). None when the rule equates two different constants."""
         ints = {
             t.name

@@ -16,6 +16,7 @@ from service.episode import (
     next_retry_state,
     with_session_order,
 )
+from service.observations import TaskModels
 from service.problems import ProblemError, invalid_request, problem_responses
 from service.rdf import TURTLE_MEDIA_TYPE, trace_to_turtle
 from service.schemas import (
@@ -47,9 +48,13 @@ def _session_or_404(store: Store, session_id: str) -> SessionRecord:
     return session
 
 
-def _session_out(store: Store, session: SessionRecord, budget: int) -> SessionOut:
+def _session_out(
+    store: Store, session: SessionRecord, budget: int, models: TaskModels
+) -> SessionOut:
     last = session.last_decision
-    state = "new" if last is None else "ended" if last["action"] == "end" else "active"
+    task = models.tasks.get(session.task)  # None: stored, but no longer installed
+    final = task.vocabulary.final_action if task is not None else None
+    state = "new" if last is None else "ended" if last["action"] == final else "active"
     retry = RetryState.from_json(session.retry)
     return SessionOut(
         id=session.id,
@@ -107,13 +112,15 @@ def create_session(
         str(body.backend), body.task, body.sequence, RetryState().to_json()
     )
     response.headers["Location"] = f"/v1/sessions/{session.id}"
-    return _session_out(store, session, settings.retry_budget)
+    return _session_out(store, session, settings.retry_budget, models)
 
 
 @router.get("/{session_id}", summary="A session's state", responses=problem_responses(404))
-def get_session(session_id: str, store: StoreDep, settings: SettingsDep) -> SessionOut:
+def get_session(
+    session_id: str, store: StoreDep, settings: SettingsDep, models: TaskModelsDep
+) -> SessionOut:
     """Backend, status, the latest decision, the fixed order and counts."""
-    return _session_out(store, _session_or_404(store, session_id), settings.retry_budget)
+    return _session_out(store, _session_or_404(store, session_id), settings.retry_budget, models)
 
 
 @router.delete(

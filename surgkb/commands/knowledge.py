@@ -168,7 +168,7 @@ def _compare(args: argparse.Namespace) -> int:
         return 2
     try:
         report = run(
-            rings=rings, out=args.out, traces=args.traces, quick=args.quick, task=args.task
+            sizes=rings, out=args.out, traces=args.traces, quick=args.quick, task=args.task
         )
     except ValueError as exc:
         print(f"surgkb compare: {exc}", file=sys.stderr)

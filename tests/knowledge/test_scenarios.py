@@ -13,7 +13,7 @@ def run(backend, episode):
 
 
 def expected(episode):
-    return [(s.action, s.ring) for s in episode.steps]
+    return [(s.action, s.expect.get("ring")) for s in episode.steps]
 
 
 @pytest.mark.parametrize("order", list(itertools.permutations(scenarios.COLORS)), ids="-".join)
@@ -45,7 +45,9 @@ def test_every_episode_step_passes_the_checker(backend):
     for episode in scenarios.episodes():
         for step in episode.steps:
             decision = backend.decide(step.observation)
-            assert (decision.action, decision.ring) == (step.action, step.ring), episode.name
+            assert (decision.action, decision.ring) == (step.action, step.expect.get("ring")), (
+                episode.name
+            )
             assert checker.check_decision(step.observation, decision) == [], episode.name
 
 

@@ -17,6 +17,7 @@ from knowledge.compiler.owl import encode
 from knowledge.harness import scenario_failures
 from knowledge.tasks import ENVIRONMENT, get_task, installed_tasks, reload_tasks, task_errors
 from knowledge.types import Observation, TaskFileError, UnknownTask
+from knowledge.vocabulary import STATUSES
 from surgkb.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -106,6 +107,20 @@ BROKEN = {
         8,
         "SWRL cannot express",
     ),
+    "no final action": (
+        "vocabulary.toml",
+        'end = { doc = "every block is sorted", final = true }',
+        'end = { doc = "every block is sorted" }',
+        None,
+        "exactly one action `final = true`",
+    ),
+    "final not a bool": (
+        "vocabulary.toml",
+        'end = { doc = "every block is sorted", final = true }',
+        'end = { doc = "every block is sorted", final = "yes" }',
+        None,
+        "`final` must be true or false",
+    ),
     "vocabulary clash": (
         "vocabulary.toml",
         'fields.accepts = { type = "id", fact = "accepts" }',
@@ -168,25 +183,45 @@ def test_stale_artefacts_are_found_refused_and_rewritten(tmp_path, monkeypatch):
         reload_tasks()
 
 
-def _action_names() -> set[str]:
-    names = set()
-    for task in [get_task("peg_and_ring")]:
-        names |= set(task.vocabulary.actions)
-    # the distinctive ones: "drop" and "end" are also plain English words
-    return {n for n in names if "_" in n or len(n) >= 7}
+def _task_words() -> tuple[set[str], set[str]]:
+    """The installed tasks' words: (distinctive ones, every one that code would quote).
+
+    Every word is an action, a Decision parameter, a list part, a list's fixed keys, a
+    value of an enum field other than the framework's action statuses, or a color of the
+    task's scenarios. The distinctive ones (with an underscore, or 7 letters and more)
+    are not English words: code may not name them at all.
+    """
+    quoted = set()
+    for task in (get_task("peg_and_ring"), get_task("ring_transfer")):
+        v = task.vocabulary
+        quoted |= set(v.actions) | set(v.params)
+        for part in v.parts.values():
+            if part.kind == "list":
+                quoted |= {part.name, *(part.keys or ())}
+            quoted |= {x for f in part.fields if f.type == "enum" for x in f.values}
+        quoted |= set(task.module("scenarios").COLORS)
+    quoted -= set(STATUSES)
+    return {n for n in quoted if "_" in n or len(n) >= 7}, quoted
+
+
+#: A task's word in framework code, each with its reason: reading what the first wave
+#: stored, before tasks were packages.
+ALLOWED = {("service/episode.py", "ring")}
 
 
 def test_no_task_knowledge_outside_the_task_packages():
-    """No Python file of knowledge/ (outside knowledge/tasks/) or service/ names an action."""
-    names = _action_names()
-    assert {"move_and_grasp", "carry_and_leave", "move_to_start"} <= names
+    """No Python file of knowledge/ (outside knowledge/tasks/) or service/ names a task's
+    actions, parameters, parts, arms, enum values or colors: not in code, not in a string."""
+    distinctive, quoted = _task_words()
+    assert {"move_and_grasp", "extract", "handover", "to_arm"} <= distinctive
+    assert {"end", "drop", "ring", "rings", "arms", "left", "red", "closed"} <= quoted
     offenders = []
     for folder in ("knowledge", "service"):
         for path in sorted((ROOT / folder).rglob("*.py")):
             if (ROOT / "knowledge" / "tasks") in path.parents:
                 continue
-            text = path.read_text()
-            offenders += [
-                f"{path.relative_to(ROOT)}: {n}" for n in names if re.search(rf"\b{n}\b", text)
-            ]
+            name, text = str(path.relative_to(ROOT)), path.read_text()
+            found = {n for n in distinctive if re.search(rf"\b{n}\b", text)}
+            found |= {n for n in quoted if re.search(rf"[\"'`]{n}[\"'`]", text)}
+            offenders += [f"{name}: {n}" for n in sorted(found) if (name, n) not in ALLOWED]
     assert offenders == []

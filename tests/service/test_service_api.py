@@ -72,7 +72,11 @@ def test_decide_returns_the_decision_of_design_md(client):
     )
     assert response.status_code == 200
     decision = Decision.from_json(response.json())
-    assert (decision.action, decision.ring, decision.rule) == (step.action, step.ring, "R2")
+    assert (decision.action, decision.ring, decision.rule) == (
+        step.action,
+        step.expect.get("ring"),
+        "R2",
+    )
     assert decision.order == ("green", "red", "blue")
     assert decision.backend == "asp" and decision.elapsed_ms >= 0
 

@@ -35,7 +35,7 @@ def test_the_backends_agree_on_an_episode_with_a_drop(client):
         body = client.post("/v1/compare", json={"observation": step.observation.to_json()}).json()
         assert body["agree"] is True, body
         owl = body["decisions"]["owl"]
-        assert (owl["action"], owl["ring"]) == (step.action, step.ring)
+        assert (owl["action"], owl["ring"]) == (step.action, step.expect.get("ring"))
         assert set(body["elapsed_ms"]) == set(BOTH)
 
 

@@ -48,7 +48,7 @@ def test_a_full_episode_walks_to_end_and_the_session_reports_it(client):
     steps = full_task(None).steps
     for position, step in enumerate(steps):
         decision = post(client, session_id, step.observation).json()
-        assert (decision["action"], decision["ring"]) == (step.action, step.ring)
+        assert (decision["action"], decision["ring"]) == (step.action, step.expect.get("ring"))
         assert decision["position"] == position
     state = client.get(f"/v1/sessions/{session_id}").json()
     assert state["status"] == "ended" and state["current_action"]["action"] == "end"

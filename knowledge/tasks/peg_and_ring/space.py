@@ -32,6 +32,8 @@ EXHAUSTIVE_STATES = 12 * 2 * 2 * 3 * 34 * 8
 #: Task sizes of ``surgkb bench knowledge`` (rings): the board's, and a large task.
 BENCH_SIZES = (3, 50)
 #: Task sizes of ``surgkb compare``'s scaling study.
+#: What the task sizes count.
+SIZE_UNIT = "rings"
 SCALING_SIZES = (3, 5, 10, 20, 50)
 
 

@@ -34,6 +34,8 @@ SIZES = (2, 3)
 #: Task sizes of ``surgkb bench knowledge --task ring_transfer``.
 BENCH_SIZES = (4,)
 #: Task sizes of ``surgkb compare``'s scaling study; :func:`sample` colors at most four.
+#: What the task sizes count.
+SIZE_UNIT = "rings"
 SCALING_SIZES = (1, 2, 3, 4)
 MAX_OBJECTS = 4
 
