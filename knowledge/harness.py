@@ -11,12 +11,14 @@ conflicts. Only outcomes are compared: latency lives in ``surgkb bench``.
 
 from __future__ import annotations
 
+import functools
 import logging
 import multiprocessing
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -131,12 +133,19 @@ def space_sizes(task: Task) -> tuple[int | None, ...]:
 
 def space_states(task: Task, size: int | None) -> Sequence[Observation]:
     """The ``size`` space's states in order: the package's ``space.StateSpace(size)`` when
-    it has one (built on demand), else its ``exhaustive()`` listed."""
+    it has one (built on demand), else its ``exhaustive()`` listed, once per process."""
     space = task.module("space")
     indexed = getattr(space, "StateSpace", None)
     if indexed is not None:
         return indexed() if size is None else indexed(size)
-    return list(space.exhaustive() if size is None else space.exhaustive(size))
+    return _listed(space, size)
+
+
+@functools.cache
+def _listed(space: ModuleType, size: int | None) -> tuple[Observation, ...]:
+    # Each state is parsed and validated as a client's would be (peg-and-ring's 39,168
+    # take some 7 s): the differential, the checker and compare share one listing.
+    return tuple(space.exhaustive() if size is None else space.exhaustive(size))
 
 
 @dataclass

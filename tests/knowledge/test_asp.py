@@ -6,8 +6,9 @@ import threading
 import time
 
 import pytest
-from pegring import scenarios, space, start_observation
+from pegring import TASK, scenarios, start_observation
 
+from knowledge import harness
 from knowledge.asp.backend import AspBackend
 from knowledge.types import DecisionTimeout, InconsistentObservation, Observation
 from tests.pigeon_task import pigeon_task, with_pigeon
@@ -95,7 +96,7 @@ def test_decisions_are_isolated(asp_backend):
 
 def test_warm_and_cold_agree_on_a_sample_and_a_small_cache_evicts():
     warm, cold, small = AspBackend("warm"), AspBackend("cold"), AspBackend(cache_size=1)
-    for obs in list(space.exhaustive())[::211]:
+    for obs in harness.space_states(TASK, None)[::211]:
         try:
             decision = warm.decide(obs)
         except InconsistentObservation as exc:
@@ -114,7 +115,7 @@ def test_warm_and_cold_agree_on_a_sample_and_a_small_cache_evicts():
 
 
 def test_concurrent_decisions_from_threads(asp_backend):
-    observations = list(space.exhaustive())[:1200:7]
+    observations = harness.space_states(TASK, None)[:1200:7]
 
     def outcome(obs):
         try:

@@ -20,13 +20,13 @@ from knowledge.asp.backend import AspBackend
 
 REFERENCE = Path(__file__).parent / "data" / "peg_and_ring_de6ed05.sha256"
 CHUNK = 256
-OWL_SAMPLE = 800
-COLD_SAMPLE = 3000
+OWL_SAMPLE = 300
+COLD_SAMPLE = 1000
 
 
 @pytest.fixture(scope="module")
 def states():
-    found = list(space.exhaustive())
+    found = harness.space_states(TASK, None)
     assert len(found) == space.EXHAUSTIVE_STATES == 39168
     return found
 

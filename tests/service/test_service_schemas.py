@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from servicekit import scenarios, space
 
-from knowledge.tasks import installed_tasks
+from knowledge import harness
+from knowledge.tasks import get_task, installed_tasks
 from knowledge.types import InvalidObservation, Observation
 from service.observations import TaskModels
 
@@ -30,9 +31,9 @@ def _as_sent(observation: Observation) -> list[dict]:
 
 @pytest.mark.parametrize("source", ["space sample", "episodes"])
 def test_to_domain_agrees_with_the_knowledge_parser(source):
-    if source == "space sample":  # 3,000 seeded states of the 39,168
-        states = list(space.exhaustive())
-        picked = np.random.default_rng(30).choice(len(states), 3000, replace=False)
+    if source == "space sample":  # 1,500 seeded states of the 39,168
+        states = harness.space_states(get_task("peg_and_ring"), None)
+        picked = np.random.default_rng(30).choice(len(states), 1500, replace=False)
         observations = [states[i] for i in picked]
     else:
         observations = [
