@@ -20,10 +20,15 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/surgkb demo
 
+# Schemathesis gives every operation's test the same node id, which pytest-xdist's file
+# scheduling would run once: those run in a second, serial pytest.
+SCHEMATHESIS := tests/service/test_service_schemathesis.py
+
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile --ignore=$(SCHEMATHESIS)
+	$(BIN)/python -m pytest $(SCHEMATHESIS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check --fix .
