@@ -18,6 +18,12 @@ an :class:`ActionRun` that the worker advances a control period at a time:
 
 Every executed grasp-frame path is kept in :attr:`Executor.trajectories` with
 its goals and obstacles, for the report's 3D plots.
+
+What the executors of both tasks share lives here: :class:`DecisionExecutor` (the
+entry points, the runs counted per action, the pegs and rings read from the
+observation, the trajectories) and :class:`GraspFrameMotion` (an arm's straight
+lines, settling, DMPs and joint motion to start); :mod:`sim.transfer_executor`
+builds ring_transfer's two arms on them.
 """
 
 from __future__ import annotations
@@ -134,14 +140,17 @@ def hand_clearance(grasp_xy: np.ndarray, axis: np.ndarray, pegs_xy: np.ndarray) 
     return float(np.min(np.maximum(along, across)) - scene_module.PEG_RADIUS)
 
 
-def clear_rim_direction(
-    centre_xy: np.ndarray, preferred: np.ndarray, pegs_xy: np.ndarray, step_deg: float = 5.0
+def nearest_clear_direction(
+    preferred: np.ndarray,
+    clearance_of: Callable[[np.ndarray], float],
+    margin: float,
+    step_deg: float = 5.0,
 ) -> np.ndarray:
-    """The grasp direction (2,, unit, from the ring's centre) nearest ``preferred`` that is clear.
+    """The direction (2,, unit) nearest ``preferred`` (2,) whose ``clearance_of`` (metres) is
+    at least ``margin``.
 
-    Candidates turn away from ``preferred`` in ``step_deg`` steps both ways; the first
-    whose hand footprint keeps ``PEG_MARGIN`` from every peg wins, else the one with
-    the most clearance.
+    Candidates turn away from ``preferred`` in ``step_deg`` steps both ways; the first clear
+    one wins, else the one with the most clearance.
     """
     base = math.atan2(preferred[1], preferred[0])
     best, best_clearance = None, -math.inf
@@ -149,12 +158,25 @@ def clear_rim_direction(
         for sign in (1, -1) if k else (1,):
             angle = base + sign * math.radians(k * step_deg)
             axis = np.array([math.cos(angle), math.sin(angle)])
-            clearance = hand_clearance(centre_xy + axis * scene_module.RING_RADIUS, axis, pegs_xy)
-            if clearance >= PEG_MARGIN:
+            clearance = clearance_of(axis)
+            if clearance >= margin:
                 return axis
             if clearance > best_clearance:
                 best, best_clearance = axis, clearance
     return best
+
+
+def clear_rim_direction(
+    centre_xy: np.ndarray, preferred: np.ndarray, pegs_xy: np.ndarray, step_deg: float = 5.0
+) -> np.ndarray:
+    """The grasp direction (2,, unit, from the ring's centre) nearest ``preferred`` whose hand
+    footprint keeps ``PEG_MARGIN`` from every peg (:func:`nearest_clear_direction`)."""
+    return nearest_clear_direction(
+        preferred,
+        lambda axis: hand_clearance(centre_xy + axis * scene_module.RING_RADIUS, axis, pegs_xy),
+        PEG_MARGIN,
+        step_deg,
+    )
 
 
 def command_cartesian(
@@ -192,6 +214,12 @@ def load_gestures() -> dict:
     from motion.demonstrations import GESTURES, fitted_dmp
 
     return {gesture: fitted_dmp(gesture) for gesture in GESTURES}
+
+
+def open_hand(hand: object) -> None:
+    """Open ``hand``'s fingers (a scene's or an arm's) unless its last command already did."""
+    if hand.gripper_state() != "open":
+        hand.open_gripper()
 
 
 @dataclass
@@ -323,7 +351,363 @@ class ActionRun:
         return True
 
 
-class Executor:
+class GraspFrameMotion:
+    """One arm's motions, as generators that yield once per physics step.
+
+    The straight line, the settling, the DMP and the joint motion to start are the same for
+    every arm; a subclass says what the wrist's orientation is (a yaw for the peg-and-ring
+    hand, which always points down; a rotation (3, 3) for ring_transfer's, which turns a ring
+    upright), how it is measured (:meth:`pose`), commanded with a grasp-frame position
+    (:meth:`command`) and turned along a path (:meth:`turn`, :meth:`turn_seconds`).
+
+    Attributes
+    ----------
+    arm : object
+        What moves: ``arm_positions``, ``set_arm_targets`` and ``ee_pose`` of one Panda.
+    q : ndarray, shape (7,)
+        The last commanded joint positions.
+    """
+
+    name = "arm"
+    start_q: np.ndarray
+    start_position: np.ndarray
+    """The start configuration (7,) and where it puts the grasp frame (3,)."""
+
+    def __init__(self, arm: object, kinematics: object, times: StageTimes) -> None:
+        self.arm = arm
+        self.kinematics = kinematics
+        self.times = times
+        self.q = np.asarray(arm.arm_positions(), dtype=float)
+
+    # -- what differs between arms ---------------------------------------------------------
+
+    def pose(self) -> tuple[np.ndarray, object]:
+        """Measured grasp-frame position (3,) and wrist orientation."""
+        raise NotImplementedError
+
+    def command(self, position: np.ndarray, orientation: object) -> None:
+        """Send the joints of the grasp frame at ``position`` (3,) and ``orientation``."""
+        raise NotImplementedError
+
+    def turn(self, start: object, goal: object) -> Callable[[float], object]:
+        """The wrist orientation from ``start`` to ``goal`` as a function of the fraction (0..1)."""
+        raise NotImplementedError
+
+    def turn_seconds(self, start: object, goal: object) -> float:
+        """The least time (s) a straight line takes to turn the wrist from ``start`` to ``goal``."""
+        return 0.0
+
+    # -- joints ----------------------------------------------------------------------------
+
+    def sync(self) -> None:
+        """Take the measured joints as the commanded ones (before a new action)."""
+        self.q = np.asarray(self.arm.arm_positions(), dtype=float)
+
+    def hold(self) -> None:
+        """Hold the arm still where it is."""
+        self.sync()
+        self.arm.set_arm_targets(self.q)
+
+    def command_joints(self, q: np.ndarray) -> None:
+        """Send joint positions ``q`` (7,) with the velocity that reaches them in one step."""
+        q = np.asarray(q, dtype=float)
+        self.arm.set_arm_targets(q, (q - self.q) / scene_module.DT)
+        self.q = q
+
+    # -- motions ---------------------------------------------------------------------------
+
+    def line(
+        self,
+        run: ActionRun,
+        phase: str | None,
+        goal: np.ndarray,
+        orientation: object = None,
+        trajectory: Trajectory | None = None,
+        speed: float = LINE_SPEED,
+    ) -> ActionGenerator:
+        """A straight minimum-jerk segment of the grasp frame to ``goal`` (3,), the wrist
+        turning to ``orientation`` (default: as it is) on the way, then settling there.
+        ``phase`` None leaves the run's phase and progress as they are."""
+        if phase is not None:
+            run.phase, run.progress = phase, 0.0
+        start, start_orientation = self.pose()
+        orientation = start_orientation if orientation is None else orientation
+        duration = max(
+            float(np.linalg.norm(goal - start)) / speed,
+            self.turn_seconds(start_orientation, orientation),
+        )
+        n = max(2, math.ceil(duration / scene_module.DT))
+        turn = self.turn(start_orientation, orientation)
+        for k in range(1, n + 1):
+            s = minimum_jerk(k / n)
+            self.command(start + s * (goal - start), turn(s))
+            if phase is not None:
+                run.progress = k / n
+            yield
+            self.record(trajectory)
+        yield from self.settle(goal, trajectory)
+
+    def settle(
+        self,
+        goal: np.ndarray,
+        trajectory: Trajectory | None = None,
+        max_steps: int = 120,
+        tolerance: float = SETTLE_TOLERANCE,
+    ) -> ActionGenerator:
+        """Wait (at most ``max_steps``) until the grasp frame is within ``tolerance`` of ``goal`` (3,)."""
+        for _ in range(max_steps):
+            if np.linalg.norm(self.pose()[0] - goal) < tolerance:
+                break
+            yield
+            self.record(trajectory)
+
+    def wait(self, seconds: float, trajectory: Trajectory | None = None) -> ActionGenerator:
+        for _ in range(round(seconds / scene_module.DT)):
+            yield
+            self.record(trajectory)
+
+    def dmp(
+        self,
+        run: ActionRun,
+        gesture_dmp: object,
+        phase: str,
+        goal_of: Callable[[], np.ndarray],
+        orientation_of: Callable[[], object],
+        obstacles: list,
+        trajectory: Trajectory,
+    ) -> ActionGenerator:
+        """Follow a gesture's DMP to ``goal_of()`` (3,), re-read every step (online
+        re-planning), the wrist turning to ``orientation_of()`` with a minimum-jerk profile
+        over the DMP's time; the turn is planned again when that returns a new object."""
+        run.phase, run.progress = phase, 0.0
+        start, start_orientation = self.pose()
+        goal = goal_of()
+        duration = max(MIN_DMP_DURATION, float(np.linalg.norm(goal - start)) / APPROACH_SPEED)
+        dmp_run = gesture_dmp.runner(start, goal, duration, dt=scene_module.DT, obstacles=obstacles)
+        trajectory.goals.append(goal.tolist())
+        trajectory.obstacles = [
+            {"center": o.center.tolist(), "axes": o.axes.tolist()} for o in obstacles
+        ]
+        orientation = orientation_of()
+        turn = self.turn(start_orientation, orientation)
+        while not dmp_run.done:
+            new_goal = goal_of()
+            if np.linalg.norm(new_goal - goal) > 1e-6:
+                goal = new_goal
+                trajectory.goals.append(goal.tolist())
+                logger.info(
+                    "%s %s: DMP goal changed online to %s", self.name, phase, np.round(goal, 4)
+                )
+            x = dmp_run.step(goal=goal)
+            fraction = min(1.0, dmp_run.state.t / dmp_run.tau)
+            if orientation_of() is not orientation:
+                orientation = orientation_of()
+                turn = self.turn(start_orientation, orientation)
+            self.command(x, turn(minimum_jerk(fraction)))
+            # Progress is the share of the way covered (the DMP reaches most of its
+            # goal early and then converges slowly), so "mid-carry" is mid-way.
+            covered = 1.0 - np.linalg.norm(goal - x) / max(np.linalg.norm(goal - start), 1e-6)
+            run.progress = float(np.clip(covered, 0.0, 1.0))
+            yield
+            self.record(trajectory)
+
+    def to_start(self, run: ActionRun | None = None) -> ActionGenerator:
+        """A minimum-jerk joint motion to ``start_q``, then settling at ``start_position``;
+        the run's progress (if given) follows the joints."""
+        start = np.asarray(self.arm.arm_positions(), dtype=float)
+        goal = np.asarray(self.start_q, dtype=float)
+        n = max(2, math.ceil(np.max(np.abs(goal - start)) / JOINT_SPEED / scene_module.DT))
+        for k in range(1, n + 1):
+            self.command_joints(start + minimum_jerk(k / n) * (goal - start))
+            if run is not None:
+                run.progress = k / n
+            yield
+        yield from self.settle(self.start_position, None, 240, START_TOLERANCE)
+
+    def record(self, trajectory: Trajectory | None) -> None:
+        if trajectory is not None:
+            trajectory.executed.append(self.pose()[0].tolist())
+
+
+class PandaMotion(GraspFrameMotion):
+    """The peg-and-ring Panda's motions: the hand points down, its orientation is the
+    finger axis' yaw, and IK (:func:`command_cartesian`) follows the previous command."""
+
+    name = "panda"
+    start_q = scene_module.START_Q
+    start_position = scene_module.START_EE_POSITION
+
+    def pose(self) -> tuple[np.ndarray, float]:
+        position, quaternion = self.arm.ee_pose()
+        return np.asarray(position, dtype=float), yaw_of(quaternion_to_matrix(quaternion))
+
+    def command(self, position: np.ndarray, yaw: float) -> None:
+        with self.times.measure("ik"):
+            self.q = command_cartesian(self.arm, self.kinematics, self.q, position, yaw)
+
+    def turn(self, start: float, goal: float) -> Callable[[float], float]:
+        return lambda fraction: start + fraction * (goal - start)
+
+
+class DecisionExecutor:
+    """What the executor of every task does with a decision, whatever its arms: start the
+    action's generator in a run, count the runs per action, read the pegs and rings from
+    the observation and keep every executed gesture for the report.
+
+    A subclass names its ``ACTIONS`` (action ``name`` runs the generator method ``_name``;
+    ``end``, the task's final action, holds still like ``hold``), the decision a ``HOLD`` is,
+    the key that names a peg in the observation (``PEG_KEY``), the run and trajectory types
+    it makes, and how its arms take the measured joints as commanded (:meth:`_sync`).
+
+    Attributes
+    ----------
+    observation : dict or None
+        The last observation (a re-targeted approach re-reads the ring from it).
+    times : StageTimes
+        Seconds spent in physics and IK, for the episode's ``stages``.
+    trajectories : list of dict
+        Every executed gesture, finished or not (:meth:`Trajectory.to_json`).
+    """
+
+    ACTIONS: tuple[str, ...]
+    HOLD: Decision
+    PEG_KEY = "color"
+    run_type: type[ActionRun] = ActionRun
+    trajectory_type: type[Trajectory] = Trajectory
+
+    def __init__(
+        self,
+        scene: object,
+        gestures: dict | None,
+        on_step: Callable[[ActionRun], None] | None,
+        times: StageTimes,
+    ) -> None:
+        self.scene = scene
+        self.gestures = gestures or load_gestures()
+        self.on_step = on_step
+        self.times = times
+        self.observation: dict | None = None
+        self._trajectories: list[Trajectory] = []
+        self._counts: Counter[str] = Counter()
+
+    # -- entry points --------------------------------------------------------------------
+
+    def execute(self, decision: Decision, observation: dict | None = None) -> ActionRun:
+        """Start executing ``decision``; ``observation`` is the one it was taken on."""
+        if observation is not None:
+            self._observe(observation)
+        if decision.action not in self.ACTIONS:
+            raise ValueError(
+                f"decision.action must be one of {list(self.ACTIONS)}, got {decision.action!r}"
+            )
+        self._check(decision)
+        index = self._counts[decision.action]
+        self._counts[decision.action] += 1
+        self._sync()
+        return self._start(decision, index, getattr(self, f"_{decision.action}"))
+
+    def hold(self) -> ActionRun:
+        return self.execute(self.HOLD)
+
+    def clear_view(self) -> ActionRun:
+        """A hold that first takes the arms out of the camera's view (up, then to start),
+        the grippers as they are: what an arm hides, perception cannot report."""
+        self._sync()
+        return self._start(self.HOLD, 0, self._clear_view)
+
+    @property
+    def trajectories(self) -> list[dict]:
+        return [t.to_json() for t in self._trajectories]
+
+    def _start(
+        self, decision: Decision, index: int, body: Callable[[ActionRun], ActionGenerator]
+    ) -> ActionRun:
+        return self.run_type(self.scene, decision, index, body, self.on_step, self.times)
+
+    def _observe(self, observation: dict) -> None:
+        self.observation = observation
+
+    def _check(self, decision: Decision) -> None:
+        """Refuse a decision this executor cannot carry out (ValueError naming why)."""
+
+    def _sync(self) -> None:
+        raise NotImplementedError
+
+    def _end(self, run: ActionRun) -> ActionGenerator:
+        return self._hold(run)
+
+    # -- geometry from the observation ---------------------------------------------------
+
+    def _observed_ring(self, color: str | None) -> dict | None:
+        for ring in (self.observation or {}).get("rings", []):
+            if ring["color"] == color:
+                return ring
+        return None
+
+    def _pegs(self) -> list[dict]:
+        return list((self.observation or {}).get("pegs", []))
+
+    def _peg(self, name: str | None) -> dict | None:
+        return next((p for p in self._pegs() if p.get(self.PEG_KEY) == name), None)
+
+    def _peg_top(self, name: str | None, release: np.ndarray) -> float:
+        """Height of peg ``name``'s top; 2 cm below the ``release`` point (3,) of a ring's
+        centre when the observation has no such peg."""
+        peg = self._peg(name)
+        if peg is None:
+            return release[2] - 0.02
+        return float(peg["position"][2]) + float(peg.get("height") or scene_module.PEG_HEIGHT)
+
+    def _obstacles(self, inflation: float, exclude: str | None = None) -> list:
+        """The observed pegs (but ``exclude``) as superquadrics inflated by ``inflation``; a
+        peg of unknown height is taken as tall as a peg-and-ring peg (``PEG_HEIGHT``)."""
+        from motion.obstacles import peg_obstacle
+
+        return [
+            peg_obstacle(
+                peg["position"],
+                radius=scene_module.PEG_RADIUS,
+                height=peg.get("height") or scene_module.PEG_HEIGHT,
+                inflation=inflation,
+            )
+            for peg in self._pegs()
+            if peg.get(self.PEG_KEY) != exclude
+        ]
+
+    def _gesture(
+        self,
+        motion: GraspFrameMotion,
+        run: ActionRun,
+        gesture: str,
+        phase: str,
+        goal_of: Callable[[], np.ndarray],
+        orientation_of: Callable[[], object],
+        trajectory: Trajectory,
+        inflation: float,
+        exclude: str | None = None,
+    ) -> ActionGenerator:
+        """``motion`` follows ``gesture``'s DMP (:meth:`GraspFrameMotion.dmp`) around the
+        observed pegs but ``exclude``, inflated by the decision's obstacle radius or else by
+        ``inflation`` (metres)."""
+        obstacles = self._obstacles(run_inflation(run, inflation), exclude)
+        return motion.dmp(
+            run, self.gestures[gesture], phase, goal_of, orientation_of, obstacles, trajectory
+        )
+
+    def _begin(self, gesture: str, ring: str | None, **fields: object) -> Trajectory:
+        """Start recording ``gesture`` on ``ring``; ``fields`` are the trajectory type's own."""
+        pegs = [
+            {"color": p["color"], "position": list(p["position"]), "height": p.get("height")}
+            for p in self._pegs()
+        ]
+        trajectory = self.trajectory_type(
+            gesture=gesture, ring=ring, start_time=self.scene.time, pegs=pegs, **fields
+        )
+        self._trajectories.append(trajectory)
+        return trajectory
+
+
+class Executor(DecisionExecutor):
     """Executes decisions on a :class:`~sim.scene.PegRingScene`.
 
     Parameters
@@ -346,6 +730,9 @@ class Executor:
         Every executed gesture, finished or not (:meth:`Trajectory.to_json`).
     """
 
+    ACTIONS = ("move_to_start", "move_and_grasp", "carry_and_leave", "drop", "end", "hold")
+    HOLD = Decision(action="hold")
+
     def __init__(
         self,
         scene: object,
@@ -354,81 +741,19 @@ class Executor:
         on_step: Callable[[ActionRun], None] | None = None,
         times: StageTimes | None = None,
     ):
-        self.times = times or StageTimes()
+        super().__init__(scene, gestures, on_step, times or StageTimes())
         if kinematics is None:
             from motion.kinematics import PandaKinematics
 
             kinematics = PandaKinematics()
-        self.scene = scene
         self.kinematics = kinematics
-        self.gestures = gestures or load_gestures()
-        self.on_step = on_step
-        self._trajectories: list[Trajectory] = []
-        self.observation: dict | None = None
-        self._counts: Counter[str] = Counter()
+        self.motion = PandaMotion(scene, kinematics, self.times)
         self._grasp_offset = np.zeros(2)  # ring centre minus grasp point (xy) of the held ring
-        self._q = np.asarray(scene.arm_positions(), dtype=float)
 
-    # -- entry points --------------------------------------------------------------------
-
-    def execute(self, decision: Decision, observation: dict | None = None) -> ActionRun:
-        """Start executing ``decision``; ``observation`` is the one it was taken on."""
-        if observation is not None:
-            self.observation = observation
-        bodies = {
-            "move_to_start": self._move_to_start,
-            "move_and_grasp": self._move_and_grasp,
-            "carry_and_leave": self._carry_and_leave,
-            "drop": self._drop,
-            "end": self._hold,
-            "hold": self._hold,
-        }
-        if decision.action not in bodies:
-            raise ValueError(
-                f"decision.action must be one of {list(bodies)}, got {decision.action!r}"
-            )
-        index = self._counts[decision.action]
-        self._counts[decision.action] += 1
-        self._q = np.asarray(self.scene.arm_positions(), dtype=float)
-        return ActionRun(
-            self.scene, decision, index, bodies[decision.action], self.on_step, self.times
-        )
-
-    def hold(self) -> ActionRun:
-        return self.execute(Decision(action="hold"))
-
-    def clear_view(self) -> ActionRun:
-        """A hold that first takes the arm out of the camera's view (up, then the start
-        pose), the gripper as it is: what the arm hides, perception cannot report."""
-        self._q = np.asarray(self.scene.arm_positions(), dtype=float)
-        return ActionRun(
-            self.scene, Decision(action="hold"), 0, self._clear_view, self.on_step, self.times
-        )
+    def _sync(self) -> None:
+        self.motion.sync()
 
     # -- geometry from the observation ---------------------------------------------------
-
-    def _perceived_ring(self, color: str | None) -> dict | None:
-        for ring in (self.observation or {}).get("rings", []):
-            if ring["color"] == color:
-                return ring
-        return None
-
-    def _pegs(self) -> list[dict]:
-        return list((self.observation or {}).get("pegs", []))
-
-    def _obstacles(self, inflation: float, exclude: str | None = None) -> list:
-        from motion.obstacles import peg_obstacle
-
-        return [
-            peg_obstacle(
-                peg["position"],
-                radius=scene_module.PEG_RADIUS,
-                height=peg.get("height") or scene_module.PEG_HEIGHT,
-                inflation=inflation,
-            )
-            for peg in self._pegs()
-            if peg["color"] != exclude
-        ]
 
     def _grasp_pose(self, run: ActionRun, yaw_reference: float) -> tuple[np.ndarray, float]:
         """Grasp-frame position (3,) and wrist yaw for the ring at the run's target.
@@ -439,7 +764,7 @@ class Executor:
         does not is grasped instead (:func:`clear_rim_direction`).
         """
         target = np.asarray(run.target, dtype=float)
-        ring = self._perceived_ring(run.ring)
+        ring = self._observed_ring(run.ring)
         centre = np.asarray(ring["position"], dtype=float) if ring else target
         radial = target[:2] - centre[:2]
         if np.linalg.norm(radial) < 1e-3:  # no usable centre: keep the current wrist
@@ -453,147 +778,31 @@ class Executor:
         z = max(target[2] + GRASP_OVER_TUBE, scene_module.RIM_GRASP_HEIGHT)
         return np.array([target[0], target[1], z]), yaw
 
-    # -- motion primitives (generators: one yield per physics step) ----------------------
-
-    def _ee(self) -> tuple[np.ndarray, float]:
-        position, quaternion = self.scene.ee_pose()
-        return np.asarray(position, dtype=float), yaw_of(quaternion_to_matrix(quaternion))
-
-    def _command_cartesian(self, position: np.ndarray, yaw: float) -> None:
-        with self.times.measure("ik"):
-            self._q = command_cartesian(self.scene, self.kinematics, self._q, position, yaw)
-
-    def _line(
-        self,
-        run: ActionRun,
-        phase: str,
-        goal: np.ndarray,
-        yaw: float,
-        trajectory: Trajectory | None,
-    ) -> ActionGenerator:
-        """A straight minimum-jerk segment of the grasp frame to ``goal`` (3,)."""
-        run.phase, run.progress = phase, 0.0
-        start, start_yaw = self._ee()
-        distance = float(np.linalg.norm(goal - start))
-        n = max(2, math.ceil(distance / LINE_SPEED / scene_module.DT))
-        for k in range(1, n + 1):
-            s = minimum_jerk(k / n)
-            self._command_cartesian(start + s * (goal - start), start_yaw + s * (yaw - start_yaw))
-            run.progress = k / n
-            yield
-            self._record(trajectory)
-        yield from self._settle(goal, trajectory)
-
-    def _settle(
-        self, goal: np.ndarray, trajectory: Trajectory | None, max_steps: int = 120
-    ) -> ActionGenerator:
-        for _ in range(max_steps):
-            if np.linalg.norm(self._ee()[0] - goal) < SETTLE_TOLERANCE:
-                break
-            yield
-            self._record(trajectory)
-
-    def _wait(self, seconds: float, trajectory: Trajectory | None = None) -> ActionGenerator:
-        for _ in range(round(seconds / scene_module.DT)):
-            yield
-            self._record(trajectory)
-
-    def _dmp(
-        self,
-        run: ActionRun,
-        gesture: str,
-        phase: str,
-        goal_of: Callable[[], np.ndarray],
-        yaw_of_goal: Callable[[], float],
-        obstacles: list,
-        trajectory: Trajectory,
-    ) -> ActionGenerator:
-        """Follow a gesture's DMP, re-reading the goal every step (online re-planning)."""
-        run.phase, run.progress = phase, 0.0
-        start, start_yaw = self._ee()
-        goal = goal_of()
-        duration = max(MIN_DMP_DURATION, float(np.linalg.norm(goal - start)) / APPROACH_SPEED)
-        dmp_run = self.gestures[gesture].runner(
-            start, goal, duration, dt=scene_module.DT, obstacles=obstacles
-        )
-        trajectory.goals.append(goal.tolist())
-        trajectory.obstacles = [
-            {"center": o.center.tolist(), "axes": o.axes.tolist()} for o in obstacles
-        ]
-        while not dmp_run.done:
-            new_goal = goal_of()
-            if np.linalg.norm(new_goal - goal) > 1e-6:
-                goal = new_goal
-                trajectory.goals.append(goal.tolist())
-                logger.info("%s: DMP goal changed online to %s", gesture, np.round(goal, 4))
-            x = dmp_run.step(goal=goal)
-            fraction = min(1.0, dmp_run.state.t / dmp_run.tau)
-            yaw = start_yaw + minimum_jerk(fraction) * (yaw_of_goal() - start_yaw)
-            self._command_cartesian(x, yaw)
-            # Progress is the share of the way covered (the DMP reaches most of its
-            # goal early and then converges slowly), so "mid-carry" is mid-way.
-            covered = 1.0 - np.linalg.norm(goal - x) / max(np.linalg.norm(goal - start), 1e-6)
-            run.progress = float(np.clip(covered, 0.0, 1.0))
-            yield
-            self._record(trajectory)
-
-    def _record(self, trajectory: Trajectory | None) -> None:
-        if trajectory is not None:
-            trajectory.executed.append(self._ee()[0].tolist())
-
-    @property
-    def trajectories(self) -> list[dict]:
-        return [t.to_json() for t in self._trajectories]
-
-    def _begin(self, gesture: str, ring: str | None) -> Trajectory:
-        pegs = [
-            {"color": p["color"], "position": list(p["position"]), "height": p.get("height")}
-            for p in self._pegs()
-        ]
-        trajectory = Trajectory(gesture=gesture, ring=ring, start_time=self.scene.time, pegs=pegs)
-        self._trajectories.append(trajectory)
-        return trajectory
-
     # -- actions -------------------------------------------------------------------------
 
     def _move_to_start(self, run: ActionRun) -> ActionGenerator:
-        if self.scene.gripper_state() != "open":
-            self.scene.open_gripper()
+        open_hand(self.scene)
         yield from self._joints_to_start(run)
         return "done"
 
     def _clear_view(self, run: ActionRun) -> ActionGenerator:
-        position, yaw = self._ee()
+        position, yaw = self.motion.pose()
         lifted = position + np.array([0.0, 0.0, CLEAR_VIEW_LIFT])
-        yield from self._line(run, "lift", lifted, yaw, None)
+        yield from self.motion.line(run, "lift", lifted, yaw, None)
         yield from self._joints_to_start(run)
         return "done"
 
     def _joints_to_start(self, run: ActionRun) -> ActionGenerator:
-        """A minimum-jerk joint motion to ``START_Q``, then settling at the start."""
         run.phase = "joint_motion"
-        start = np.asarray(self.scene.arm_positions(), dtype=float)
-        goal = np.asarray(scene_module.START_Q, dtype=float)
-        n = max(2, math.ceil(np.max(np.abs(goal - start)) / JOINT_SPEED / scene_module.DT))
-        for k in range(1, n + 1):
-            q = start + minimum_jerk(k / n) * (goal - start)
-            self.scene.set_arm_targets(q, (q - self._q) / scene_module.DT)
-            self._q = q
-            run.progress = k / n
-            yield
-        for _ in range(240):
-            if np.linalg.norm(self._ee()[0] - scene_module.START_EE_POSITION) < START_TOLERANCE:
-                break
-            yield
+        yield from self.motion.to_start(run)
 
     def _move_and_grasp(self, run: ActionRun) -> ActionGenerator:
         if run.target is None:
             raise ValueError("a move_and_grasp decision needs a target")
+        motion = self.motion
         trajectory = self._begin("move_and_grasp", run.ring)
-        if self.scene.gripper_state() != "open":
-            self.scene.open_gripper()
-        _, current_yaw = self._ee()
-        obstacles = self._obstacles(run_inflation(run, 0.03))
+        open_hand(self.scene)
+        _, current_yaw = motion.pose()
         pose_yaw = [self._grasp_pose(run, current_yaw)]
 
         def pregrasp() -> np.ndarray:
@@ -604,26 +813,27 @@ class Executor:
             return pose_yaw[0][0] + np.array([0.0, 0.0, PREGRASP_HEIGHT])
 
         run.accepts_target = True
-        yield from self._dmp(
+        yield from self._gesture(
+            motion,
             run,
             "move_and_grasp",
             "approach",
             pregrasp,
             lambda: pose_yaw[0][1],
-            obstacles,
             trajectory,
+            0.03,
         )
         run.accepts_target = False
         grasp, yaw = pose_yaw[0]
-        yield from self._line(run, "descend", grasp, yaw, trajectory)
+        yield from motion.line(run, "descend", grasp, yaw, trajectory)
         run.phase, run.atomic = "close", True
         self.scene.close_gripper()
-        yield from self._wait(0.6, trajectory)
+        yield from motion.wait(0.6, trajectory)
         if self.scene.gripper_width() < MIN_GRASP_WIDTH:
             logger.info("move_and_grasp(%s): the hand closed on nothing", run.ring)
             trajectory.outcome = "failed"
             self.scene.open_gripper()
-            yield from self._line(
+            yield from motion.line(
                 run, "back_off", grasp + np.array([0, 0, PREGRASP_HEIGHT]), yaw, None
             )
             return "failed"
@@ -633,51 +843,53 @@ class Executor:
     def _carry_and_leave(self, run: ActionRun) -> ActionGenerator:
         if run.target is None:
             raise ValueError("a carry_and_leave decision needs a target")
+        motion = self.motion
         trajectory = self._begin("carry_and_leave", run.ring)
         release = np.asarray(run.target, dtype=float)  # where the ring's centre is released
-        start, yaw = self._ee()
-        peg = next((p for p in self._pegs() if p["color"] == run.peg), None)
-        peg_top = (
-            release[2] - 0.02
-            if peg is None
-            else float(peg["position"][2]) + float(peg.get("height") or scene_module.PEG_HEIGHT)
-        )
+        start, yaw = motion.pose()
+        peg_top = self._peg_top(run.peg, release)
         # The grasp frame sits at the grasp point; the ring's centre is offset from it.
         offset = np.array([*self._grasp_offset, 0.0])
         above = release + np.array([0.0, 0.0, CARRY_CLEARANCE]) - offset
         above[2] += GRASP_OVER_TUBE
         lift = start + np.array([0.0, 0.0, LIFT_HEIGHT])
-        yield from self._line(run, "lift", lift, yaw, trajectory)
-        obstacles = self._obstacles(run_inflation(run, 0.08), exclude=run.peg)
-        yield from self._dmp(
-            run, "carry_and_leave", "carry", lambda: above, lambda: yaw, obstacles, trajectory
+        yield from motion.line(run, "lift", lift, yaw, trajectory)
+        yield from self._gesture(
+            motion,
+            run,
+            "carry_and_leave",
+            "carry",
+            lambda: above,
+            lambda: yaw,
+            trajectory,
+            0.08,
+            exclude=run.peg,
         )
         lower = above.copy()
         lower[2] = peg_top - THREAD_DEPTH + GRASP_OVER_TUBE
         # Committed from here: a ring threaded on its peg while still in the hand is
         # both on_peg and tracked, a state no rule (rightly) accepts.
         run.atomic = True
-        yield from self._line(run, "lower", lower, yaw, trajectory)
+        yield from motion.line(run, "lower", lower, yaw, trajectory)
         run.phase = "release"
         self.scene.open_gripper()
-        yield from self._wait(0.4, trajectory)
-        yield from self._line(
+        yield from motion.wait(0.4, trajectory)
+        yield from motion.line(
             run, "retreat", lower + np.array([0.0, 0.0, RETREAT_HEIGHT]), yaw, trajectory
         )
-        yield from self._wait(0.3, trajectory)
+        yield from motion.wait(0.3, trajectory)
         trajectory.outcome = "done"
         return "done"
 
     def _drop(self, run: ActionRun) -> ActionGenerator:
         run.phase = "open"
         self.scene.open_gripper()
-        yield from self._wait(0.4)
+        yield from self.motion.wait(0.4)
         return "done"
 
     def _hold(self, run: ActionRun) -> ActionGenerator:
         run.phase = "hold"
-        self._q = np.asarray(self.scene.arm_positions(), dtype=float)
-        self.scene.set_arm_targets(self._q)
+        self.motion.hold()
         yield
         return "done"
 

@@ -54,20 +54,18 @@ from motion.bimanual import ArmKinematics, arms_collide, touching_links
 from motion.kinematics import IKResult
 from sim import transfer_scene as ts
 from sim.executor import (
-    APPROACH_SPEED,
-    JOINT_SPEED,
-    LINE_SPEED,
-    MIN_DMP_DURATION,
     PREGRASP_HEIGHT,
-    SETTLE_TOLERANCE,
+    ActionGenerator,
     ActionRun,
+    DecisionExecutor,
+    GraspFrameMotion,
     Trajectory,
     down_rotation,
-    load_gestures,
-    minimum_jerk,
+    hand_clearance,
+    nearest_clear_direction,
     nearest_equivalent_yaw,
+    open_hand,
     quaternion_to_matrix,
-    run_inflation,
     yaw_of,
 )
 from sim.timing import StageTimes
@@ -270,27 +268,15 @@ def rim_direction(
     grey pegs stay under it) and the inner finger, reaching ``INNER_FINGER_REACH`` from the
     rim towards the centre, keeps ``INNER_FINGER_MARGIN`` from the peg the ring sits on.
     Without a clear direction, the one with the most clearance."""
-    from sim.executor import hand_clearance
 
-    base = math.atan2(preferred[1], preferred[0])
-    best, best_clearance = None, -math.inf
-    for k in range(int(180 / step_deg) + 1):
-        for sign in (1, -1) if k else (1,):
-            angle = base + sign * math.radians(k * step_deg)
-            axis = np.array([math.cos(angle), math.sin(angle)])
-            grasp = centre_xy + axis * ts.RING_RADIUS
-            clearance = _hand_clearance(grasp, axis, tall_pegs_xy, hand_clearance) - HAND_PEG_MARGIN
-            if own_peg_xy is not None:
-                clearance = min(clearance, _finger_clearance(grasp, axis, own_peg_xy))
-            if clearance >= 0.0:
-                return axis
-            if clearance > best_clearance:
-                best, best_clearance = axis, clearance
-    return best
+    def clearance(axis: np.ndarray) -> float:
+        grasp = centre_xy + axis * ts.RING_RADIUS
+        clear = hand_clearance(grasp, axis, tall_pegs_xy) - HAND_PEG_MARGIN
+        if own_peg_xy is not None:
+            clear = min(clear, _finger_clearance(grasp, axis, own_peg_xy))
+        return clear
 
-
-def _hand_clearance(grasp: np.ndarray, axis: np.ndarray, pegs: np.ndarray, measure) -> float:
-    return measure(grasp, axis, pegs) if len(pegs) else math.inf
+    return nearest_clear_direction(preferred, clearance, 0.0, step_deg)
 
 
 def _finger_clearance(grasp: np.ndarray, axis: np.ndarray, peg_xy: np.ndarray) -> float:
@@ -302,9 +288,6 @@ def _finger_clearance(grasp: np.ndarray, axis: np.ndarray, peg_xy: np.ndarray) -
     t = float(np.clip((peg_xy - near) @ segment / (segment @ segment), 0.0, 1.0))
     distance = float(np.linalg.norm(peg_xy - (near + t * segment)))
     return distance - ts.PEG_RADIUS - INNER_FINGER_MARGIN
-
-
-ActionGenerator = Generator[None, None, str]
 
 
 def parallel(*motions: Generator) -> Generator[None, None, None]:
@@ -320,13 +303,18 @@ def parallel(*motions: Generator) -> Generator[None, None, None]:
             yield
 
 
-class ArmMotion:
-    """One arm's Cartesian and joint motions, as generators that yield once per physics step.
+class ArmMotion(GraspFrameMotion):
+    """One arm's motions (:class:`~sim.executor.GraspFrameMotion`), the wrist's orientation a
+    rotation (3, 3) that may turn a ring upright.
 
     ``command`` solves pinocchio IK from the previous commanded configuration (one IK branch
-    along a path) and sends the joints with the path's velocity; ``plan`` solves a goal with
-    sampled, collision-free IK that also refuses the other arm's current configuration.
+    along a path) and sends the joints with the path's velocity; every commanded
+    configuration is checked against the board, the pegs and the other arm; ``plan`` solves
+    a goal with sampled, collision-free IK that also refuses the other arm's current
+    configuration.
     """
+
+    start_q = ts.START_Q
 
     def __init__(
         self,
@@ -337,14 +325,11 @@ class ArmMotion:
         rng: np.random.Generator,
         times: StageTimes,
     ) -> None:
+        super().__init__(scene.arm(name), kinematics, times)
         self.scene = scene
-        self.times = times
         self.name = name
-        self.arm = scene.arm(name)
-        self.kinematics = kinematics
         self._other = other
         self._rng = rng
-        self.q = np.asarray(self.arm.arm_positions(), dtype=float)
         self.predicted_contacts: Counter[str] = Counter()
         self._steps = 0
 
@@ -355,18 +340,21 @@ class ArmMotion:
         position, quaternion = self.arm.ee_pose()
         return np.asarray(position, dtype=float), quaternion_to_matrix(quaternion)
 
+    @property
+    def start_position(self) -> np.ndarray:
+        """Where ``START_Q`` puts the grasp frame (3,), by this arm's kinematics."""
+        return self.kinematics.fk(self.start_q)[:3, 3]
+
     def at_start(self) -> bool:
         return bool(
             np.linalg.norm(self.pose()[0] - ts.START_EE_POSITION[self.name]) < START_TOLERANCE
         )
 
-    def sync(self) -> None:
-        """Take the measured joints as the commanded ones (before a new action)."""
-        self.q = np.asarray(self.arm.arm_positions(), dtype=float)
+    def turn(self, start: np.ndarray, goal: np.ndarray) -> Callable[[float], np.ndarray]:
+        return turn_path(start, goal)
 
-    def hold(self) -> None:
-        self.sync()
-        self.arm.set_arm_targets(self.q)
+    def turn_seconds(self, start: np.ndarray, goal: np.ndarray) -> float:
+        return rotation_angle(start, goal) / ROTATION_SPEED
 
     # -- commands ----------------------------------------------------------------------
 
@@ -378,16 +366,17 @@ class ArmMotion:
             logger.debug(
                 "%s IK inexact at %s (error %.4f)", self.name, np.round(position, 4), result.error
             )
-        q = np.asarray(result.q, dtype=float)
-        self.arm.set_arm_targets(q, (q - self.q) / ts.DT)
-        self.q = q
-        self._check()
+        self.command_joints(result.q)
 
     def command_joints(self, q: np.ndarray) -> None:
-        q = np.asarray(q, dtype=float)
-        self.arm.set_arm_targets(q, (q - self.q) / ts.DT)
-        self.q = q
+        super().command_joints(q)
         self._check()
+
+    def to_start(self, run: ActionRun | None = None) -> ActionGenerator:
+        """:meth:`GraspFrameMotion.to_start` from the measured joints: its first step's
+        velocity leads from where the arm is, not from the last command."""
+        self.sync()
+        yield from super().to_start(run)
 
     def _check(self) -> None:
         self._steps += 1
@@ -427,103 +416,8 @@ class ArmMotion:
             )
         return result
 
-    # -- motions -----------------------------------------------------------------------
 
-    def line(
-        self,
-        run: TransferRun,
-        phase: str | None,
-        goal: np.ndarray,
-        rotation: np.ndarray | None = None,
-        trajectory: Trajectory | None = None,
-        speed: float = LINE_SPEED,
-    ) -> ActionGenerator:
-        """A straight minimum-jerk segment of the grasp frame to ``goal`` (3,), the wrist
-        turning to ``rotation`` (3, 3; default: as it is) on the way."""
-        if phase is not None:
-            run.phase, run.progress = phase, 0.0
-        start, start_rotation = self.pose()
-        rotation = start_rotation if rotation is None else rotation
-        duration = max(
-            float(np.linalg.norm(goal - start)) / speed,
-            rotation_angle(start_rotation, rotation) / ROTATION_SPEED,
-        )
-        n = max(2, math.ceil(duration / ts.DT))
-        turn = turn_path(start_rotation, rotation)
-        for k in range(1, n + 1):
-            s = minimum_jerk(k / n)
-            self.command(start + s * (goal - start), turn(s))
-            if phase is not None:
-                run.progress = k / n
-            yield
-            self.record(trajectory)
-        for _ in range(120):  # settle
-            if np.linalg.norm(self.pose()[0] - goal) < SETTLE_TOLERANCE:
-                break
-            yield
-            self.record(trajectory)
-
-    def dmp(
-        self,
-        run: TransferRun,
-        gesture_dmp: object,
-        phase: str,
-        goal_of: Callable[[], np.ndarray],
-        rotation: np.ndarray,
-        obstacles: list,
-        trajectory: Trajectory,
-    ) -> ActionGenerator:
-        """Follow a gesture's DMP to ``goal_of()`` (re-read every step: online re-planning),
-        the wrist turning to ``rotation`` with a minimum-jerk profile over the DMP's time."""
-        run.phase, run.progress = phase, 0.0
-        start, start_rotation = self.pose()
-        goal = goal_of()
-        duration = max(MIN_DMP_DURATION, float(np.linalg.norm(goal - start)) / APPROACH_SPEED)
-        dmp_run = gesture_dmp.runner(start, goal, duration, dt=ts.DT, obstacles=obstacles)
-        trajectory.goals.append(goal.tolist())
-        trajectory.obstacles = [
-            {"center": o.center.tolist(), "axes": o.axes.tolist()} for o in obstacles
-        ]
-        turn = turn_path(start_rotation, rotation)
-        while not dmp_run.done:
-            new_goal = goal_of()
-            if np.linalg.norm(new_goal - goal) > 1e-6:
-                goal = new_goal
-                trajectory.goals.append(goal.tolist())
-                logger.info("%s DMP goal changed online to %s", self.name, np.round(goal, 4))
-            x = dmp_run.step(goal=goal)
-            fraction = min(1.0, dmp_run.state.t / dmp_run.tau)
-            self.command(x, turn(minimum_jerk(fraction)))
-            covered = 1.0 - np.linalg.norm(goal - x) / max(np.linalg.norm(goal - start), 1e-6)
-            run.progress = float(np.clip(covered, 0.0, 1.0))
-            yield
-            self.record(trajectory)
-
-    def joints_to(self, goal: np.ndarray) -> Generator[None, None, None]:
-        """A minimum-jerk joint motion to ``goal`` (7,), then settling there."""
-        start = np.asarray(self.arm.arm_positions(), dtype=float)
-        self.q = start
-        n = max(2, math.ceil(np.max(np.abs(goal - start)) / JOINT_SPEED / ts.DT))
-        for k in range(1, n + 1):
-            self.command_joints(start + minimum_jerk(k / n) * (goal - start))
-            yield
-        target = self.kinematics.fk(goal)[:3, 3]
-        for _ in range(240):
-            if np.linalg.norm(self.pose()[0] - target) < START_TOLERANCE / 2:
-                break
-            yield
-
-    def wait(self, seconds: float, trajectory: Trajectory | None = None) -> ActionGenerator:
-        for _ in range(round(seconds / ts.DT)):
-            yield
-            self.record(trajectory)
-
-    def record(self, trajectory: Trajectory | None) -> None:
-        if trajectory is not None:
-            trajectory.executed.append(self.arm.ee_pose()[0].tolist())
-
-
-class TransferExecutor:
+class TransferExecutor(DecisionExecutor):
     """Executes ring_transfer decisions on a :class:`~sim.transfer_scene.RingTransferScene`.
 
     Parameters
@@ -550,6 +444,12 @@ class TransferExecutor:
         Seconds spent in physics and IK (``sim.timing``), for the episode's ``stages``.
     """
 
+    ACTIONS = ACTIONS
+    HOLD = transfer_decision("hold")
+    PEG_KEY = "id"
+    run_type = TransferRun
+    trajectory_type = ArmTrajectory
+
     def __init__(
         self,
         scene: ts.RingTransferScene,
@@ -557,11 +457,8 @@ class TransferExecutor:
         gestures: dict | None = None,
         on_step: Callable[[TransferRun], None] | None = None,
     ) -> None:
-        self.scene = scene
+        super().__init__(scene, gestures, on_step, StageTimes())
         self.kinematics = kinematics or {name: arm_kinematics(name) for name in ts.ARMS}
-        self.gestures = gestures or load_gestures()
-        self.on_step = on_step
-        self.times = StageTimes()
         rng = np.random.default_rng([scene.seed, 11])  # the sampled IK's own generator
         self.motion = {
             name: ArmMotion(
@@ -569,12 +466,9 @@ class TransferExecutor:
             )
             for name in ts.ARMS
         }
-        self.observation: dict | None = None
         self.perception: object | None = None  # the plant's Perception of the last frame
         self.holder: dict[str, str] = {}
         self._in_hand: dict[str, np.ndarray] = {}  # arm -> ring centre in its grasp frame (3,)
-        self._trajectories: list[ArmTrajectory] = []
-        self._counts: Counter[str] = Counter()
         self._pegs_set = False
 
     def _other_of(self, name: str) -> Callable[[], tuple[ArmKinematics, np.ndarray]]:
@@ -583,56 +477,23 @@ class TransferExecutor:
 
     # -- entry points --------------------------------------------------------------------
 
-    def execute(self, decision: Decision, observation: dict | None = None) -> TransferRun:
-        """Start executing ``decision``; ``observation`` is the one it was taken on."""
-        if observation is not None:
-            self.observation = observation
-            if not self._pegs_set:  # pegs never move: the collision model takes them once
-                for kinematics in self.kinematics.values():
-                    kinematics.set_pegs(observation.get("pegs", []))
-                self._pegs_set = True
-        bodies = {
-            "move_to_start": self._move_to_start,
-            "move_and_grasp": self._move_and_grasp,
-            "extract": self._extract,
-            "carry_and_leave": self._carry_and_leave,
-            "handover": self._handover,
-            "drop": self._drop,
-            "end": self._hold,
-            "hold": self._hold,
-        }
-        if decision.action not in bodies:
-            raise ValueError(
-                f"decision.action must be one of {list(bodies)}, got {decision.action!r}"
-            )
+    def _observe(self, observation: dict) -> None:
+        super()._observe(observation)
+        if not self._pegs_set:  # pegs never move: the collision model takes them once
+            for kinematics in self.kinematics.values():
+                kinematics.set_pegs(observation.get("pegs", []))
+            self._pegs_set = True
+
+    def _check(self, decision: Decision) -> None:
         needs_arm = decision.action in ("move_and_grasp", "extract", "carry_and_leave", "handover")
         if needs_arm and decision.arm not in ts.ARMS:
             raise ValueError(f"{decision.action} needs an arm, got {decision.arm!r}")
         if decision.action == "handover" and decision.to_arm in (None, decision.arm):
             raise ValueError(f"handover needs the other arm as to_arm, got {decision.to_arm!r}")
-        index = self._counts[decision.action]
-        self._counts[decision.action] += 1
+
+    def _sync(self) -> None:
         for motion in self.motion.values():
             motion.sync()
-        return TransferRun(
-            self.scene, decision, index, bodies[decision.action], self.on_step, self.times
-        )
-
-    def hold(self) -> TransferRun:
-        return self.execute(transfer_decision("hold"))
-
-    def clear_view(self) -> TransferRun:
-        """A hold that first takes both arms out of the camera's view (up, then to start),
-        the grippers as they are."""
-        for motion in self.motion.values():
-            motion.sync()
-        return TransferRun(
-            self.scene, transfer_decision("hold"), 0, self._clear_view, self.on_step, self.times
-        )
-
-    @property
-    def trajectories(self) -> list[dict]:
-        return [t.to_json() for t in self._trajectories]
 
     def predicted_contacts(self) -> dict[str, int]:
         """Collision checks that failed along the commanded paths, per arm and kind."""
@@ -651,32 +512,6 @@ class TransferExecutor:
 
     # -- geometry from the observation ---------------------------------------------------
 
-    def _ring(self, color: str | None) -> dict | None:
-        for ring in (self.observation or {}).get("rings", []):
-            if ring["color"] == color:
-                return ring
-        return None
-
-    def _pegs(self) -> list[dict]:
-        return list((self.observation or {}).get("pegs", []))
-
-    def _peg(self, peg_id: str | None) -> dict | None:
-        return next((p for p in self._pegs() if p.get("id") == peg_id), None)
-
-    def _obstacles(self, inflation: float, exclude: str | None = None) -> list:
-        from motion.obstacles import peg_obstacle
-
-        return [
-            peg_obstacle(
-                peg["position"],
-                radius=ts.PEG_RADIUS,
-                height=peg.get("height") or ts.TARGET_PEG_HEIGHT,
-                inflation=inflation,
-            )
-            for peg in self._pegs()
-            if peg.get("id") != exclude
-        ]
-
     def _grasp_pose(self, run: TransferRun, yaw_reference: float) -> tuple[np.ndarray, np.ndarray]:
         """Grasp-frame position (3,) and rotation (3, 3) for the ring the run approaches.
 
@@ -688,7 +523,7 @@ class TransferExecutor:
         the ring when perception does not see it in this frame.
         """
         target = np.asarray(run.target, dtype=float)
-        ring = self._ring(run.ring)
+        ring = self._observed_ring(run.ring)
         if ring is None:
             centre = target - np.array([*ts.TOWARD_BASE[run.arm], 0.0]) * ts.RING_RADIUS
         else:
@@ -703,17 +538,6 @@ class TransferExecutor:
         grasp = centre[:2] + radial * ts.RING_RADIUS
         z = max(centre[2] + GRASP_OVER_TUBE, ts.RIM_GRASP_HEIGHT)
         return np.array([grasp[0], grasp[1], z]), down_rotation(yaw)
-
-    def _begin(self, gesture: str, arm: str, ring: str | None) -> ArmTrajectory:
-        pegs = [
-            {"color": p["color"], "position": list(p["position"]), "height": p.get("height")}
-            for p in self._pegs()
-        ]
-        trajectory = ArmTrajectory(
-            gesture=gesture, ring=ring, start_time=self.scene.time, pegs=pegs, arm=arm
-        )
-        self._trajectories.append(trajectory)
-        return trajectory
 
     def _keep_in_hand(self, arm: str, centre: np.ndarray) -> None:
         """Remember where the ring's centre (3,) is in ``arm``'s grasp frame (a rigid pinch)."""
@@ -737,7 +561,7 @@ class TransferExecutor:
             return
         position, _ = motion.pose()
         yield from motion.line(_NO_RUN, None, position + np.array([0.0, 0.0, CLEAR_VIEW_LIFT]))
-        yield from motion.joints_to(ts.START_Q)
+        yield from motion.to_start()
 
     def _lift_clear(self, run: TransferRun, arm: str, trajectory: Trajectory) -> ActionGenerator:
         """Lift straight up until the held ring's centre is at ``CARRY_RING_HEIGHT``."""
@@ -756,10 +580,9 @@ class TransferExecutor:
     def _move_to_start(self, run: TransferRun) -> ActionGenerator:
         run.phase = "joint_motion"
         for name in ts.ARMS:
-            if self.scene.arm(name).gripper_state() != "open":
-                self.scene.arm(name).open_gripper()
+            open_hand(self.scene.arm(name))
         self.holder.clear()
-        yield from parallel(*(self.motion[name].joints_to(ts.START_Q) for name in ts.ARMS))
+        yield from parallel(*(self.motion[name].to_start() for name in ts.ARMS))
         return "done"
 
     def _clear_view(self, run: TransferRun) -> ActionGenerator:
@@ -771,7 +594,7 @@ class TransferExecutor:
             position, _ = motion.pose()
             lifted = position + np.array([0.0, 0.0, CLEAR_VIEW_LIFT])
             yield from motion.line(run, None, lifted)
-            yield from motion.joints_to(ts.START_Q)
+            yield from motion.to_start()
 
         yield from parallel(*(away(self.motion[name]) for name in ts.ARMS))
         return "done"
@@ -781,10 +604,9 @@ class TransferExecutor:
             raise ValueError("a move_and_grasp decision needs a target")
         arm, motion = run.arm, self.motion[run.arm]
         yield from self._park_other(arm)
-        trajectory = self._begin("move_and_grasp", arm, run.ring)
+        trajectory = self._begin("move_and_grasp", run.ring, arm=arm)
         hand = self.scene.arm(arm)
-        if hand.gripper_state() != "open":
-            hand.open_gripper()
+        open_hand(hand)
         self.holder.pop(run.ring, None)
         _, rotation = motion.pose()
         current_yaw = yaw_of(rotation)
@@ -800,14 +622,16 @@ class TransferExecutor:
             return pose[0][0] + np.array([0.0, 0.0, PREGRASP_HEIGHT])
 
         run.accepts_target = True
-        yield from motion.dmp(
+        approach_rotation = pose[0][1]  # the wrist's goal stays when the ring moves
+        yield from self._gesture(
+            motion,
             run,
-            self.gestures["move_and_grasp"],
+            "move_and_grasp",
             "approach",
             pregrasp,
-            pose[0][1],
-            self._obstacles(run_inflation(run, 0.03)),
+            lambda: approach_rotation,
             trajectory,
+            0.03,
         )
         run.accepts_target = False
         grasp, grasp_rotation = pose[0]
@@ -823,7 +647,7 @@ class TransferExecutor:
                 run, "back_off", grasp + np.array([0.0, 0.0, PREGRASP_HEIGHT]), None, None
             )
             return "failed"
-        ring = self._ring(run.ring)
+        ring = self._observed_ring(run.ring)
         centre = np.asarray(ring["position"], dtype=float) if ring else grasp
         self._keep_in_hand(arm, np.array([*centre[:2], grasp[2] - GRASP_OVER_TUBE]))
         self.holder[run.ring] = arm
@@ -832,8 +656,8 @@ class TransferExecutor:
 
     def _extract(self, run: TransferRun) -> ActionGenerator:
         arm, motion = run.arm, self.motion[run.arm]
-        trajectory = self._begin("extract", arm, run.ring)
-        ring = self._ring(run.ring)
+        trajectory = self._begin("extract", run.ring, arm=arm)
+        ring = self._observed_ring(run.ring)
         peg = self._peg(ring.get("on_peg")) if ring else None
         top = (peg.get("height") or ts.START_PEG_HEIGHT) if peg else ts.START_PEG_HEIGHT
         lifted_centre = top + EXTRACT_MARGIN + ts.RING_TUBE_RADIUS
@@ -861,14 +685,9 @@ class TransferExecutor:
         arm, motion = run.arm, self.motion[run.arm]
         run.holder = arm
         yield from self._park_other(arm)
-        trajectory = self._begin("carry_and_leave", arm, run.ring)
+        trajectory = self._begin("carry_and_leave", run.ring, arm=arm)
         release = np.asarray(run.target, dtype=float)  # where the ring's centre is released
-        peg = self._peg(run.peg)
-        top = (
-            release[2] - 0.02
-            if peg is None
-            else float(peg["position"][2]) + float(peg.get("height") or ts.TARGET_PEG_HEIGHT)
-        )
+        top = self._peg_top(run.peg, release)
         self._refresh_in_hand(arm, run.ring)
         _, rotation = motion.pose()
         offset = self._centre_offset(arm, rotation)
@@ -883,14 +702,16 @@ class TransferExecutor:
             return "failed"
         above, lower = above + shift, lower + shift
         yield from self._lift_clear(run, arm, trajectory)
-        yield from motion.dmp(
+        yield from self._gesture(
+            motion,
             run,
-            self.gestures["carry_and_leave"],
+            "carry_and_leave",
             "carry",
             lambda: above,
-            rotation,
-            self._obstacles(run_inflation(run, 0.08), exclude=run.peg),
+            lambda: rotation,
             trajectory,
+            0.08,
+            exclude=run.peg,
         )
         # Committed from here: a ring threaded on its peg while still in the hand is both
         # on a peg and tracked, a state no rule accepts.
@@ -906,7 +727,7 @@ class TransferExecutor:
             run, "retreat", lower + np.array([0.0, 0.0, RETREAT_HEIGHT]), rotation, trajectory
         )
         trajectory.outcome = "done"
-        yield from motion.joints_to(ts.START_Q)
+        yield from motion.to_start()
         return "done"
 
     def _thread_shift(
@@ -937,7 +758,7 @@ class TransferExecutor:
         run.holder = giver
         point = np.asarray(run.target if run.target is not None else ts.HANDOVER_POINT, dtype=float)
         self._refresh_in_hand(giver, run.ring)
-        trajectory = self._begin("handover", giver, run.ring)
+        trajectory = self._begin("handover", run.ring, arm=giver)
         # The giver comes to the ring's face from behind (+x) and the receiver from the
         # camera's side, or, when a tall peg is in the giver's arm's way, the other way round.
         for side in (1.0, -1.0):
@@ -972,14 +793,15 @@ class TransferExecutor:
         staged = point + np.array([0.0, 0.0, STAGING_HEIGHT])
         staged -= self._centre_offset(giver, staged_rotation)
         yield from self._lift_clear(run, giver, trajectory)
-        yield from give.dmp(
+        yield from self._gesture(
+            give,
             run,
-            self.gestures["carry_and_leave"],
+            "carry_and_leave",
             "bring",
             lambda: staged,
-            staged_rotation,
-            self._obstacles(run_inflation(run, 0.08)),
+            lambda: staged_rotation,
             trajectory,
+            0.08,
         )
         yield from give.line(run, "present", give_goal, give_rotation, trajectory)
         # A rim pinch lets the ring turn a little about the tube it holds, so where the far
@@ -1001,18 +823,18 @@ class TransferExecutor:
         if seen is not None:
             take_grasp, take_rotation = seen
             take_pre = take_grasp - HANDOVER_BACKOFF * take_rotation[:, 2]
-        receiving = self._begin("handover", receiver, run.ring)
+        receiving = self._begin("handover", run.ring, arm=receiver)
         hand = self.scene.arm(receiver)
-        if hand.gripper_state() != "open":
-            hand.open_gripper()
-        yield from take.dmp(
+        open_hand(hand)
+        yield from self._gesture(
+            take,
             run,
-            self.gestures["move_and_grasp"],
+            "move_and_grasp",
             "receive",
             lambda: take_pre,
-            take_rotation,
-            self._obstacles(run_inflation(run, 0.08)),
+            lambda: take_rotation,
             receiving,
+            0.08,
         )
         yield from take.line(run, "reach_in", take_grasp, take_rotation, receiving)
         run.phase = "close"
@@ -1041,7 +863,7 @@ class TransferExecutor:
 
         def giver_away() -> Generator[None, None, None]:
             yield from give.line(run, None, withdrawn, None, trajectory)
-            yield from give.joints_to(ts.START_Q)
+            yield from give.to_start()
 
         def receiver_turns() -> Generator[None, None, None]:
             yield from take.wait(0.3)  # the giver's fingers leave the ring first
