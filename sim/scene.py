@@ -317,11 +317,14 @@ def paper_grasp_point(ring_xy: np.ndarray) -> np.ndarray:
     return np.array([ring_xy[0], ring_xy[1] - math.copysign(RING_RADIUS, ring_xy[1])])
 
 
-def _hand_clears_pegs(ring_xy: np.ndarray, pegs: np.ndarray) -> bool:
-    """Whether the hand, grasping the ring at the paper's grasp point (fingers closing along
-    the radius there, i.e. along y), stands clear of every peg (n, 2)."""
-    grasp = paper_grasp_point(ring_xy)
-    outside = np.maximum(np.abs(pegs - grasp) - np.array(HAND_HALF_EXTENTS), 0.0)
+def hand_clears_pegs(
+    grasp_xy: np.ndarray, pegs_xy: np.ndarray, half_extents: Sequence[float]
+) -> bool:
+    """Whether the hand's footprint, a rectangle of ``half_extents`` (x, y) centred at
+    ``grasp_xy`` (2,), keeps ``_HAND_CLEARANCE`` from every peg (n, 2; none: True)."""
+    if len(pegs_xy) == 0:
+        return True
+    outside = np.maximum(np.abs(pegs_xy - grasp_xy) - np.array(half_extents), 0.0)
     return bool(np.linalg.norm(outside, axis=1).min() >= PEG_RADIUS + _HAND_CLEARANCE)
 
 
@@ -349,7 +352,10 @@ def sample_layout(rng: np.random.Generator) -> Layout:
             continue
         if np.abs(rings[:, 1]).min() < RING_RADIUS + 0.01:
             continue
-        if not all(_hand_clears_pegs(ring, pegs) for ring in rings):
+        # at the paper's grasp point the fingers close along the radius, i.e. along y
+        if not all(
+            hand_clears_pegs(paper_grasp_point(ring), pegs, HAND_HALF_EXTENTS) for ring in rings
+        ):
             continue
         peg_xy = dict(zip(COLORS, pegs, strict=True))
         ring_xy = dict(zip(COLORS, rings, strict=True))
@@ -366,9 +372,12 @@ def _pairwise(points: np.ndarray) -> list[float]:
 
 class BulletWorld:
     """A scene's own pybullet world (``DIRECT``, one per scene so scenes never share state)
-    and what every scene does with it: the physics settings, stepping, closing. A subclass
-    builds its bodies in ``reset`` (after :meth:`_reset_world`) and lists its arms in
-    :meth:`_arms`."""
+    and what every scene does with it: the physics settings, stepping, closing, and laying a
+    ring elsewhere. A subclass builds its bodies in ``reset`` (after :meth:`_reset_world`),
+    among them its ``rings`` (pybullet body ids by color), lists its arms in :meth:`_arms`
+    and says where a ring may lie (``is_free_place``)."""
+
+    rings: dict[str, int]
 
     def __init__(self, seed: int) -> None:
         _check_seed(seed)
@@ -401,6 +410,30 @@ class BulletWorld:
 
     def _arms(self) -> Iterable[PandaArm]:
         raise NotImplementedError
+
+    def is_free_place(self, color: str, xy: Sequence[float]) -> bool:
+        raise NotImplementedError
+
+    def _check_ring(self, color: str) -> None:
+        if color not in self.rings:
+            raise ValueError(f"color must be one of {list(self.rings)}, got {color!r}")
+
+    def _lay_ring(self, color: str, xy: np.ndarray) -> np.ndarray:
+        """Lay ring ``color`` flat at rest at ``xy`` (2,), which must be a free place
+        (ValueError otherwise); returns ``xy``."""
+        if not self.is_free_place(color, xy):
+            raise ValueError(f"xy {xy.tolist()} is not a free place on the board for a ring")
+        lay_flat(self._client, self.rings[color], xy, RING_TUBE_RADIUS)
+        logger.info("move_ring: %s ring moved to %s", color, xy.tolist())
+        return xy
+
+    def _clear_of_rings(self, color: str, xy: np.ndarray, gap: float) -> bool:
+        """Whether ``xy`` (2,) is at least ``gap`` from the centre of every ring but ``color``."""
+        for other, ring in self.rings.items():
+            other_xy = np.array(self._client.getBasePositionAndOrientation(ring)[0][:2])
+            if other != color and np.linalg.norm(xy - other_xy) < gap:
+                return False
+        return True
 
     def close(self) -> None:
         """Disconnect the scene's physics server."""
@@ -537,10 +570,7 @@ class PegRingScene(BulletWorld):
 
     def held_ring(self) -> str | None:
         """Color of the ring touching both fingers, or None."""
-        for color, ring in self.rings.items():
-            if self.arm.pinches(ring):
-                return color
-        return None
+        return pinched_ring(self.arm, self.rings)
 
     # -- faults --------------------------------------------------------------------------
 
@@ -552,13 +582,7 @@ class PegRingScene(BulletWorld):
         gripper command is left as it was (``"closed"``), as when a real grasp fails; once the
         ring is out, the fingers close on nothing.
         """
-        color = self.held_ring()
-        if color is None:
-            logger.info("inject_drop: no ring in the hand")
-            return None
-        self.arm.inject_slip(self.rings[color])
-        logger.info("inject_drop: %s ring slips out of the hand", color)
-        return color
+        return slip_ring(self.arm, self.rings, "hand")
 
     def move_ring(self, color: str, xy: Sequence[float] | None = None) -> np.ndarray:
         """An external agent moves a ring lying on the board to ``xy`` (2,) or a free place.
@@ -567,8 +591,7 @@ class PegRingScene(BulletWorld):
         the injected fault, not something the robot does), keeping its yaw. Without ``xy`` a
         free place in the workspace is drawn from the scene's RNG. Returns the new xy (2,).
         """
-        if color not in self.rings:
-            raise ValueError(f"color must be one of {list(self.rings)}, got {color!r}")
+        self._check_ring(color)
         truth = self._ring_truth(color)
         if truth["in_gripper"] or truth["on_peg"] or truth["position"][2] > 2 * RING_TUBE_RADIUS:
             raise ValueError(f"the {color} ring is not lying free on the board")
@@ -578,11 +601,7 @@ class PegRingScene(BulletWorld):
             xy = np.asarray(xy, dtype=float)
             if xy.shape != (2,):
                 raise ValueError(f"xy must have shape (2,), got {xy.shape}")
-            if not self.is_free_place(color, xy):
-                raise ValueError(f"xy {xy.tolist()} is not a free place on the board for a ring")
-        lay_flat(self._client, self.rings[color], xy, RING_TUBE_RADIUS)
-        logger.info("move_ring: %s ring moved to %s", color, xy.tolist())
-        return xy
+        return self._lay_ring(color, xy)
 
     def is_free_place(self, color: str, xy: Sequence[float]) -> bool:
         """Whether ring ``color`` could lie at ``xy`` (2,): in the workspace, clear of pegs,
@@ -597,13 +616,8 @@ class PegRingScene(BulletWorld):
             peg_xy = np.array(self._client.getBasePositionAndOrientation(peg)[0][:2])
             if np.linalg.norm(xy - peg_xy) < RING_OUTER_RADIUS + PEG_RADIUS + _FINGER_CLEARANCE:
                 return False
-        for other, ring in self.rings.items():
-            other_xy = np.array(self._client.getBasePositionAndOrientation(ring)[0][:2])
-            if (
-                other != color
-                and np.linalg.norm(xy - other_xy) < 2 * RING_OUTER_RADIUS + _FINGER_CLEARANCE
-            ):
-                return False
+        if not self._clear_of_rings(color, xy, 2 * RING_OUTER_RADIUS + _FINGER_CLEARANCE):
+            return False
         ee = self.ee_pose()[0]
         if ee[2] > PEG_HEIGHT:
             return True  # the hand is high above the board: not in the way
@@ -742,6 +756,27 @@ def make_ring(
         **friction,
     )
     return ring
+
+
+def pinched_ring(arm: PandaArm, rings: dict[str, int]) -> str | None:
+    """Color of the ring (of ``rings``, body ids by color) touching both of ``arm``'s
+    fingers, or None."""
+    for color, ring in rings.items():
+        if arm.pinches(ring):
+            return color
+    return None
+
+
+def slip_ring(arm: PandaArm, rings: dict[str, int], hand: str) -> str | None:
+    """Let the ring ``arm`` pinches slip out of its fingers now (``PandaArm.inject_slip``);
+    returns its color, or None when the ``hand`` (its name in the log) holds none."""
+    color = pinched_ring(arm, rings)
+    if color is None:
+        logger.info("inject_drop: nothing in the %s", hand)
+        return None
+    arm.inject_slip(rings[color])
+    logger.info("inject_drop: the %s ring slips out of the %s", color, hand)
+    return color
 
 
 def lay_flat(client: BulletClient, ring: int, xy: Sequence[float], tube_radius: float) -> None:

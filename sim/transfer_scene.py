@@ -47,7 +47,7 @@ from pybullet_utils.bullet_client import BulletClient
 
 from sim import scene as peg_ring
 from sim.arm import PandaArm, joint_vector
-from sim.scene import CameraFrame, lay_flat, make_board, make_peg, make_ring
+from sim.scene import CameraFrame, make_board, make_peg, make_ring, pinched_ring, slip_ring
 
 logger = logging.getLogger(__name__)
 
@@ -132,12 +132,12 @@ START_EE_POSITION = {
 }
 
 # Minimum clear distances between footprints when placing objects.
-_FINGER_CLEARANCE = 0.04  # room for the outer finger beside a ring's rim
+_FINGER_CLEARANCE = peg_ring._FINGER_CLEARANCE  # room for the outer finger beside a ring's rim
 _PEG_SPACING = 2 * RING_OUTER_RADIUS + _FINGER_CLEARANCE + 0.004
 """Centre to centre, any two pegs: a ring around each leaves room for a finger between."""
-_HAND_HALF_EXTENTS = (0.104, 0.032)
-"""panda_hand's collision mesh: half its length along the finger axis and half its width."""
-_HAND_CLEARANCE = 0.01
+_HAND_HALF_EXTENTS = peg_ring.HAND_HALF_EXTENTS[::-1]
+"""The hand's footprint (x, y) with the finger axis along x, as a perceived grasp point
+(:func:`paper_grasp_point`) has it."""
 _SIDE_CAPACITY = 4
 """Pegs on one side at most: five rarely fit the zone at this spacing."""
 _MAX_PLACEMENT_DRAWS = 2000
@@ -190,15 +190,6 @@ class TransferLayout:
         ]
 
 
-def _hand_clears(grasp: np.ndarray, tall_pegs: np.ndarray) -> bool:
-    """Whether the hand grasping at ``grasp`` (2,), finger axis along x, clears the pegs (n, 2)
-    that reach above its underside."""
-    if len(tall_pegs) == 0:
-        return True
-    outside = np.maximum(np.abs(tall_pegs - grasp) - np.array(_HAND_HALF_EXTENTS), 0.0)
-    return bool(np.linalg.norm(outside, axis=1).min() >= PEG_RADIUS + _HAND_CLEARANCE)
-
-
 def sample_transfer_layout(rng: np.random.Generator) -> TransferLayout:
     """Draw a layout until a valid one comes up.
 
@@ -223,7 +214,11 @@ def sample_transfer_layout(rng: np.random.Generator) -> TransferLayout:
         if xy is None:
             continue
         starts, targets = xy[:n_rings], xy[n_rings:]
-        if not all(_hand_clears(paper_grasp_point(ring), targets) for ring in starts):
+        # the tall target pegs reach above the hand's underside; the short grey ones do not
+        if not all(
+            peg_ring.hand_clears_pegs(paper_grasp_point(ring), targets, _HAND_HALF_EXTENTS)
+            for ring in starts
+        ):
             continue
         yaws = rng.uniform(0.0, 2.0 * np.pi, size=n_rings)
         start_ids = [f"grey{i + 1}" for i in range(n_rings)]
@@ -362,11 +357,7 @@ class RingTransferScene(peg_ring.BulletWorld):
 
     def held_ring(self, name: str) -> str | None:
         """Color of the ring pinched by arm ``name``'s fingers, or None."""
-        arm = self.arm(name)
-        for color, ring in self.rings.items():
-            if arm.pinches(ring):
-                return color
-        return None
+        return pinched_ring(self.arm(name), self.rings)
 
     def holder(self, color: str) -> str | None:
         """The arm pinching ring ``color`` (the giver while both do), or None."""
@@ -384,13 +375,7 @@ class RingTransferScene(peg_ring.BulletWorld):
         touches its fingers, so gravity pulls the ring out of the pinch: a physical slip, no
         teleport. The gripper command is left as it was (``"closed"``).
         """
-        color = self.held_ring(name)
-        if color is None:
-            logger.info("inject_drop: nothing in the %s hand", name)
-            return None
-        self.arms[name].inject_slip(self.rings[color])
-        logger.info("inject_drop: the %s ring slips out of the %s hand", color, name)
-        return color
+        return slip_ring(self.arm(name), self.rings, f"{name} hand")
 
     def move_ring(self, color: str, xy: Sequence[float]) -> np.ndarray:
         """An external agent takes ring ``color`` (from the board or off a peg) and lays it
@@ -402,18 +387,13 @@ class RingTransferScene(peg_ring.BulletWorld):
         ValueError
             If a gripper holds the ring or ``xy`` is not a free place (:meth:`is_free_place`).
         """
-        if color not in self.rings:
-            raise ValueError(f"color must be one of {list(self.rings)}, got {color!r}")
+        self._check_ring(color)
         if self.holder(color) is not None:
             raise ValueError(f"the {color} ring is in a gripper")
         xy = np.asarray(xy, dtype=float)
         if xy.shape != (2,) or not np.all(np.isfinite(xy)):
             raise ValueError(f"xy must be a finite (2,) vector, got {xy.tolist()}")
-        if not self.is_free_place(color, xy):
-            raise ValueError(f"xy {xy.tolist()} is not a free place on the board for a ring")
-        lay_flat(self._client, self.rings[color], xy, RING_TUBE_RADIUS)
-        logger.info("move_ring: %s ring moved to %s", color, xy.tolist())
-        return xy
+        return self._lay_ring(color, xy)
 
     def is_free_place(self, color: str, xy: Sequence[float]) -> bool:
         """Whether ring ``color`` could lie flat at ``xy`` (2,): inside a side zone, clear of
@@ -424,12 +404,8 @@ class RingTransferScene(peg_ring.BulletWorld):
         for spec in self.peg_specs.values():
             if np.linalg.norm(xy - spec.xy) < RING_OUTER_RADIUS + PEG_RADIUS + _FINGER_CLEARANCE:
                 return False
-        for other, ring in self.rings.items():
-            other_xy = np.array(self._client.getBasePositionAndOrientation(ring)[0][:2])
-            if other != color and np.linalg.norm(xy - other_xy) < (
-                2 * RING_OUTER_RADIUS + _FINGER_CLEARANCE
-            ):
-                return False
+        if not self._clear_of_rings(color, xy, 2 * RING_OUTER_RADIUS + _FINGER_CLEARANCE):
+            return False
         for arm in self.arms.values():
             ee = arm.ee_pose()[0]
             if ee[2] < TARGET_PEG_HEIGHT and np.linalg.norm(xy - ee[:2]) < (
