@@ -222,6 +222,11 @@ def open_hand(hand: object) -> None:
         hand.open_gripper()
 
 
+def holds_something(hand: object) -> bool:
+    """Whether ``hand``'s closed fingers (a scene's or an arm's) stopped on something."""
+    return hand.gripper_width() >= MIN_GRASP_WIDTH
+
+
 @dataclass
 class Trajectory:
     """One executed gesture, for the report (the paper's Fig. 5, lower row).
@@ -351,6 +356,23 @@ class ActionRun:
         return True
 
 
+class GraspGoal:
+    """The grasp pose (position (3,), wrist orientation) a ``move_and_grasp`` approaches,
+    solved again by ``solve()`` once the run has been re-targeted (the ring moved)."""
+
+    def __init__(self, run: ActionRun, solve: Callable[[], tuple[np.ndarray, object]]) -> None:
+        self.run = run
+        self.solve = solve
+        self.pose = solve()
+
+    def pregrasp(self) -> np.ndarray:
+        """The approach's goal (3,): ``PREGRASP_HEIGHT`` above the grasp position."""
+        if self.run.goal_changes:
+            self.run.goal_changes.clear()
+            self.pose = self.solve()
+        return self.pose[0] + np.array([0.0, 0.0, PREGRASP_HEIGHT])
+
+
 class GraspFrameMotion:
     """One arm's motions, as generators that yield once per physics step.
 
@@ -471,27 +493,25 @@ class GraspFrameMotion:
         run: ActionRun,
         gesture_dmp: object,
         phase: str,
-        goal_of: Callable[[], np.ndarray],
-        orientation_of: Callable[[], object],
+        pose_of: Callable[[], tuple[np.ndarray, object]],
         obstacles: list,
         trajectory: Trajectory,
     ) -> ActionGenerator:
-        """Follow a gesture's DMP to ``goal_of()`` (3,), re-read every step (online
-        re-planning), the wrist turning to ``orientation_of()`` with a minimum-jerk profile
-        over the DMP's time; the turn is planned again when that returns a new object."""
+        """Follow a gesture's DMP to the goal position (3,) of ``pose_of()``, re-read every
+        step (online re-planning), the wrist turning to its orientation with a minimum-jerk
+        profile over the DMP's time (planned again when that is a new object)."""
         run.phase, run.progress = phase, 0.0
         start, start_orientation = self.pose()
-        goal = goal_of()
+        goal, orientation = pose_of()
         duration = max(MIN_DMP_DURATION, float(np.linalg.norm(goal - start)) / APPROACH_SPEED)
         dmp_run = gesture_dmp.runner(start, goal, duration, dt=scene_module.DT, obstacles=obstacles)
         trajectory.goals.append(goal.tolist())
         trajectory.obstacles = [
             {"center": o.center.tolist(), "axes": o.axes.tolist()} for o in obstacles
         ]
-        orientation = orientation_of()
         turn = self.turn(start_orientation, orientation)
         while not dmp_run.done:
-            new_goal = goal_of()
+            new_goal, new_orientation = pose_of()
             if np.linalg.norm(new_goal - goal) > 1e-6:
                 goal = new_goal
                 trajectory.goals.append(goal.tolist())
@@ -500,8 +520,8 @@ class GraspFrameMotion:
                 )
             x = dmp_run.step(goal=goal)
             fraction = min(1.0, dmp_run.state.t / dmp_run.tau)
-            if orientation_of() is not orientation:
-                orientation = orientation_of()
+            if new_orientation is not orientation:
+                orientation = new_orientation
                 turn = self.turn(start_orientation, orientation)
             self.command(x, turn(minimum_jerk(fraction)))
             # Progress is the share of the way covered (the DMP reaches most of its
@@ -680,19 +700,48 @@ class DecisionExecutor:
         run: ActionRun,
         gesture: str,
         phase: str,
-        goal_of: Callable[[], np.ndarray],
-        orientation_of: Callable[[], object],
+        pose_of: Callable[[], tuple[np.ndarray, object]],
         trajectory: Trajectory,
-        inflation: float,
         exclude: str | None = None,
+        inflation: float = 0.08,
     ) -> ActionGenerator:
         """``motion`` follows ``gesture``'s DMP (:meth:`GraspFrameMotion.dmp`) around the
         observed pegs but ``exclude``, inflated by the decision's obstacle radius or else by
-        ``inflation`` (metres)."""
+        ``inflation`` (metres; the default is a carry's)."""
         obstacles = self._obstacles(run_inflation(run, inflation), exclude)
-        return motion.dmp(
-            run, self.gestures[gesture], phase, goal_of, orientation_of, obstacles, trajectory
+        return motion.dmp(run, self.gestures[gesture], phase, pose_of, obstacles, trajectory)
+
+    def _approach(
+        self,
+        run: ActionRun,
+        motion: GraspFrameMotion,
+        pose_of: Callable[[], tuple[np.ndarray, object]],
+        trajectory: Trajectory,
+    ) -> ActionGenerator:
+        """The ``move_and_grasp`` DMP to ``pose_of()`` (a :meth:`GraspGoal.pregrasp` point),
+        the one part of an action that takes a new target (:meth:`ActionRun.retarget`)."""
+        run.accepts_target = True
+        yield from self._gesture(
+            motion, run, "move_and_grasp", "approach", pose_of, trajectory, inflation=0.03
         )
+        run.accepts_target = False
+
+    def _close_on(
+        self,
+        run: ActionRun,
+        motion: GraspFrameMotion,
+        hand: object,
+        grasp: np.ndarray,
+        orientation: object,
+        trajectory: Trajectory,
+    ) -> Generator[None, None, bool]:
+        """Descend straight to the ``grasp`` position (3,) and close ``hand``, committed
+        (``atomic``: no rule covers a half-closed hand); whether it holds something."""
+        yield from motion.line(run, "descend", grasp, orientation, trajectory)
+        run.phase, run.atomic = "close", True
+        hand.close_gripper()
+        yield from motion.wait(0.6, trajectory)
+        return holds_something(hand)
 
     def _begin(self, gesture: str, ring: str | None, **fields: object) -> Trajectory:
         """Start recording ``gesture`` on ``ring``; ``fields`` are the trajectory type's own."""
@@ -797,39 +846,16 @@ class Executor(DecisionExecutor):
         yield from self.motion.to_start(run)
 
     def _move_and_grasp(self, run: ActionRun) -> ActionGenerator:
-        if run.target is None:
-            raise ValueError("a move_and_grasp decision needs a target")
+        needs_target(run)
         motion = self.motion
         trajectory = self._begin("move_and_grasp", run.ring)
         open_hand(self.scene)
         _, current_yaw = motion.pose()
-        pose_yaw = [self._grasp_pose(run, current_yaw)]
-
-        def pregrasp() -> np.ndarray:
-            # Re-read after every retarget: the ring may have moved.
-            if run.goal_changes:
-                run.goal_changes.clear()
-                pose_yaw[0] = self._grasp_pose(run, current_yaw)
-            return pose_yaw[0][0] + np.array([0.0, 0.0, PREGRASP_HEIGHT])
-
-        run.accepts_target = True
-        yield from self._gesture(
-            motion,
-            run,
-            "move_and_grasp",
-            "approach",
-            pregrasp,
-            lambda: pose_yaw[0][1],
-            trajectory,
-            0.03,
-        )
-        run.accepts_target = False
-        grasp, yaw = pose_yaw[0]
-        yield from motion.line(run, "descend", grasp, yaw, trajectory)
-        run.phase, run.atomic = "close", True
-        self.scene.close_gripper()
-        yield from motion.wait(0.6, trajectory)
-        if self.scene.gripper_width() < MIN_GRASP_WIDTH:
+        goal = GraspGoal(run, lambda: self._grasp_pose(run, current_yaw))
+        # the wrist turns to the grasp pose solved last, a moved ring's too
+        yield from self._approach(run, motion, lambda: (goal.pregrasp(), goal.pose[1]), trajectory)
+        grasp, yaw = goal.pose
+        if not (yield from self._close_on(run, motion, self.scene, grasp, yaw, trajectory)):
             logger.info("move_and_grasp(%s): the hand closed on nothing", run.ring)
             trajectory.outcome = "failed"
             self.scene.open_gripper()
@@ -841,8 +867,7 @@ class Executor(DecisionExecutor):
         return "done"
 
     def _carry_and_leave(self, run: ActionRun) -> ActionGenerator:
-        if run.target is None:
-            raise ValueError("a carry_and_leave decision needs a target")
+        needs_target(run)
         motion = self.motion
         trajectory = self._begin("carry_and_leave", run.ring)
         release = np.asarray(run.target, dtype=float)  # where the ring's centre is released
@@ -855,15 +880,7 @@ class Executor(DecisionExecutor):
         lift = start + np.array([0.0, 0.0, LIFT_HEIGHT])
         yield from motion.line(run, "lift", lift, yaw, trajectory)
         yield from self._gesture(
-            motion,
-            run,
-            "carry_and_leave",
-            "carry",
-            lambda: above,
-            lambda: yaw,
-            trajectory,
-            0.08,
-            exclude=run.peg,
+            motion, run, "carry_and_leave", "carry", lambda: (above, yaw), trajectory, run.peg
         )
         lower = above.copy()
         lower[2] = peg_top - THREAD_DEPTH + GRASP_OVER_TUBE
@@ -892,6 +909,12 @@ class Executor(DecisionExecutor):
         self.motion.hold()
         yield
         return "done"
+
+
+def needs_target(run: ActionRun) -> None:
+    """Refuse a run whose decision names no target (ValueError naming the action)."""
+    if run.target is None:
+        raise ValueError(f"a {run.name} decision needs a target")
 
 
 def run_inflation(run: ActionRun, default: float) -> float:

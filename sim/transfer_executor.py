@@ -54,16 +54,23 @@ from motion.bimanual import ArmKinematics, arms_collide, touching_links
 from motion.kinematics import IKResult
 from sim import transfer_scene as ts
 from sim.executor import (
+    CARRY_CLEARANCE,
+    CLEAR_VIEW_LIFT,
+    GRASP_OVER_TUBE,
     PREGRASP_HEIGHT,
+    RETREAT_HEIGHT,
     ActionGenerator,
     ActionRun,
     DecisionExecutor,
     GraspFrameMotion,
+    GraspGoal,
     Trajectory,
     down_rotation,
     hand_clearance,
+    holds_something,
     nearest_clear_direction,
     nearest_equivalent_yaw,
+    needs_target,
     open_hand,
     quaternion_to_matrix,
     yaw_of,
@@ -72,18 +79,12 @@ from sim.timing import StageTimes
 
 logger = logging.getLogger(__name__)
 
-GRASP_OVER_TUBE = ts.RIM_GRASP_HEIGHT - ts.RING_TUBE_RADIUS
-"""Height of the grasp frame above the tube's centre for a ring lying flat."""
-
 EXTRACT_MARGIN = 0.02
 """An extraction lifts the ring's underside this far above the peg's top, metres."""
 
 CARRY_RING_HEIGHT = ts.TARGET_PEG_HEIGHT + ts.RING_TUBE_RADIUS + 0.025
 """Before a carry or a hand-over the ring's centre rises to at least this height: its
 underside then clears the tall pegs' tops by 2.5 cm wherever the DMP takes it."""
-
-CARRY_CLEARANCE = 0.06
-"""The ring's centre arrives this far above the release point before it is lowered."""
 
 HAND_UNDERSIDE = 0.039
 """Height of the hand's underside above the grasp frame (panda_hand's collision mesh)."""
@@ -101,9 +102,6 @@ THREAD_SHIFT_STEP = 0.002
 THREAD_MAX_SHIFT = 0.012
 """Steps and bound (metres) of the ring centre's shift off the peg's axis while threading
 (see ``TransferExecutor._thread_shift``)."""
-
-RETREAT_HEIGHT = 0.06
-"""Straight retreat upwards after releasing a ring, metres."""
 
 PRESENT_SETTLE = 0.3
 """Seconds the giver holds the presented ring still before the receiver reads its pose: at
@@ -127,16 +125,11 @@ TURN_DRAW_BACK = 0.08
 side: the ring's upper rim then never comes nearer the giver's side than 1.4 cm past the
 hand-over point (the giver's hand starts 3.9 cm behind its fingers and is withdrawing)."""
 
-MIN_GRASP_WIDTH = ts.RING_TUBE_RADIUS
-"""A closed hand narrower than this (metres, half the tube's diameter) holds nothing."""
-
 ROTATION_SPEED = 1.2
 """Mean wrist speed (rad/s) of a turn in place."""
 
 START_TOLERANCE = 0.01
 """A grasp frame this close (metres) to its start position is at start."""
-
-CLEAR_VIEW_LIFT = 0.05
 
 INNER_FINGER_REACH = ts.FINGER_OPEN + 0.026
 """How far the open inner finger reaches from the grasp point towards the ring's centre
@@ -572,9 +565,6 @@ class TransferExecutor(DecisionExecutor):
             goal = position + np.array([0.0, 0.0, CARRY_RING_HEIGHT - centre_z])
             yield from motion.line(run, "lift", goal, trajectory=trajectory)
 
-    def _closed_on_ring(self, arm: str) -> bool:
-        return self.scene.arm(arm).gripper_width() >= MIN_GRASP_WIDTH
-
     # -- actions -------------------------------------------------------------------------
 
     def _move_to_start(self, run: TransferRun) -> ActionGenerator:
@@ -600,8 +590,7 @@ class TransferExecutor(DecisionExecutor):
         return "done"
 
     def _move_and_grasp(self, run: TransferRun) -> ActionGenerator:
-        if run.target is None:
-            raise ValueError("a move_and_grasp decision needs a target")
+        needs_target(run)
         arm, motion = run.arm, self.motion[run.arm]
         yield from self._park_other(arm)
         trajectory = self._begin("move_and_grasp", run.ring, arm=arm)
@@ -610,36 +599,19 @@ class TransferExecutor(DecisionExecutor):
         self.holder.pop(run.ring, None)
         _, rotation = motion.pose()
         current_yaw = yaw_of(rotation)
-        pose = [self._grasp_pose(run, current_yaw)]
-        if not motion.plan(*pose[0]).success:
+        goal = GraspGoal(run, lambda: self._grasp_pose(run, current_yaw))
+        if not motion.plan(*goal.pose).success:
             trajectory.outcome = "failed"
             return "failed"
+        first_rotation = goal.pose[1]
 
-        def pregrasp() -> np.ndarray:
-            if run.goal_changes:  # the ring moved: re-read it
-                run.goal_changes.clear()
-                pose[0] = self._grasp_pose(run, current_yaw)
-            return pose[0][0] + np.array([0.0, 0.0, PREGRASP_HEIGHT])
+        def pregrasp() -> tuple[np.ndarray, np.ndarray]:
+            # the wrist turns to the first grasp rotation, a moved ring's only on the descent
+            return goal.pregrasp(), first_rotation
 
-        run.accepts_target = True
-        approach_rotation = pose[0][1]  # the wrist's goal stays when the ring moves
-        yield from self._gesture(
-            motion,
-            run,
-            "move_and_grasp",
-            "approach",
-            pregrasp,
-            lambda: approach_rotation,
-            trajectory,
-            0.03,
-        )
-        run.accepts_target = False
-        grasp, grasp_rotation = pose[0]
-        yield from motion.line(run, "descend", grasp, grasp_rotation, trajectory)
-        run.phase, run.atomic = "close", True
-        hand.close_gripper()
-        yield from motion.wait(0.6, trajectory)
-        if not self._closed_on_ring(arm):
+        yield from self._approach(run, motion, pregrasp, trajectory)
+        grasp, grasp_rotation = goal.pose
+        if not (yield from self._close_on(run, motion, hand, grasp, grasp_rotation, trajectory)):
             logger.info("move_and_grasp(%s, %s): the hand closed on nothing", arm, run.ring)
             trajectory.outcome = "failed"
             hand.open_gripper()
@@ -670,7 +642,7 @@ class TransferExecutor(DecisionExecutor):
             trajectory.outcome = "failed"
             return "failed"
         yield from motion.line(run, "lift", goal, rotation, trajectory)
-        if not self._closed_on_ring(arm):
+        if not holds_something(self.scene.arm(arm)):
             logger.info("extract(%s, %s): the hand holds nothing", arm, run.ring)
             self.scene.arm(arm).open_gripper()
             self.holder.pop(run.ring, None)
@@ -680,8 +652,7 @@ class TransferExecutor(DecisionExecutor):
         return "done"
 
     def _carry_and_leave(self, run: TransferRun) -> ActionGenerator:
-        if run.target is None:
-            raise ValueError("a carry_and_leave decision needs a target")
+        needs_target(run)
         arm, motion = run.arm, self.motion[run.arm]
         run.holder = arm
         yield from self._park_other(arm)
@@ -703,15 +674,7 @@ class TransferExecutor(DecisionExecutor):
         above, lower = above + shift, lower + shift
         yield from self._lift_clear(run, arm, trajectory)
         yield from self._gesture(
-            motion,
-            run,
-            "carry_and_leave",
-            "carry",
-            lambda: above,
-            lambda: rotation,
-            trajectory,
-            0.08,
-            exclude=run.peg,
+            motion, run, "carry_and_leave", "carry", lambda: (above, rotation), trajectory, run.peg
         )
         # Committed from here: a ring threaded on its peg while still in the hand is both
         # on a peg and tracked, a state no rule accepts.
@@ -794,14 +757,7 @@ class TransferExecutor(DecisionExecutor):
         staged -= self._centre_offset(giver, staged_rotation)
         yield from self._lift_clear(run, giver, trajectory)
         yield from self._gesture(
-            give,
-            run,
-            "carry_and_leave",
-            "bring",
-            lambda: staged,
-            lambda: staged_rotation,
-            trajectory,
-            0.08,
+            give, run, "carry_and_leave", "bring", lambda: (staged, staged_rotation), trajectory
         )
         yield from give.line(run, "present", give_goal, give_rotation, trajectory)
         # A rim pinch lets the ring turn a little about the tube it holds, so where the far
@@ -827,20 +783,13 @@ class TransferExecutor(DecisionExecutor):
         hand = self.scene.arm(receiver)
         open_hand(hand)
         yield from self._gesture(
-            take,
-            run,
-            "move_and_grasp",
-            "receive",
-            lambda: take_pre,
-            lambda: take_rotation,
-            receiving,
-            0.08,
+            take, run, "move_and_grasp", "receive", lambda: (take_pre, take_rotation), receiving
         )
         yield from take.line(run, "reach_in", take_grasp, take_rotation, receiving)
         run.phase = "close"
         hand.close_gripper()
         yield from take.wait(0.6, receiving)
-        if not self._closed_on_ring(receiver):
+        if not holds_something(hand):
             logger.info("handover(%s -> %s): the receiving hand closed on nothing", giver, receiver)
             hand.open_gripper()
             yield from take.line(run, "back_off", take_pre, take_rotation, receiving)
