@@ -445,7 +445,6 @@ class GraspFrameMotion:
         goal: np.ndarray,
         orientation: object = None,
         trajectory: Trajectory | None = None,
-        speed: float = LINE_SPEED,
     ) -> ActionGenerator:
         """A straight minimum-jerk segment of the grasp frame to ``goal`` (3,), the wrist
         turning to ``orientation`` (default: as it is) on the way, then settling there.
@@ -455,7 +454,7 @@ class GraspFrameMotion:
         start, start_orientation = self.pose()
         orientation = start_orientation if orientation is None else orientation
         duration = max(
-            float(np.linalg.norm(goal - start)) / speed,
+            float(np.linalg.norm(goal - start)) / LINE_SPEED,
             self.turn_seconds(start_orientation, orientation),
         )
         n = max(2, math.ceil(duration / scene_module.DT))
@@ -476,7 +475,8 @@ class GraspFrameMotion:
         max_steps: int = 120,
         tolerance: float = SETTLE_TOLERANCE,
     ) -> ActionGenerator:
-        """Wait (at most ``max_steps``) until the grasp frame is within ``tolerance`` of ``goal`` (3,)."""
+        """Wait, at most ``max_steps``, until the grasp frame is within ``tolerance`` of
+        ``goal`` (3,)."""
         for _ in range(max_steps):
             if np.linalg.norm(self.pose()[0] - goal) < tolerance:
                 break
