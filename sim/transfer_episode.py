@@ -26,13 +26,20 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from knowledge.types import Decision
 from sim import transfer_scene as ts
-from sim.episode import EpisodeConfig, EpisodeResult
+from sim.episode import (
+    EE_AT_START_TOLERANCE,
+    EpisodeConfig,
+    EpisodeResult,
+    Plant,
+    SeededFault,
+    ring_outcome,
+    run_loop,
+)
 from sim.executor import down_rotation
 from sim.transfer_executor import (
     GRASP_OVER_TUBE,
@@ -42,14 +49,11 @@ from sim.transfer_executor import (
     arm_kinematics,
 )
 from sim.transfer_perception import perception_config, top_view
-from sim.worker import DecisionRecord, ServiceClient, Worker
+from sim.worker import ServiceClient
 
 logger = logging.getLogger(__name__)
 
 TASK = "ring_transfer"
-
-EE_AT_START_TOLERANCE = 0.01
-"""Metres between a grasp frame and its start position that still count as 'at start'."""
 
 REACH_LIFT = 0.06
 """A ring is reached when the arm can grasp it and lift it this far (its extraction)."""
@@ -62,17 +66,9 @@ DROP_PEG_DISTANCE = ts.RING_OUTER_RADIUS + 0.04
 """A drop is injected only while the held ring's centre is this far (metres, in the plane)
 from every peg's axis: the falling ring cannot land on or against one."""
 
-MOVE_MIN_DISTANCE = 0.06
-SETTLE_AFTER_END = 1.0
 
 DROP_ACTIONS = ("carry_and_leave", "handover")
 """Actions during which a ``drop`` fault may hit; ``drop_in`` narrows it to one."""
-
-_PHASES_AFTER = {
-    "carry": ("lower", "release", "retreat"),
-    "bring": ("present", "receive", "reach_in", "close", "release", "turn", "back_off"),
-    "approach": ("descend", "close", "back_off"),
-}
 
 
 class ReachModel:
@@ -149,8 +145,10 @@ def _grid(point: np.ndarray) -> tuple[int, ...]:
     return tuple(int(v) for v in np.round(np.asarray(point, dtype=float) / REACH_GRID))
 
 
-class TransferFaults:
-    """Injects the episode's fault once, at a seeded moment of a seeded action.
+class TransferFaults(SeededFault):
+    """The ring_transfer fault (a :class:`~sim.episode.SeededFault`): a drop during the
+    ``occurrence``-th carry or hand-over, or a move of the ring the ``occurrence``-th
+    ``move_and_grasp`` approaches, to a free place on the same side.
 
     Parameters
     ----------
@@ -174,35 +172,21 @@ class TransferFaults:
         reach: ReachModel,
         drop_in: str | None = None,
     ) -> None:
-        if kind not in ("none", "drop", "move"):
-            raise ValueError(f"kind must be none, drop or move, got {kind!r}")
         if drop_in not in (None, *DROP_ACTIONS):
             raise ValueError(
                 f"drop_in must be one of {list(DROP_ACTIONS)} or None, got {drop_in!r}"
             )
-        self.kind = kind
-        self.scene = scene
-        self.rng = rng
+        super().__init__(kind, scene, rng, len(scene.layout.colors))
         self.reach = reach
         self.actions = {
             "drop": (drop_in,) if drop_in else DROP_ACTIONS,
             "move": ("move_and_grasp",),
         }.get(kind, ())
-        n_rings = len(scene.layout.colors)
-        self.occurrence = int(rng.integers(0, n_rings))
-        self.fraction = float(rng.uniform(0.2, 0.5))
-        self.injected: dict | None = None
-        self._slipping: dict | None = None  # a drop begun: the ring has not left the hand yet
         self._seen = 0  # fault-eligible actions started so far
         self._current: Any = None
 
     def __call__(self, run: Any) -> None:
-        if self._slipping is not None:
-            if self.scene.held_ring(self._slipping["arm"]) != self._slipping["ring"]:
-                # A drop counts once the ring has physically left the fingers.
-                self.injected = {**self._slipping, "out_of_hand": self.scene.time}
-                self._slipping = None
-                logger.info("injected %s", self.injected)
+        if self._follow_slip():
             return
         if not self.actions or self.injected is not None or run.name not in self.actions:
             return
@@ -215,15 +199,18 @@ class TransferFaults:
         phase = {"carry_and_leave": "carry", "handover": "bring", "move_and_grasp": "approach"}[
             run.name
         ]
-        if run.status != "running" or run.phase in _PHASES_AFTER[phase]:
+        if self._passed(run, phase):
             self.occurrence = self._seen  # its moment passed without a fault: the next one
             return
-        if run.phase != phase or run.progress < self.fraction:
+        if not self._due(run, phase):
             return
         if self.kind == "drop":
             self._drop(run)
         else:
-            self._move(run)
+            self._move(run.ring)
+
+    def _held(self, slipping: dict) -> str | None:
+        return self.scene.held_ring(slipping["arm"])
 
     def _drop(self, run: Any) -> None:
         holder = run.holder or run.arm
@@ -252,37 +239,16 @@ class TransferFaults:
             "landing": [round(float(v), 4) for v in landing],
         }
 
-    def _move(self, run: Any) -> None:
-        before = np.asarray(self._ring(run.ring)["position"][:2], dtype=float)
-        side = 1.0 if ts.side_of(before) == "left" else -1.0
-        for _ in range(200):
-            xy = self.rng.uniform((ts.ZONE_X[0], ts.ZONE_Y[0]), (ts.ZONE_X[1], ts.ZONE_Y[1]))
-            xy[1] *= side
-            if np.linalg.norm(xy - before) < MOVE_MIN_DISTANCE:
-                continue
-            try:
-                self.scene.move_ring(run.ring, xy)
-            except ValueError:
-                continue
-            self.injected = {
-                "kind": "move",
-                "ring": run.ring,
-                "time": self.scene.time,
-                "from": [float(v) for v in before],
-                "to": [float(v) for v in xy],
-            }
-            logger.info("injected %s", self.injected)
-            return
-        logger.warning("no free place to move ring %s; fault skipped", run.ring)
-        self.injected = {"kind": "move", "ring": run.ring, "skipped": True}
-
-    def _ring(self, color: str) -> dict:
-        return next(r for r in self.scene.ground_truth()["rings"] if r["color"] == color)
+    def _place(self, here: np.ndarray) -> np.ndarray:
+        """A seeded place on ``here``'s side of the board (the zone mirrored to the right)."""
+        xy = self.rng.uniform((ts.ZONE_X[0], ts.ZONE_Y[0]), (ts.ZONE_X[1], ts.ZONE_Y[1]))
+        xy[1] *= 1.0 if ts.side_of(here) == "left" else -1.0
+        return xy
 
 
-class TransferPlant:
+class TransferPlant(Plant):
     """The two simulated arms as the worker sees them: camera + perception + reach out,
-    actions in.
+    actions in (a :class:`~sim.episode.Plant`).
 
     Parameters
     ----------
@@ -295,6 +261,8 @@ class TransferPlant:
         Keep every camera frame (RGB, half resolution) for ``--video``.
     """
 
+    FRAME_STRIDE = 2
+
     def __init__(
         self,
         scene: ts.RingTransferScene,
@@ -303,21 +271,8 @@ class TransferPlant:
         reach: ReachModel,
         keep_frames: bool = False,
     ) -> None:
-        self.scene = scene
-        self.perceiver = perceiver
-        self.executor = executor
+        super().__init__(scene, perceiver, executor, keep_frames)
         self.reach = reach
-        self.keep_frames = keep_frames
-        self.frames: list[np.ndarray] = []
-        self.last_frame: Any = None
-        self.last_perception: Any = None
-        self.corrections: list[dict] = []
-        self.run: Any = None  # the run the worker advances (the executor's last one)
-        self._observation: dict | None = None
-
-    @property
-    def time(self) -> float:
-        return self.scene.time
 
     def arms(self) -> list[dict]:
         facts = []
@@ -335,8 +290,7 @@ class TransferPlant:
 
     def observe(self, last_action: dict | None) -> dict:
         times = self.executor.times
-        with times.measure("render"):
-            frame = self.scene.render()
+        frame = self._render()
         ring = None if last_action is None else last_action.get("ring")
         holder = self.executor.tracked_arm(self.run, ring) if ring else None
         hand = holder or ts.ARMS[0]
@@ -374,41 +328,12 @@ class TransferPlant:
             "tracking": _tracking(last_action, perception, holder),
             "last_action": last_action,
         }
-        self.corrections += [
-            {"time": round(self.scene.time, 6), "ring": r.color, "seen": _round(r.pose.center)}
-            for r in perception.overridden
-        ]
-        self.last_frame = frame
-        self.last_perception = perception
-        self._observation = observation
-        self.executor.observation = observation  # a re-targeted approach re-reads the ring
+        self._remember(frame, perception, observation)
         self.executor.perception = perception
-        if self.keep_frames:
-            self.frames.append(frame.rgb[::2, ::2].copy())
         return observation
 
-    def execute(self, decision: Decision) -> Any:
-        self.run = self.executor.execute(decision, self._observation)
-        return self.run
-
-    def hold(self) -> Any:
-        self.run = self.executor.hold()
-        return self.run
-
-    def clear_view(self) -> Any:
-        self.run = self.executor.clear_view()
-        return self.run
-
-    def snapshot(self, record: DecisionRecord, observation: dict) -> dict:
-        from perception.drawing import annotate
-
-        return {
-            "time": record.time,
-            "decision": record.decision,
-            "image": annotate(self.last_frame, self.last_perception, view=top_view()),
-            "observation": observation,
-            "diagnostics": list(self.last_perception.diagnostics),
-        }
+    def _view(self) -> Any:
+        return top_view()
 
 
 def _round(vector: Any) -> list[float]:
@@ -436,6 +361,8 @@ def _tracking(last_action: dict | None, perception: Any, holder: str | None) -> 
 @dataclass
 class TransferResult(EpisodeResult):
     """An :class:`~sim.episode.EpisodeResult` of a ring_transfer episode."""
+
+    ACTION_PARAMETERS: ClassVar[tuple[str, ...]] = ("arm", "to_arm", "ring")
 
     predicted_contacts: dict = field(default_factory=dict)
     arm_contacts: int = 0
@@ -465,18 +392,6 @@ class TransferResult(EpisodeResult):
                 "predicted_contacts": self.predicted_contacts,
                 "arm_contacts": self.arm_contacts,
                 "failure": self.failure,
-                "actions": [
-                    {
-                        "time": r.time,
-                        "action": r.decision["action"],
-                        "arm": r.decision.get("arm"),
-                        "to_arm": r.decision.get("to_arm"),
-                        "ring": r.decision.get("ring"),
-                        "rule": r.decision["rule"],
-                    }
-                    for r in records
-                    if r.event in ("start", "retarget") or r is records[-1]
-                ],
             }
         )
         return summary
@@ -504,21 +419,10 @@ def failure_reason(success: bool, log: Any, rings: list[dict], reach: ReachModel
 def ring_outcomes(truth: dict) -> list[dict]:
     """Per ring, from the scene's ground truth only: is it threaded on the peg of its color?"""
     pegs = {p["id"]: p for p in truth["pegs"]}
-    outcomes = []
-    for ring in truth["rings"]:
-        centre = np.asarray(ring["position"], dtype=float)
-        axis = np.asarray(pegs[ring["color"]]["position"], dtype=float)
-        outcomes.append(
-            {
-                "color": ring["color"],
-                "position": [round(float(v), 5) for v in centre],
-                "orientation": [round(float(v), 5) for v in ring["orientation"]],
-                "distance_to_peg_axis": round(float(np.linalg.norm(centre[:2] - axis[:2])), 5),
-                "around_peg": ring["on_peg"],
-                "on_its_peg": bool(ring["on_target"]),
-            }
-        )
-    return outcomes
+    return [
+        ring_outcome(ring, pegs[ring["color"]], ring["on_peg"], ring["on_target"], orientation=True)
+        for ring in truth["rings"]
+    ]
 
 
 def run_transfer_episode(
@@ -532,79 +436,42 @@ def run_transfer_episode(
     """Run one ring_transfer episode against the service at ``service_url``.
 
     Parameters are :func:`~sim.episode.run_episode`'s (``config.drop_during`` narrows a
-    ``drop`` fault to one action).
+    ``drop`` fault to one action). Every control period also counts whether the two arms
+    touch (``arm_contacts``).
     """
     from perception.pipeline import Perceiver
 
     started = time.perf_counter()
-    scene = ts.RingTransferScene(config.seed)
-    own_client = client is None
-    client = client or ServiceClient(service_url)
-    try:
+    with ts.RingTransferScene(config.seed) as scene:
         reach = shared_reach()
         faults = TransferFaults(
             config.inject, scene, np.random.default_rng([config.seed, 7]), reach, config.drop_during
         )
         executor = TransferExecutor(scene, on_step=faults)
         plant = TransferPlant(scene, Perceiver(perception_config()), executor, reach, keep_frames)
-        snapshots: list[dict] = []
         arm_contacts = [0]
 
-        def tick(run: Any) -> None:
+        def tick(run: Any, scene: ts.RingTransferScene) -> None:
             if scene.client.getContactPoints(scene.arms["left"].body, scene.arms["right"].body):
                 arm_contacts[0] += 1
             if on_tick is not None:
                 on_tick(run, scene)
 
-        def snapshot(record: DecisionRecord, observation: dict) -> None:
-            if keep_trajectories:
-                snapshots.append(plant.snapshot(record, observation))
-
-        session_id = client.create_session(config.backend, task=TASK)
-        worker = Worker(
-            plant,
+        fields = run_loop(
+            config,
+            service_url,
             client,
-            config.worker_config(),
-            physics_dt=ts.DT,
+            plant,
+            faults,
+            ring_outcomes,
+            started=started,
+            keep_trajectories=keep_trajectories,
             on_tick=tick,
-            on_change=snapshot,
+            task=TASK,
         )
-        log = worker.run(session_id)
-        executor.times.add(
-            "http", sum(r.latency_ms for r in log.records) / 1000.0, len(log.records)
-        )
-        scene.step(round(SETTLE_AFTER_END / ts.DT))
-        truth = scene.ground_truth()
-        rings = ring_outcomes(truth)
-        success = all(r["on_its_peg"] for r in rings)
         return TransferResult(
-            config=config,
-            session_id=session_id,
-            log=log,
-            success=success,
-            rings=rings,
-            pegs=[
-                {
-                    "id": p["id"],
-                    "color": p["color"],
-                    "position": [round(float(v), 5) for v in p["position"]],
-                    "height": p["height"],
-                }
-                for p in truth["pegs"]
-            ],
-            sim_time=scene.time,
-            wall_time=time.perf_counter() - started,
-            fault=faults.injected,
-            corrections=plant.corrections,
-            snapshots=snapshots,
-            trajectories=executor.trajectories if keep_trajectories else [],
-            frames=plant.frames,
+            **fields,
             predicted_contacts=executor.predicted_contacts(),
             arm_contacts=arm_contacts[0],
-            stages=executor.times.to_json(),
-            failure=failure_reason(success, log, rings, reach),
+            failure=failure_reason(fields["success"], fields["log"], fields["rings"], reach),
         )
-    finally:
-        if own_client:
-            client.close()
-        scene.close()
