@@ -392,6 +392,11 @@ class Vocabulary:
     def executed_actions(self) -> tuple[str, ...]:
         return tuple(self.actions)
 
+    def decision_actions(self) -> tuple[str, ...]:
+        """The actions a decision can name: the declared ones and ``hold``, every task's own
+        answer when no rule applies (never declared)."""
+        return (*self.actions, "hold")
+
     @property
     def final_action(self) -> str:
         """The action that ends the task (declared ``final = true``)."""

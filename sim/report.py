@@ -22,22 +22,13 @@ from typing import Any
 
 import numpy as np
 
+from knowledge.tasks import get_task
+
 logger = logging.getLogger(__name__)
 
 MAX_SNAPSHOTS = 24
 """Snapshots shown in the report (the first ones; the rest are counted)."""
 
-ACTION_ROWS = (
-    "move_to_start",
-    "move_and_grasp",
-    "extract",
-    "carry_and_leave",
-    "handover",
-    "drop",
-    "hold",
-    "end",
-)
-_TRANSFER_ONLY = ("extract", "handover")
 PEG_RING_GESTURES = ("move_and_grasp", "carry_and_leave")
 ARMS = ("left", "right")
 _COLOR = {
@@ -71,7 +62,7 @@ def timeline_figure(summary: dict) -> str:
     fig, ax = plt.subplots(figsize=(10, 2.8), layout="constrained")
     timeline = summary["timeline"]
     end = summary["sim_time"]
-    rows = [a for a in ACTION_ROWS if "handovers" in summary or a not in _TRANSFER_ONLY]
+    rows = list(get_task(summary["config"]["task"]).vocabulary.decision_actions())
     for i, item in enumerate(timeline):
         decision = item["decision"]
         t1 = timeline[i + 1]["time"] if i + 1 < len(timeline) else end

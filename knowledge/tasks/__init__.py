@@ -97,7 +97,7 @@ class Task:
             "title": v.title,
             "description": v.description,
             "rules": len(self.model.rules),
-            "actions": [*v.actions, "hold"],
+            "actions": list(v.decision_actions()),
         }
 
 

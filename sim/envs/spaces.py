@@ -26,7 +26,7 @@ from sim.envs.reasoner import TASK
 _VOCABULARY = get_task(TASK).vocabulary
 EXECUTED_ACTIONS: tuple[str, ...] = tuple(_VOCABULARY.actions)
 """The task's actions, which an observation can report as ``last_action``."""
-ACTIONS = (*EXECUTED_ACTIONS, "hold")
+ACTIONS = _VOCABULARY.decision_actions()
 RING_ACTIONS = tuple(name for name, a in _VOCABULARY.actions.items() if "ring" in a.params)
 """The actions that take a ring: one choice per ring slot."""
 STATUSES = _VOCABULARY.parts["last_action"].field("status").values

@@ -120,15 +120,7 @@ def test_a_stride_of_the_space_passes_the_checker_and_owl_agrees_on_a_seeded_sam
     assert [d for d in result.compared.disagreements if d] == []
     assert not result.compared.disagreements
     assert 0 < result.checked.rejected < result.checked.states
-    assert set(result.checked.actions) - {"end"} == {
-        "move_to_start",
-        "move_and_grasp",
-        "extract",
-        "carry_and_leave",
-        "handover",
-        "drop",
-        "hold",
-    }
+    assert set(result.checked.actions) == set(TASK.vocabulary.decision_actions()) - {"end"}
 
 
 def test_random_four_ring_layouts_asp_passes_the_checker_and_owl_agrees(asp_backend, owl_backend):
