@@ -17,6 +17,11 @@ moment:
 
 Success is decided only from the scene's final ground truth: every ring
 resting around the peg of its color.
+
+What every task's episode shares lives here too, and :mod:`sim.transfer_episode` (the
+ring_transfer task) fills in its own parts: the closed loop and the result it yields
+(:func:`run_loop`), the worker's plant (:class:`Plant`), the fault's seeded moment
+(:class:`SeededFault`), the rings' and pegs' outcomes, :class:`EpisodeResult`.
 """
 
 from __future__ import annotations
@@ -51,8 +56,8 @@ MOVE_MIN_DISTANCE = 0.06
 """A moved ring lands at least this far (metres) from where it was."""
 
 MOVE_ATTEMPTS = 200
-"""Seeded places tried for a moved ring before the fault is skipped (a board this size has
-free places; a layout where 200 draws find none has no room to test a move in)."""
+"""Seeded places drawn for a moved ring before the fault is skipped as having no free place
+(most draws on the board are free: 200 misses mean there is no room to move it to)."""
 
 SETTLE_AFTER_END = 1.0
 """Simulated seconds the scene runs on after the last decision, before the ground truth is read."""

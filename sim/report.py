@@ -62,7 +62,8 @@ def timeline_figure(summary: dict) -> str:
     fig, ax = plt.subplots(figsize=(10, 2.8), layout="constrained")
     timeline = summary["timeline"]
     end = summary["sim_time"]
-    rows = list(get_task(summary["config"]["task"]).vocabulary.decision_actions())
+    task = summary.get("task", "peg_and_ring")  # peg-and-ring's result.json names no task
+    rows = list(get_task(task).vocabulary.decision_actions())
     for i, item in enumerate(timeline):
         decision = item["decision"]
         t1 = timeline[i + 1]["time"] if i + 1 < len(timeline) else end

@@ -66,7 +66,6 @@ DROP_PEG_DISTANCE = ts.RING_OUTER_RADIUS + 0.04
 """A drop is injected only while the held ring's centre is this far (metres, in the plane)
 from every peg's axis: the falling ring cannot land on or against one."""
 
-
 DROP_ACTIONS = ("carry_and_leave", "handover")
 """Actions during which a ``drop`` fault may hit; ``drop_in`` narrows it to one."""
 

@@ -120,7 +120,8 @@ def test_a_stride_of_the_space_passes_the_checker_and_owl_agrees_on_a_seeded_sam
     assert [d for d in result.compared.disagreements if d] == []
     assert not result.compared.disagreements
     assert 0 < result.checked.rejected < result.checked.states
-    assert set(result.checked.actions) == set(TASK.vocabulary.decision_actions()) - {"end"}
+    final = {TASK.vocabulary.final_action}  # a small stride may or may not reach it
+    assert set(result.checked.actions) - final == set(TASK.vocabulary.decision_actions()) - final
 
 
 def test_random_four_ring_layouts_asp_passes_the_checker_and_owl_agrees(asp_backend, owl_backend):

@@ -16,6 +16,7 @@ def test_a_timeline_with_a_rejected_frame_is_drawn():
     rejected = Decision(action="hold", rule="rejected", because=("ring red is on two pegs",))
     summary = {
         "sim_time": 2.0,
+        "task": "ring_transfer",
         "handovers": 0,
         "timeline": [
             {"time": 0.0, "event": "start", "decision": carry.to_json()},
