@@ -180,6 +180,7 @@ class SeededFault:
         return run.status != "running" or run.phase in PHASES_AFTER[phase]
 
     def _due(self, run: Any, phase: str) -> bool:
+        """It is the fault's moment: ``run`` is in ``phase``, at least ``fraction`` done."""
         return run.phase == phase and run.progress >= self.fraction
 
     def _place(self, here: np.ndarray) -> np.ndarray:
