@@ -903,13 +903,23 @@ class TransferExecutor(DecisionExecutor):
 
     def _drop(self, run: TransferRun) -> ActionGenerator:
         run.phase = "open"
-        for name in ts.ARMS:
-            if self.scene.arm(name).gripper_state() == "closed":
-                self.scene.arm(name).open_gripper()
-            self._in_hand.pop(name, None)
+        opened = [name for name in ts.ARMS if self.scene.arm(name).gripper_state() == "closed"]
+        for name in opened:
+            self.scene.arm(name).open_gripper()
+        self._in_hand.clear()
         self.holder.clear()
         yield from self.motion[run.arm or ts.ARMS[0]].wait(0.4)
+        # A ring lost from a rim pinch can stay hooked on the open inner finger, through its
+        # hole (ring_transfer seed 11, move: the arm's next gesture lifted it off the board):
+        # each opened hand draws back along its approach axis, the way that finger came in.
+        run.phase = "withdraw"
+        yield from parallel(*(self._draw_back(name, run) for name in opened))
         return "done"
+
+    def _draw_back(self, arm: str, run: TransferRun) -> ActionGenerator:
+        motion = self.motion[arm]
+        position, rotation = motion.pose()
+        yield from motion.line(run, None, position - WITHDRAW_DISTANCE * rotation[:, 2])
 
     def _hold(self, run: TransferRun) -> ActionGenerator:
         run.phase = "hold"
