@@ -21,7 +21,7 @@ import json
 import logging
 import multiprocessing
 import statistics
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -186,8 +186,10 @@ def run_tasks(
     workers: int = 2,
     ray_address: str | None = None,
     progress: bool = True,
+    on_result: Callable[[dict], None] | None = None,
 ) -> list[dict]:
-    """Run the episodes; results sorted by ``(backend, inject, seed)``."""
+    """Run the episodes; results sorted by ``(backend, inject, seed)``. ``on_result`` is
+    called with each episode's result as it ends."""
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     results = _map(tasks, workers, ray_address)
@@ -195,7 +197,11 @@ def run_tasks(
         from tqdm import tqdm
 
         results = tqdm(results, total=len(tasks), unit="episode", desc="eval")
-    collected = list(results)
+    collected = []
+    for result in results:
+        collected.append(result)
+        if on_result is not None:
+            on_result(result)
     return sorted(collected, key=lambda r: (r["backend"], r["inject"], r["seed"]))
 
 
@@ -316,11 +322,22 @@ def evaluate(
     progress: bool = True,
 ) -> dict:
     """Run an evaluation and write ``summary.json``, ``summary.md``, ``summary.png``
-    and ``episodes.jsonl`` into ``out``; return the summary."""
+    and ``episodes.jsonl`` into ``out``; return the summary. ``episodes.jsonl`` grows by
+    each episode as it ends, then holds them all in the summary's order."""
     base = base or EpisodeConfig()
     out.mkdir(parents=True, exist_ok=True)
     tasks = make_tasks(backends, injects, episodes, seed, base, service_url, service_token)
-    results = run_tasks(tasks, workers=workers, ray_address=ray_address, progress=progress)
+    episodes_path = out / "episodes.jsonl"
+    with episodes_path.open("w") as stream:
+
+        def keep(result: dict) -> None:
+            # each episode as it ends: an evaluation stopped early keeps the ones it ran
+            stream.write(json.dumps(result) + "\n")
+            stream.flush()
+
+        results = run_tasks(
+            tasks, workers=workers, ray_address=ray_address, progress=progress, on_result=keep
+        )
     rows = summarize(results)
     summary = {
         "backends": list(backends),
@@ -335,7 +352,7 @@ def evaluate(
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "summary.md").write_text(markdown_table(rows))
-    with (out / "episodes.jsonl").open("w") as f:
+    with episodes_path.open("w") as f:  # all of them now, in the order of the summary
         for result in results:
             f.write(json.dumps(result) + "\n")
     plot_summary(rows, results, out / "summary.png")

@@ -100,3 +100,21 @@ def test_seeds_are_compared_across_backends_without_names_and_wall_clock():
     assert same_across_backends(results) == {"drop": {"seeds": 3, "identical": 3}}
     results[4]["rings_on_peg"] = 2  # owl, seed 1 ended differently
     assert same_across_backends(results) == {"drop": {"seeds": 3, "identical": 2}}
+
+
+def test_an_evaluation_stopped_early_keeps_the_episodes_it_ran(tmp_path, monkeypatch):
+    import sim.evaluate as evaluation
+
+    ran = []
+
+    def episode(task):
+        if len(ran) == 2:
+            raise KeyboardInterrupt  # the user stops the evaluation at its third episode
+        ran.append(task.config.seed)
+        return {"backend": task.config.backend, "inject": task.config.inject, "seed": ran[-1]}
+
+    monkeypatch.setattr(evaluation, "_run_task", episode)
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(["asp"], ["none"], 4, 10, tmp_path, "http://x", workers=1, progress=False)
+    kept = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
+    assert [r["seed"] for r in kept] == ran == [10, 11]
