@@ -13,7 +13,9 @@ state, calls them around the backend's decision, and writes the new state.
   ring; ring-transfer: by one arm on one ring), a decision that would retry it
   becomes ``hold`` until an observation shows progress: an action done, another
   action started, or more of the task's progress (peg-and-ring: rings on their
-  pegs).
+  pegs). A failed report after the session answered the last one with that retry is
+  a new failure even if no observation saw the retry running: a retry can fail
+  within one control period (no collision-free pose), and each such failure counts.
 """
 
 from __future__ import annotations
@@ -105,13 +107,25 @@ def next_retry_state(state: RetryState, observation: Observation) -> RetryState:
     return RetryState(last.name, references, failures, True, progress)
 
 
-def apply_retry_budget(decision: Decision, state: RetryState, budget: int) -> Decision:
-    """``hold`` instead of retrying an action that failed ``budget`` times in a row."""
+def _retries(decision: Decision, state: RetryState) -> bool:
+    """Whether ``decision`` starts the failing action of ``state`` again."""
     parameters = dict(decision.arguments)
-    retrying = decision.action == state.action and all(
+    return decision.action == state.action and all(
         parameters.get(name) == value for name, value in state.arguments
     )
-    if state.failures < budget or not retrying:
+
+
+def after_answer(state: RetryState, decision: Decision) -> RetryState:
+    """The streak once ``decision`` is the answer: the worker starts a retry it is told to,
+    so the next failed report is that retry's outcome, not the same failure again."""
+    if state.failure_reported and _retries(decision, state):
+        return replace(state, failure_reported=False)
+    return state
+
+
+def apply_retry_budget(decision: Decision, state: RetryState, budget: int) -> Decision:
+    """``hold`` instead of retrying an action that failed ``budget`` times in a row."""
+    if state.failures < budget or not _retries(decision, state):
         return decision
     values = ",".join(value for _, value in state.arguments)
     target = f"{state.action}({values})" if values else str(state.action)

@@ -11,6 +11,7 @@ from knowledge.types import Decision
 from service.deps import DeciderDep, SettingsDep, StoreDep, TaskModelsDep
 from service.episode import (
     RetryState,
+    after_answer,
     apply_retry_budget,
     fixed_order,
     next_retry_state,
@@ -169,6 +170,7 @@ def post_observation(
         decision: Decision = decider.decide(session.backend, prepared)
         retry = next_retry_state(RetryState.from_json(session.retry), prepared)
         decision = apply_retry_budget(decision, retry, settings.retry_budget)
+        retry = after_answer(retry, decision)
         position = store.record(
             session,
             prepared.to_json(),

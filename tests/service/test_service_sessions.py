@@ -117,6 +117,20 @@ def test_three_failed_grasps_hold_until_progress(client):
     assert client.get(f"/v1/sessions/{session_id}").json()["retry"]["failures"] == 0
 
 
+def test_a_retry_that_fails_before_it_is_seen_running_still_counts(client):
+    # A retry can fail within one control period (no collision-free pose): the worker
+    # then reports the same failed action again, with no `running` observation between.
+    session_id = new_session(client)
+    steps = full_task(None).steps
+    post(client, session_id, steps[2].observation)
+    running = steps[3].observation
+    failed = with_last(running, "move_and_grasp", "green", "failed")
+    assert post(client, session_id, running).json()["action"] == "move_and_grasp"
+    actions = [post(client, session_id, failed).json()["action"] for _ in range(4)]
+    assert actions == ["move_and_grasp", "move_and_grasp", "hold", "hold"]
+    assert client.get(f"/v1/sessions/{session_id}").json()["retry"]["failures"] == 3
+
+
 def test_retry_state_counts_outcomes_not_snapshots():
     obs = full_task(None).steps[3].observation
     failed = with_last(obs, "move_and_grasp", "green", "failed")
