@@ -117,6 +117,11 @@ class PerceptionConfig:
     """fx of the D415's 640x480 mode, the frame the paper's 70 px are pixels of."""
     tracking_gate: float = 0.08
     """The carried ring's blob: its color pixels within this of the end-effector in 3-D."""
+    tracking_lying_height: float | None = None
+    """When set, a blob no higher than this above the board, with the end-effector more
+    than this above the blob, is a ring that fell and lies below the hand, not one in it (a
+    ring in the hand has its rim between the fingers). A gate wide enough for a large ring
+    also holds such a ring; None: not checked."""
     tracking_min_pixels: int = 10
     occlusion_margin: float = 0.01
     """A ring not seen is hidden where the depth image holds a surface this much nearer."""
@@ -149,6 +154,10 @@ class PerceptionConfig:
             raise ValueError(f"start_peg_colors {unknown} are not in colors {self.colors.names}")
         if not 0 < self.min_plane_fraction <= 1:
             raise ValueError(f"min_plane_fraction must be in (0, 1], got {self.min_plane_fraction}")
+        if self.tracking_lying_height is not None and not self.tracking_lying_height > 0:
+            raise ValueError(
+                f"tracking_lying_height must be > 0 or None, got {self.tracking_lying_height}"
+            )
 
     @property
     def ring_colors(self) -> tuple[str, ...]:
@@ -414,7 +423,7 @@ class Perceiver:
         watch.lap("rings")
 
         if carried is not None:
-            result.tracking = self._track(scan, carried, ee_position, K, T)
+            result.tracking = self._track(scan, carried, ee_position, K, T, plane)
             if result.tracking.centroid is None:
                 diagnostics.append(
                     f"tracking: the carried {carried} ring is not seen near the hand"
@@ -800,12 +809,18 @@ class Perceiver:
         ee_position: np.ndarray,
         K: np.ndarray,
         T: np.ndarray,
+        plane: np.ndarray,
     ) -> TrackingResult:
         config = self.config
         blob = np.flatnonzero(scan.labels == config.colors.names.index(color))
         gap = np.linalg.norm(scan.points[blob] - ee_position, axis=1)
         blob = blob[gap <= config.tracking_gate]
         blob = blob[~self._inside_pegs(scan.points[blob])]
+        lying = config.tracking_lying_height
+        if lying is not None and len(blob):
+            top = plane_distances(scan.points[blob], plane).max()
+            if top <= lying < plane_distances(ee_position, plane) - top:
+                blob = blob[:0]  # on the board below the hand: not seen near the hand
         return track_blob(
             color,
             scan.pixels[blob],

@@ -33,6 +33,9 @@ def perception_config() -> Any:
         max_ring_radius=ts.RING_OUTER_RADIUS + 0.03,
         fragment_distance=2.0 * ts.RING_RADIUS + 0.03,
         tracking_gate=2.0 * ts.RING_OUTER_RADIUS + 0.02,
+        # a lying ring's top is 2 tube radii (16 mm) above the board; seed 300's ring fell
+        # during a hand-over and lay 12 cm below the hand, inside the gate
+        tracking_lying_height=0.025,
         start_peg_colors=(ts.START_COLOR,),
     )
 

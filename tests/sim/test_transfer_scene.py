@@ -10,6 +10,7 @@ while the action is in its committed part.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -293,6 +294,31 @@ def test_perception_finds_rings_grey_and_colored_pegs_and_which_peg_each_ring_is
     assert result["on_peg"]["correct"] == result["on_peg"]["total"] == result["rings"]["total"]
     assert result["rings"]["max_mm"] < 3.0 and result["pegs"]["max_mm"] < 3.0
     assert result["diagnostics"] == 0
+
+
+def test_a_ring_lying_below_the_hand_is_not_tracked_as_in_it():
+    # The tracking gate holds a whole 13.6-cm ring pinched at its rim, so it also holds a
+    # ring that fell and lies right below the hand (seed 300's hand-over). A ring in the
+    # hand has its rim between the fingers, not on the board far below them.
+    with ts.RingTransferScene(0) as scene:
+        color = scene.layout.colors[0]
+        centre = np.array([0.5, 0.0, ts.RING_TUBE_RADIUS])
+        scene.client.resetBasePositionAndOrientation(
+            scene.rings[color], centre.tolist(), (0.0, 0.0, 0.0, 1.0)
+        )
+        scene.step(24)
+        frame = scene.render()
+    rim = centre + np.array([ts.RING_RADIUS, 0.0, 0.0])
+
+    def tracked(config, hand):
+        robot = {"ee_at_start": False, "gripper": "closed", "ee_position": hand}
+        return Perceiver(config).perceive(frame, robot, carried=color).tracking.tracked
+
+    above = rim + np.array([0.0, 0.0, 0.12])
+    config = perception_config()
+    assert tracked(config, rim) is True
+    assert tracked(dataclasses.replace(config, tracking_lying_height=None), above) is True
+    assert tracked(config, above) is False
 
 
 def test_the_observation_has_the_task_s_shape(harness):
