@@ -120,10 +120,13 @@ HANDOVER_BACKOFF = 0.10
 WITHDRAW_DISTANCE = 0.10
 """The giving hand withdraws this far along its approach axis once it has opened."""
 
+GIVER_RISE_CLEARANCE = 0.05
+"""Once withdrawn, the giving hand rises until its fingertips are this far above the upright
+ring's top: its joint-space way back to start then passes over the ring, not through it."""
+
 TURN_DRAW_BACK = 0.08
 """While it turns the ring flat, the receiving hand draws it this far back towards its own
-side: the ring's upper rim then never comes nearer the giver's side than 1.4 cm past the
-hand-over point (the giver's hand starts 3.9 cm behind its fingers and is withdrawing)."""
+side, clear of the hand-over point."""
 
 ROTATION_SPEED = 1.2
 """Mean wrist speed (rad/s) of a turn in place."""
@@ -806,20 +809,21 @@ class TransferExecutor(DecisionExecutor):
         yield from give.wait(0.4, trajectory)
         withdrawn = position - WITHDRAW_DISTANCE * rotation[:, 2]
         flat = down_rotation(yaw_of_finger_axis(take_rotation[:, 1]))
-        # Turning in place would swing the ring's top into the withdrawing giver's hand:
-        # the receiver draws it back towards its own side while it turns.
+        # The receiver draws the ring back towards its own side while it turns, clear of
+        # the hand-over point.
         laid = take_grasp - TURN_DRAW_BACK * take_rotation[:, 2]
-
-        def giver_away() -> Generator[None, None, None]:
-            yield from give.line(run, None, withdrawn, None, trajectory)
-            yield from give.to_start()
-
-        def receiver_turns() -> Generator[None, None, None]:
-            yield from take.wait(0.3)  # the giver's fingers leave the ring first
-            yield from take.line(run, None, laid, flat, receiving)
-
+        risen = withdrawn.copy()
+        risen[2] = max(risen[2], point[2] + ts.RING_OUTER_RADIUS + GIVER_RISE_CLEARANCE)
+        run.phase = "withdraw"
+        yield from give.line(run, None, withdrawn, None, trajectory)
+        yield from give.line(run, None, risen, None, trajectory)
+        # The giver is back at start before the receiver turns: a 13.6-cm ring turning
+        # from upright to flat sweeps past a hand that only drew back, and a joint-space
+        # way back from beside the ring crosses it (seed 204: the giver's palm struck the
+        # ring and jammed it in the receiver's hand).
+        yield from give.to_start()
         run.phase = "turn"
-        yield from parallel(giver_away(), receiver_turns())
+        yield from take.line(run, None, laid, flat, receiving)
         trajectory.outcome = receiving.outcome = "done"
         return "done"
 
