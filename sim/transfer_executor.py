@@ -258,11 +258,13 @@ def rim_direction(
     tall_pegs_xy: np.ndarray,
     own_peg_xy: np.ndarray | None,
     step_deg: float = 5.0,
+    feasible: Callable[[np.ndarray], bool] | None = None,
 ) -> np.ndarray:
     """The grasp direction (2,, unit, from the ring's centre) nearest ``preferred`` where the
     hand is clear: its footprint keeps ``HAND_PEG_MARGIN`` from the tall pegs (the short
     grey pegs stay under it) and the inner finger, reaching ``INNER_FINGER_REACH`` from the
-    rim towards the centre, keeps ``INNER_FINGER_MARGIN`` from the peg the ring sits on.
+    rim towards the centre, keeps ``INNER_FINGER_MARGIN`` from the peg the ring sits on;
+    with ``feasible``, a clear direction must also pass it (an IK, tried only there).
     Without a clear direction, the one with the most clearance."""
 
     def clearance(axis: np.ndarray) -> float:
@@ -270,9 +272,20 @@ def rim_direction(
         clear = hand_clearance(grasp, axis, tall_pegs_xy) - HAND_PEG_MARGIN
         if own_peg_xy is not None:
             clear = min(clear, _finger_clearance(grasp, axis, own_peg_xy))
+        if clear >= 0.0 and feasible is not None and not feasible(axis):
+            return -math.inf
         return clear
 
     return nearest_clear_direction(preferred, clearance, 0.0, step_deg)
+
+
+def rim_rise(radial: np.ndarray, axis: np.ndarray) -> float:
+    """Height of the rim point in horizontal direction ``radial`` (2,, unit) above the
+    ring's centre, per metre of radius, for a ring whose plane has unit normal ``axis`` (3,):
+    the point of the ring's plane in that direction."""
+    direction = np.array([radial[0], radial[1], 0.0])
+    in_plane = direction - (direction @ axis) * axis
+    return float(in_plane[2] / np.linalg.norm(in_plane))
 
 
 def _finger_clearance(grasp: np.ndarray, axis: np.ndarray, peg_xy: np.ndarray) -> float:
@@ -508,15 +521,21 @@ class TransferExecutor(DecisionExecutor):
 
     # -- geometry from the observation ---------------------------------------------------
 
-    def _grasp_pose(self, run: TransferRun, yaw_reference: float) -> tuple[np.ndarray, np.ndarray]:
+    def _grasp_pose(
+        self,
+        run: TransferRun,
+        yaw_reference: float,
+        plannable: Callable[[np.ndarray, np.ndarray], bool] | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Grasp-frame position (3,) and rotation (3, 3) for the ring the run approaches.
 
         The arm pinches the rim facing its own base (``TOWARD_BASE``): its hand stays on its
         side of the ring, and a ring handed over is held at the diameter between the arms.
         The fingers close across the tube, along the radius; when the hand or the inner
         finger would hit a peg there, the nearest clear rim point is taken instead
-        (:func:`rim_direction`). The decision's target (perception's grasp point) locates
-        the ring when perception does not see it in this frame.
+        (:func:`rim_direction`), and with ``plannable`` (position, rotation -> bool) the
+        nearest clear one whose pose passes it. The decision's target (perception's grasp
+        point) locates the ring when perception does not see it in this frame.
         """
         target = np.asarray(run.target, dtype=float)
         ring = self._observed_ring(run.ring)
@@ -529,11 +548,20 @@ class TransferExecutor(DecisionExecutor):
         ).reshape(-1, 2)
         own = self._peg(ring.get("on_peg")) if ring else None
         own_xy = None if own is None else np.asarray(own["position"][:2], dtype=float)
-        radial = rim_direction(centre[:2], ts.TOWARD_BASE[run.arm], tall, own_xy)
-        yaw = nearest_equivalent_yaw(math.atan2(radial[1], radial[0]), yaw_reference)
-        grasp = centre[:2] + radial * ts.RING_RADIUS
-        z = max(centre[2] + GRASP_OVER_TUBE, ts.RIM_GRASP_HEIGHT)
-        return np.array([grasp[0], grasp[1], z]), down_rotation(yaw)
+        seen = self._perceived(run.ring)
+        axis = None if seen is None else np.asarray(seen.pose.axis, dtype=float)
+
+        def pose(radial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            yaw = nearest_equivalent_yaw(math.atan2(radial[1], radial[0]), yaw_reference)
+            grasp = centre[:2] + radial * ts.RING_RADIUS
+            # a ring propped on a peg lies tilted: its tube is higher or lower at this rim
+            # point than at its centre (1 cm at 9 degrees, seed 301)
+            z = centre[2] + (0.0 if axis is None else rim_rise(radial, axis) * ts.RING_RADIUS)
+            position = np.array([*grasp, max(z + GRASP_OVER_TUBE, ts.RIM_GRASP_HEIGHT)])
+            return position, down_rotation(yaw)
+
+        feasible = None if plannable is None else (lambda radial: plannable(*pose(radial)))
+        return pose(rim_direction(centre[:2], ts.TOWARD_BASE[run.arm], tall, own_xy, 5.0, feasible))
 
     def _keep_in_hand(self, arm: str, centre: np.ndarray) -> None:
         """Remember where the ring's centre (3,) is in ``arm``'s grasp frame (a rigid pinch)."""
@@ -604,8 +632,15 @@ class TransferExecutor(DecisionExecutor):
         current_yaw = yaw_of(rotation)
         goal = GraspGoal(run, lambda: self._grasp_pose(run, current_yaw))
         if not motion.plan(*goal.pose).success:
-            trajectory.outcome = "failed"
-            return "failed"
+            # e.g. a finger on a short grey peg beside a fallen ring (seed 301): the nearest
+            # clear rim point with a collision-free pose
+            goal = GraspGoal(
+                run,
+                lambda: self._grasp_pose(run, current_yaw, lambda p, r: motion.plan(p, r).success),
+            )
+            if not motion.plan(*goal.pose).success:
+                trajectory.outcome = "failed"
+                return "failed"
         first_rotation = goal.pose[1]
 
         def pregrasp() -> tuple[np.ndarray, np.ndarray]:

@@ -27,6 +27,7 @@ from sim.transfer_executor import (
     TransferExecutor,
     arm_kinematics,
     quaternion_to_matrix,
+    rim_rise,
     transfer_decision,
 )
 from sim.transfer_perception import accuracy, perception_config
@@ -319,6 +320,15 @@ def test_a_ring_lying_below_the_hand_is_not_tracked_as_in_it():
     assert tracked(config, rim) is True
     assert tracked(dataclasses.replace(config, tracking_lying_height=None), above) is True
     assert tracked(config, above) is False
+
+
+def test_the_rim_of_a_tilted_ring_rises_on_one_side_and_falls_on_the_other():
+    tilt = math.radians(9.4)  # seed 301's ring, propped on a grey peg
+    axis = np.array([0.0, -math.sin(tilt), math.cos(tilt)])  # tilted about x, up towards +y
+    assert rim_rise(np.array([0.0, 1.0]), axis) == pytest.approx(math.sin(tilt))
+    assert rim_rise(np.array([0.0, -1.0]), axis) == pytest.approx(-math.sin(tilt))
+    assert rim_rise(np.array([1.0, 0.0]), axis) == pytest.approx(0.0, abs=1e-12)
+    assert rim_rise(np.array([0.6, 0.8]), np.array([0.0, 0.0, 1.0])) == 0.0  # lying flat
 
 
 def test_the_observation_has_the_task_s_shape(harness):
