@@ -813,16 +813,24 @@ class TransferExecutor(DecisionExecutor):
             yield from give.line(run, None, position, straight, trajectory)
             run.phase = "look"
             yield from give.wait(PRESENT_SETTLE, trajectory)
-        seen = self._opposite_rim(run.ring, give.pose()[0], take_rotation)
-        if seen is not None:
-            take_grasp, take_rotation = seen
-            take_pre = take_grasp - HANDOVER_BACKOFF * take_rotation[:, 2]
+
+        def look() -> None:
+            nonlocal take_grasp, take_rotation, take_pre
+            seen = self._opposite_rim(run.ring, give.pose()[0], take_rotation)
+            if seen is not None:
+                take_grasp, take_rotation = seen
+                take_pre = take_grasp - HANDOVER_BACKOFF * take_rotation[:, 2]
+
+        look()
         receiving = self._begin("handover", run.ring, arm=receiver)
         hand = self.scene.arm(receiver)
         open_hand(hand)
         yield from self._gesture(
             take, run, "move_and_grasp", "receive", lambda: (take_pre, take_rotation), receiving
         )
+        # The pinch creeps on while the receiver comes (2.3 cm in 2 s, seed 301): the rim
+        # is looked up again from the pre-grasp, before the last straight reach.
+        look()
         yield from take.line(run, "reach_in", take_grasp, take_rotation, receiving)
         run.phase = "close"
         hand.close_gripper()
