@@ -757,6 +757,9 @@ class TransferExecutor(DecisionExecutor):
         giver, receiver = run.arm, run.to_arm
         give, take = self.motion[giver], self.motion[receiver]
         run.holder = giver
+        # A receiver that missed hovers at its pre-grasp, right where the retry's giver
+        # presents the ring (seed 501: every retry found no collision-free pose): to start.
+        yield from self._park_other(giver)
         point = np.asarray(run.target if run.target is not None else ts.HANDOVER_POINT, dtype=float)
         self._refresh_in_hand(giver, run.ring)
         trajectory = self._begin("handover", run.ring, arm=giver)
