@@ -561,7 +561,9 @@ class TransferExecutor(DecisionExecutor):
             return position, down_rotation(yaw)
 
         feasible = None if plannable is None else (lambda radial: plannable(*pose(radial)))
-        return pose(rim_direction(centre[:2], ts.TOWARD_BASE[run.arm], tall, own_xy, 5.0, feasible))
+        return pose(
+            rim_direction(centre[:2], ts.TOWARD_BASE[run.arm], tall, own_xy, feasible=feasible)
+        )
 
     def _keep_in_hand(self, arm: str, centre: np.ndarray) -> None:
         """Remember where the ring's centre (3,) is in ``arm``'s grasp frame (a rigid pinch)."""
