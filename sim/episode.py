@@ -65,7 +65,17 @@ SETTLE_AFTER_END = 1.0
 
 PHASES_AFTER = {
     "carry": ("lower", "release", "retreat"),
-    "bring": ("present", "receive", "reach_in", "close", "release", "withdraw", "turn", "back_off"),
+    "bring": (
+        "present",
+        "receive",
+        "reach_in",
+        "close",
+        "release",
+        "withdraw",
+        "turn",
+        "back_off",
+        "set_down",
+    ),
     "approach": ("descend", "close", "back_off"),
 }
 """The phases of an action after the one a fault hits (see :mod:`sim.executor` and

@@ -124,6 +124,9 @@ GIVER_RISE_CLEARANCE = 0.05
 """Once withdrawn, the giving hand rises until its fingertips are this far above the upright
 ring's top: its joint-space way back to start then passes over the ring, not through it."""
 
+SET_DOWN_CLEARANCE = 0.005
+"""A ring set down on the board is let go with its underside this high above it."""
+
 TURN_DRAW_BACK = 0.08
 """While it turns the ring flat, the receiving hand draws it this far back towards its own
 side, clear of the hand-over point."""
@@ -790,6 +793,8 @@ class TransferExecutor(DecisionExecutor):
             if take_rotation is not None:
                 break
         if take_rotation is None:
+            if holds_something(self.scene.arm(giver)):
+                yield from self._set_down(run, giver, point, trajectory)
             trajectory.outcome = "failed"
             return "failed"
         take_pre = take_grasp - HANDOVER_BACKOFF * take_rotation[:, 2]
@@ -874,6 +879,39 @@ class TransferExecutor(DecisionExecutor):
         yield from take.line(run, None, laid, flat, receiving)
         trajectory.outcome = receiving.outcome = "done"
         return "done"
+
+    def _set_down(
+        self, run: TransferRun, giver: str, point: np.ndarray, trajectory: Trajectory
+    ) -> ActionGenerator:
+        """The hand-over has no receiving pose: the giver lays the ring flat on the board at
+        the hand-over ``point`` (3,), where both arms reach, opens and rises. The failed
+        hand-over then tracks no ring (Q6 opens every hand, then Q2 grasps it afresh)
+        instead of presenting again a ring whose seat blocks every receiving pose (seeds
+        301 and 603: a receiving finger struck the rim and pushed the ring 3.4 cm deeper
+        into the giver's pinch, past the ring's face where the receiving hand must be)."""
+        give = self.motion[giver]
+        logger.info("handover(%s): no receiving pose; the ring is set down at %s", giver, point)
+        _, rotation = give.pose()
+        flat = down_rotation(yaw_of_finger_axis(rotation[:, 1]))
+        centre = np.array([point[0], point[1], ts.RING_TUBE_RADIUS + SET_DOWN_CLEARANCE])
+        above = centre + np.array([0.0, 0.0, STAGING_HEIGHT])
+        yield from self._lift_clear(run, giver, trajectory)
+        yield from self._gesture(
+            give,
+            run,
+            "carry_and_leave",
+            "bring",
+            lambda: (above - self._centre_offset(giver, flat), flat),
+            trajectory,
+        )
+        laid = centre - self._centre_offset(giver, flat)
+        yield from give.line(run, "set_down", laid, flat, trajectory)
+        run.phase = "release"
+        self.scene.arm(giver).open_gripper()
+        self._in_hand.pop(giver, None)
+        self.holder.pop(run.ring, None)
+        yield from give.wait(0.4, trajectory)
+        yield from give.line(run, "withdraw", laid + np.array([0.0, 0.0, STAGING_HEIGHT]))
 
     def _opposite_rim(
         self, color: str, held_at: np.ndarray, planned: np.ndarray

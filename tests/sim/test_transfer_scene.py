@@ -19,6 +19,7 @@ import pytest
 
 from knowledge.backends import create_backend
 from knowledge.types import Decision, Observation
+from motion.kinematics import IKResult
 from perception.pipeline import Perceiver
 from sim import transfer_scene as ts
 from sim.transfer_episode import ReachModel, TransferFaults, TransferPlant
@@ -395,6 +396,36 @@ def test_an_extraction_a_hand_over_then_the_receiver_threads_the_ring_on_its_peg
             if last["status"] == "running":
                 kept.append((decision.action, decision.arm) == (last["name"], last["arm"]))
         assert kept and all(kept), kept
+    finally:
+        backend.close()
+
+
+def test_a_hand_over_without_a_receiving_pose_sets_the_ring_down_where_both_arms_reach(
+    harness, monkeypatch
+):
+    h = harness(0)
+    color = h.scene.layout.handovers_needed()[0]
+    giver = h.ring(color)["reach"][0]
+    assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
+    # no collision-free pose for the receiving hand
+    receiving = h.executor.motion[_other(giver)]
+    nowhere = IKResult(q=receiving.q, success=False, error=math.inf, iterations=0)
+    monkeypatch.setattr(receiving, "plan", lambda position, rotation: nowhere)
+    assert h.hand_over(giver, color) == "failed"
+    h.scene.step(240)
+    truth = _truth(h.scene, color)
+    assert truth["in_gripper"] is None and truth["on_peg"] is None
+    assert np.linalg.norm(np.subtract(truth["position"][:2], ts.HANDOVER_POINT[:2])) < 0.02
+    assert truth["position"][2] < 2 * ts.RING_TUBE_RADIUS  # lying flat on the board
+    h.observation = h.plant.observe(h.observations[-1]["last_action"])
+    assert h.observation["tracking"] is False and h.ring(color)["reach"] == list(ts.ARMS)
+    # the rules take it from there: Q6 opens every hand, then Q2 grasps it afresh
+    backend = create_backend("asp")
+    try:
+        order = [color, *(r["color"] for r in h.observation["rings"] if r["color"] != color)]
+        given = Observation.from_json({**h.observation, "sequence": order}, task="ring_transfer")
+        decision = backend.decide(given)
+        assert (decision.action, decision.rule) == ("drop", "Q6")
     finally:
         backend.close()
 
