@@ -849,6 +849,9 @@ class TransferExecutor(DecisionExecutor):
             logger.info("handover(%s -> %s): the receiving hand closed on nothing", giver, receiver)
             hand.open_gripper()
             yield from take.line(run, "back_off", take_pre, take_rotation, receiving)
+            yield from self._park_other(giver)
+            if holds_something(self.scene.arm(giver)):
+                yield from self._set_down(run, giver, point, trajectory)
             trajectory.outcome = receiving.outcome = "failed"
             return "failed"
         position, rotation = give.pose()
@@ -883,14 +886,16 @@ class TransferExecutor(DecisionExecutor):
     def _set_down(
         self, run: TransferRun, giver: str, point: np.ndarray, trajectory: Trajectory
     ) -> ActionGenerator:
-        """The hand-over has no receiving pose: the giver lays the ring flat on the board at
-        the hand-over ``point`` (3,), where both arms reach, opens and rises. The failed
-        hand-over then tracks no ring (Q6 opens every hand, then Q2 grasps it afresh)
-        instead of presenting again a ring whose seat blocks every receiving pose (seeds
-        301 and 603: a receiving finger struck the rim and pushed the ring 3.4 cm deeper
-        into the giver's pinch, past the ring's face where the receiving hand must be)."""
+        """The hand-over has no receiving pose, or the receiving hand missed: the giver lays
+        the ring flat on the board at the hand-over ``point`` (3,), where both arms reach,
+        opens and rises. The failed hand-over then tracks no ring: Q6 opens every hand and
+        Q2 grasps the ring afresh, with the arm that also reaches its target peg. Presenting
+        the same ring again fails the same way: a receiving finger that struck the rim
+        pushed the ring 3.4 cm deeper into the giver's pinch, past the ring's face where the
+        receiving hand has to be (seeds 301 and 603: no receiving pose on any retry), or
+        the ring kept turning in the pinch (seed 804: three misses in a row)."""
         give = self.motion[giver]
-        logger.info("handover(%s): no receiving pose; the ring is set down at %s", giver, point)
+        logger.info("handover(%s): the ring is set down at %s", giver, point)
         _, rotation = give.pose()
         flat = down_rotation(yaw_of_finger_axis(rotation[:, 1]))
         centre = np.array([point[0], point[1], ts.RING_TUBE_RADIUS + SET_DOWN_CLEARANCE])

@@ -400,17 +400,31 @@ def test_an_extraction_a_hand_over_then_the_receiver_threads_the_ring_on_its_peg
         backend.close()
 
 
-def test_a_hand_over_without_a_receiving_pose_sets_the_ring_down_where_both_arms_reach(
-    harness, monkeypatch
+def _no_receiving_pose(h: Harness, receiver: str, monkeypatch) -> None:
+    receiving = h.executor.motion[receiver]
+    nowhere = IKResult(q=receiving.q, success=False, error=math.inf, iterations=0)
+    monkeypatch.setattr(receiving, "plan", lambda position, rotation: nowhere)
+
+
+def _receiver_aims_above_the_ring(h: Harness, receiver: str, monkeypatch) -> None:
+    seen = h.executor._opposite_rim
+
+    def above(*args):  # the rim as seen, 10 cm higher: the hand closes on nothing
+        rim = seen(*args)
+        return None if rim is None else (rim[0] + np.array([0.0, 0.0, 0.10]), rim[1])
+
+    monkeypatch.setattr(h.executor, "_opposite_rim", above)
+
+
+@pytest.mark.parametrize("failure", [_no_receiving_pose, _receiver_aims_above_the_ring])
+def test_a_hand_over_that_cannot_receive_sets_the_ring_down_where_both_arms_reach(
+    harness, monkeypatch, failure
 ):
     h = harness(0)
     color = h.scene.layout.handovers_needed()[0]
     giver = h.ring(color)["reach"][0]
     assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
-    # no collision-free pose for the receiving hand
-    receiving = h.executor.motion[_other(giver)]
-    nowhere = IKResult(q=receiving.q, success=False, error=math.inf, iterations=0)
-    monkeypatch.setattr(receiving, "plan", lambda position, rotation: nowhere)
+    failure(h, _other(giver), monkeypatch)
     assert h.hand_over(giver, color) == "failed"
     h.scene.step(240)
     truth = _truth(h.scene, color)
