@@ -18,7 +18,9 @@ peg-and-ring executor's :class:`~sim.executor.ActionRun` (with the decision's ``
   ``HANDOVER_BACKOFF`` behind the rim opposite A's fingers, turning B's wrist to face the
   ring, and B moves straight in and closes; A opens and withdraws along its own approach
   axis and goes back to start while B turns its wrist back, laying the ring flat under
-  its hand. Both grasps are friction pinches across the tube, no constraint.
+  its hand. Both grasps are friction pinches across the tube, no constraint. When B's
+  hand closes on nothing, or has no collision-free pose, A lays the ring flat at the
+  hand-over point and opens: the action fails with no ring tracked (Q6, then Q2).
 - ``drop``: every closed hand opens. ``end`` and ``hold``: both arms hold still.
 
 Why the ring stands vertical for the hand-over: a Panda pinching a lying ring's rim points
