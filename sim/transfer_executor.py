@@ -764,8 +764,8 @@ class TransferExecutor(DecisionExecutor):
         giver, receiver = run.arm, run.to_arm
         give, take = self.motion[giver], self.motion[receiver]
         run.holder = giver
-        # A receiver that missed hovers at its pre-grasp, right where the retry's giver
-        # presents the ring (seed 501: every retry found no collision-free pose): to start.
+        # A receiver away from start may hover right where the giver presents the ring
+        # (seed 501: every pose of either hand collided): it comes from start.
         yield from self._park_other(giver)
         point = np.asarray(run.target if run.target is not None else ts.HANDOVER_POINT, dtype=float)
         self._refresh_in_hand(giver, run.ring)
@@ -795,8 +795,7 @@ class TransferExecutor(DecisionExecutor):
             if take_rotation is not None:
                 break
         if take_rotation is None:
-            if holds_something(self.scene.arm(giver)):
-                yield from self._set_down(run, giver, point, trajectory)
+            yield from self._set_down(run, giver, point, trajectory)
             trajectory.outcome = "failed"
             return "failed"
         take_pre = take_grasp - HANDOVER_BACKOFF * take_rotation[:, 2]
@@ -851,9 +850,7 @@ class TransferExecutor(DecisionExecutor):
             logger.info("handover(%s -> %s): the receiving hand closed on nothing", giver, receiver)
             hand.open_gripper()
             yield from take.line(run, "back_off", take_pre, take_rotation, receiving)
-            yield from self._park_other(giver)
-            if holds_something(self.scene.arm(giver)):
-                yield from self._set_down(run, giver, point, trajectory)
+            yield from self._set_down(run, giver, point, trajectory)
             trajectory.outcome = receiving.outcome = "failed"
             return "failed"
         position, rotation = give.pose()
@@ -895,7 +892,11 @@ class TransferExecutor(DecisionExecutor):
         the same ring again fails the same way: a receiving finger that struck the rim
         pushed the ring 3.4 cm deeper into the giver's pinch, past the ring's face where the
         receiving hand has to be (seeds 301 and 603: no receiving pose on any retry), or
-        the ring kept turning in the pinch (seed 804: three misses in a row)."""
+        the ring kept turning in the pinch (seed 804: three misses in a row). The receiver
+        goes back to start first; a giver that holds nothing only does that."""
+        yield from self._park_other(giver)
+        if not holds_something(self.scene.arm(giver)):
+            return
         give = self.motion[giver]
         logger.info("handover(%s): the ring is set down at %s", giver, point)
         _, rotation = give.pose()
