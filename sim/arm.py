@@ -81,9 +81,6 @@ class PandaArm:
     base_position : (3,)
     base_yaw : float
         Radians about the world z axis.
-    friction_anchor : bool
-        pybullet's friction anchors on the finger pads (contact points held fixed on both
-        bodies): the scene's choice (see each scene's ``FRICTION_ANCHOR``).
 
     Attributes
     ----------
@@ -97,7 +94,6 @@ class PandaArm:
         finger_open: float,
         base_position: Sequence[float] = (0.0, 0.0, 0.0),
         base_yaw: float = 0.0,
-        friction_anchor: bool = True,
     ) -> None:
         self._client = client
         self.finger_open = float(finger_open)
@@ -108,9 +104,7 @@ class PandaArm:
             useFixedBase=True,
         )
         for link in FINGER_LINKS:
-            client.changeDynamics(
-                self.body, link, frictionAnchor=friction_anchor, **FINGER_FRICTION
-            )
+            client.changeDynamics(self.body, link, frictionAnchor=True, **FINGER_FRICTION)
         # The URDF's <mimic> is ignored by pybullet: a gear constraint keeps the fingers
         # symmetric, so the pinch cannot drift sideways in the hand under inertial loads.
         gear = client.createConstraint(

@@ -73,14 +73,7 @@ cantilevered rim pinch well inside the grip's rolling friction."""
 RING_FRICTION = {**peg_ring._RING_FRICTION, "lateralFriction": 2.0}
 """Silicone on the board and on the finger pads. A rim pinch creeps: the ring turns about
 the pinched tube, 3.5 degrees over a lift and 2 s held still at the peg-and-ring rings' 1.0,
-1.8 at 2.0 (pybullet, measured with friction anchors; 5.0 gives 1.6). The hand-over corrects
-what is left."""
-FRICTION_ANCHOR = False
-"""No friction anchors on the finger pads (peg-and-ring keeps them). With anchors, a ring held
-upright in a rim pinch turned now and then by tens of degrees about the pinched tube, with
-nothing touching it: over 4 s of a presented ring held still, at the first hand-over of
-seeds 1000-1011, more than 5 degrees in 4 of 11 (up to 38.8 in seed 1001, the receiving hand
-then closing on nothing); without, at most 3.8 (a steady 2 degrees or so)."""
+1.8 at 2.0 (pybullet, measured; 5.0 gives 1.6). The hand-over corrects what is left."""
 RING_PIECES = 16
 """Capsules along the centreline: chords 2.4 cm long, 1 mm inside the circle at most."""
 PEG_RADIUS = peg_ring.PEG_RADIUS
@@ -300,7 +293,7 @@ class RingTransferScene(peg_ring.BulletWorld):
         self.layout = sample_transfer_layout(self._rng)
         self._board = self._make_board()
         self.arms = {
-            name: PandaArm(c, FINGER_OPEN, position, yaw, friction_anchor=FRICTION_ANCHOR)
+            name: PandaArm(c, FINGER_OPEN, position, yaw)
             for name, (position, yaw) in ARM_BASES.items()
         }
         self.peg_specs = {
