@@ -400,6 +400,50 @@ def test_an_extraction_a_hand_over_then_the_receiver_threads_the_ring_on_its_peg
         backend.close()
 
 
+def _ring_yaw(scene: ts.RingTransferScene, color: str) -> float:
+    """Degrees about the vertical of an upright ring's normal (ground truth)."""
+    _, quaternion = scene.client.getBasePositionAndOrientation(scene.rings[color])
+    normal = quaternion_to_matrix(quaternion)[:, 2]
+    normal = normal if normal[0] >= 0.0 else -normal
+    return math.degrees(math.atan2(normal[1], normal[0]))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known: a rim pinch with friction anchors lets an upright ring turn now and then "
+    "(35.8 degrees here); without anchors a ring laid flat sags in the receiver's pinch",
+)
+def test_a_presented_ring_holds_still_in_the_giver_s_pinch(harness):
+    # Seed 1001's first hand-over: the red ring turns 35 degrees about the pinched tube
+    # while the receiver comes, touched by nothing else, and the receiving hand closes on
+    # nothing (the hand-over then sets the ring down). See the README, "ring_transfer in
+    # simulation", on friction anchors.
+    h = harness(1001)
+    color = "red"
+    giver = h.ring(color)["reach"][0]
+    assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
+    run = h.plant.execute(
+        transfer_decision(
+            "handover",
+            arm=giver,
+            to_arm=_other(giver),
+            ring=color,
+            target=ts.HANDOVER_POINT,
+            obstacle_radius=0.08,
+            rule="Q5",
+        )
+    )
+    yaws = []
+    while run.status == "running" and run.phase != "reach_in":
+        run.advance(CONTROL_STEPS)
+        h.observation = h.plant.observe(run.last_action())
+        if run.phase == "receive":
+            yaws.append(_ring_yaw(h.scene, color))
+    assert run.phase == "reach_in" and len(yaws) > 10  # 1 s or more of the receiver coming
+    turned = max(abs(yaw - yaws[0]) for yaw in yaws)
+    assert turned < 3.0, f"the ring turned {turned:.1f} degrees in the pinch"
+
+
 def _no_receiving_pose(h: Harness, receiver: str, monkeypatch) -> None:
     receiving = h.executor.motion[receiver]
     nowhere = IKResult(q=receiving.q, success=False, error=math.inf, iterations=0)
