@@ -112,19 +112,19 @@ class Harness:
             )
         )
 
-    def hand_over(self, arm: str, color: str, stop=None) -> str:
-        return self.drive(
-            transfer_decision(
-                "handover",
-                arm=arm,
-                to_arm=_other(arm),
-                ring=color,
-                target=ts.HANDOVER_POINT,
-                obstacle_radius=0.08,
-                rule="Q5",
-            ),
-            stop,
+    def handover_decision(self, arm: str, color: str) -> Decision:
+        return transfer_decision(
+            "handover",
+            arm=arm,
+            to_arm=_other(arm),
+            ring=color,
+            target=ts.HANDOVER_POINT,
+            obstacle_radius=0.08,
+            rule="Q5",
         )
+
+    def hand_over(self, arm: str, color: str, stop=None) -> str:
+        return self.drive(self.handover_decision(arm, color), stop)
 
     def carry(self, arm: str, color: str, stop=None) -> str:
         peg = self.peg(color)
@@ -422,17 +422,7 @@ def test_a_presented_ring_holds_still_in_the_giver_s_pinch(harness):
     color = "red"
     giver = h.ring(color)["reach"][0]
     assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
-    run = h.plant.execute(
-        transfer_decision(
-            "handover",
-            arm=giver,
-            to_arm=_other(giver),
-            ring=color,
-            target=ts.HANDOVER_POINT,
-            obstacle_radius=0.08,
-            rule="Q5",
-        )
-    )
+    run = h.plant.execute(h.handover_decision(giver, color))
     yaws = []
     while run.status == "running" and run.phase != "reach_in":
         run.advance(CONTROL_STEPS)
