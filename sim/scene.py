@@ -372,12 +372,14 @@ def _pairwise(points: np.ndarray) -> list[float]:
 
 class BulletWorld:
     """A scene's own pybullet world (``DIRECT``, one per scene so scenes never share state)
-    and what every scene does with it: the physics settings, stepping, closing, and laying a
-    ring elsewhere. A subclass builds its bodies in ``reset`` (after :meth:`_reset_world`),
-    among them its ``rings`` (pybullet body ids by color), lists its arms in :meth:`_arms`
-    and says where a ring may lie (``is_free_place``)."""
+    and what every scene does with it: the physics settings, stepping, the camera, closing,
+    and laying a ring elsewhere. A subclass builds its bodies in ``reset`` (after
+    :meth:`_reset_world`), among them its ``rings`` (pybullet body ids by color), lists its
+    arms in :meth:`_arms` and the bodies that never move in :meth:`_still_bodies`, says where
+    a ring may lie (``is_free_place``) and sets its ``camera``."""
 
     rings: dict[str, int]
+    camera: CameraConfig
 
     def __init__(self, seed: int) -> None:
         _check_seed(seed)
@@ -407,8 +409,14 @@ class BulletWorld:
         )
         c.setGravity(0.0, 0.0, -9.81)
         self._steps = 0
+        self._still_frames: dict[CameraConfig, CameraFrame] = {}
+        self._still_colors: dict[int, list[tuple[int, Sequence[float]]]] | None = None
 
     def _arms(self) -> Iterable[PandaArm]:
+        raise NotImplementedError
+
+    def _still_bodies(self) -> Iterable[int]:
+        """The bodies that never move once built (the board, the pegs)."""
         raise NotImplementedError
 
     def is_free_place(self, color: str, xy: Sequence[float]) -> bool:
@@ -434,6 +442,47 @@ class BulletWorld:
             if other != color and np.linalg.norm(xy - other_xy) < gap:
                 return False
         return True
+
+    # -- camera --------------------------------------------------------------------------
+
+    def render(self, camera: CameraConfig | None = None) -> CameraFrame:
+        """What ``camera`` (default: the scene's ``camera``) sees now.
+
+        The still bodies are drawn once per camera after each reset (every other body
+        hidden, :meth:`_draw_still`) and left out of every later frame, which draws the arms
+        and the rings alone; each pixel then shows the nearer of the two surfaces. Without
+        shadows TinyRenderer's pixel is its nearest surface's, so the result is the frame of
+        the whole scene, pixel for pixel (tests check it), at about half its cost: the board
+        fills most of the image (12 ms of ring_transfer's 31 ms frame, its eight pegs 7 ms,
+        measured on the 2-core machine).
+        """
+        camera = self.camera if camera is None else camera
+        still = self._still_frames.get(camera)
+        if still is None:
+            still = self._still_frames[camera] = self._draw_still(camera)
+        return nearer_surface(still, camera.render(self._client))
+
+    def _draw_still(self, camera: CameraConfig) -> CameraFrame:
+        """The still bodies alone as ``camera`` sees them, drawn with every other body
+        hidden; afterwards they are hidden from every camera instead (a visual change only:
+        physics never reads it)."""
+        c = self._client
+        if self._still_colors is None:  # the first still frame since the reset: as built
+            self._still_colors = {body: _visual_colors(c, body) for body in self._still_bodies()}
+        for body, colors in self._still_colors.items():
+            _set_alpha(c, body, colors, None)
+        bodies = (c.getBodyUniqueId(i) for i in range(c.getNumBodies()))
+        moving = {body: _visual_colors(c, body) for body in bodies}
+        for body in self._still_colors:
+            del moving[body]
+        for body, colors in moving.items():
+            _set_alpha(c, body, colors, 0.0)
+        frame = camera.render(c)
+        for body, colors in moving.items():
+            _set_alpha(c, body, colors, None)
+        for body, colors in self._still_colors.items():
+            _set_alpha(c, body, colors, 0.0)
+        return frame
 
     def close(self) -> None:
         """Disconnect the scene's physics server."""
@@ -511,6 +560,9 @@ class PegRingScene(BulletWorld):
 
     def _arms(self) -> Iterable[PandaArm]:
         return (self.arm,)
+
+    def _still_bodies(self) -> Iterable[int]:
+        return (self._board, *self.pegs.values())
 
     # -- building ------------------------------------------------------------------------
 
@@ -677,12 +729,6 @@ class PegRingScene(BulletWorld):
             "in_gripper": held,
         }
 
-    # -- camera --------------------------------------------------------------------------
-
-    def render(self) -> CameraFrame:
-        """The scene camera's frame (``camera`` given at construction)."""
-        return self.camera.render(self._client)
-
 
 def make_board(client: BulletClient, center: Sequence[float], half_extents: Sequence[float]) -> int:
     """The static board: a box whose top face is z = 0, centred at ``center`` (2,)."""
@@ -843,3 +889,32 @@ def look_at_pose(eye: Sequence[float], target: Sequence[float]) -> np.ndarray:
 def _check_seed(seed: object) -> None:
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
         raise ValueError(f"seed must be an int, got {seed!r}")
+
+
+def _visual_colors(client: BulletClient, body: int) -> list[tuple[int, Sequence[float]]]:
+    """``(link, rgba)`` of each visual shape of ``body``."""
+    return [(d[1], d[7]) for d in client.getVisualShapeData(body)]
+
+
+def _set_alpha(
+    client: BulletClient, body: int, colors: list[tuple[int, Sequence[float]]], alpha: float | None
+) -> None:
+    """Give each ``(link, rgba)`` of ``body`` its color with ``alpha`` (None: as it was). A
+    shape of alpha 0 is not drawn at all: it leaves no color and no depth."""
+    for link, rgba in colors:
+        client.changeVisualShape(
+            body, link, rgbaColor=tuple(rgba) if alpha is None else (*rgba[:3], alpha)
+        )
+
+
+def nearer_surface(behind: CameraFrame, front: CameraFrame) -> CameraFrame:
+    """One frame (of one camera) of two sets of bodies drawn apart: per pixel, the nearer
+    surface's color and depth (``behind``'s where they are equally far, as far as the
+    depth images tell; where neither shows anything, the cleared background)."""
+    # the moving bodies cover a few percent of the pixels: copy those (np.where over the
+    # whole image took three times as long)
+    take = np.flatnonzero(~np.isnan(front.depth) & ~(behind.depth <= front.depth))
+    rgb, depth = behind.rgb.copy(), behind.depth.copy()
+    rgb.reshape(-1, 3)[take] = np.take(front.rgb.reshape(-1, 3), take, axis=0)
+    depth.reshape(-1)[take] = front.depth.reshape(-1)[take]
+    return dataclasses.replace(front, rgb=rgb, depth=depth)

@@ -43,11 +43,10 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 import pybullet
-from pybullet_utils.bullet_client import BulletClient
 
 from sim import scene as peg_ring
 from sim.arm import PandaArm, joint_vector
-from sim.scene import CameraFrame, make_board, make_peg, make_ring, pinched_ring, slip_ring
+from sim.scene import make_board, make_peg, make_ring, pinched_ring, slip_ring
 
 logger = logging.getLogger(__name__)
 
@@ -280,6 +279,8 @@ class RingTransferScene(peg_ring.BulletWorld):
     camera, reports ground truth and injects faults; it takes no decisions.
     """
 
+    camera = CAMERA
+
     def __init__(self, seed: int = 0) -> None:
         super().__init__(seed)
 
@@ -289,7 +290,6 @@ class RingTransferScene(peg_ring.BulletWorld):
         """Rebuild the world with a fresh layout drawn from ``seed``; both arms at ``START_Q``."""
         self._reset_world(seed)
         c = self._client
-        self._still: CameraFrame | None = None  # the board and pegs as the camera sees them
         self.layout = sample_transfer_layout(self._rng)
         self._board = self._make_board()
         self.arms = {
@@ -320,6 +320,9 @@ class RingTransferScene(peg_ring.BulletWorld):
 
     def _arms(self) -> Iterable[PandaArm]:
         return self.arms.values()
+
+    def _still_bodies(self) -> Iterable[int]:
+        return (self._board, *self.pegs.values())
 
     # -- building ------------------------------------------------------------------------
 
@@ -457,60 +460,3 @@ class RingTransferScene(peg_ring.BulletWorld):
             "on_target": on_peg is not None and self.peg_specs[on_peg].color == color,
             "in_gripper": self.holder(color),
         }
-
-    # -- camera --------------------------------------------------------------------------
-
-    def render(self) -> CameraFrame:
-        """The scene camera's frame (``CAMERA``).
-
-        The board and the pegs never move, so they are drawn once after each reset (the
-        arms and rings hidden, :meth:`_still_frame`) and left out of every later frame,
-        which draws the arms and the rings alone; each pixel then shows the nearer of the
-        two surfaces. Without shadows TinyRenderer's pixel is its nearest surface's, so the
-        result is the frame of the whole scene, pixel for pixel (tests check it), at about
-        half its cost: the board fills most of the image and costs 12 ms of a 31 ms frame,
-        the eight pegs 7 ms (measured on the 2-core machine).
-        """
-        if self._still is None:
-            self._still = self._still_frame()
-        return nearer_surface(self._still, CAMERA.render(self._client))
-
-    def _still_frame(self) -> CameraFrame:
-        """The board and the pegs alone, drawn with every other body hidden; afterwards they
-        are hidden from the camera instead (a visual change only: physics never reads it)."""
-        c = self._client
-        moving = [arm.body for arm in self.arms.values()] + list(self.rings.values())
-        still = [self._board, *self.pegs.values()]
-        colors = {body: [(d[1], d[7]) for d in c.getVisualShapeData(body)] for body in moving}
-        for body in moving:
-            _set_alpha(c, body, colors[body], 0.0)
-        frame = CAMERA.render(c)
-        for body in moving:
-            _set_alpha(c, body, colors[body], None)
-        for body in still:
-            _set_alpha(c, body, [(d[1], d[7]) for d in c.getVisualShapeData(body)], 0.0)
-        return frame
-
-
-def _set_alpha(
-    client: BulletClient, body: int, colors: list[tuple[int, Sequence[float]]], alpha: float | None
-) -> None:
-    """Give each ``(link, rgba)`` of ``body`` its color with ``alpha`` (None: as it was). A
-    shape of alpha 0 is not drawn at all: it leaves no color and no depth."""
-    for link, rgba in colors:
-        client.changeVisualShape(
-            body, link, rgbaColor=tuple(rgba) if alpha is None else (*rgba[:3], alpha)
-        )
-
-
-def nearer_surface(behind: CameraFrame, front: CameraFrame) -> CameraFrame:
-    """One frame (of one camera) of two sets of bodies drawn apart: per pixel, the nearer
-    surface's color and depth (``behind``'s where they are equally far, as far as the
-    depth images tell; where neither shows anything, the cleared background)."""
-    # the moving bodies cover a few percent of the pixels: copy those (np.where over the
-    # whole image took three times as long)
-    take = np.flatnonzero(~np.isnan(front.depth) & ~(behind.depth <= front.depth))
-    rgb, depth = behind.rgb.copy(), behind.depth.copy()
-    rgb.reshape(-1, 3)[take] = np.take(front.rgb.reshape(-1, 3), take, axis=0)
-    depth.reshape(-1)[take] = front.depth.reshape(-1)[take]
-    return dataclasses.replace(front, rgb=rgb, depth=depth)

@@ -218,7 +218,7 @@ class PegAndRingMotionEnv(SceneEnv):
             observation["gripper_closed"] = int(self.scene.gripper_state() == "closed")
             observation["ring_on_peg"] = np.array([r["on_peg"] for r in rings], dtype=np.int8)
         if "rgb" in self.obs_mode:
-            observation["rgb"] = self.pixel_camera.render(self.scene.client).rgb
+            observation["rgb"] = self.scene.render(self.pixel_camera).rgb
         return observation
 
     def _info(self) -> dict:

@@ -8,6 +8,7 @@ with a minimum-jerk time law, solved for joints at every physics step.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import json
 import math
@@ -369,6 +370,38 @@ def _project(frame: S.CameraFrame, points: np.ndarray) -> tuple[np.ndarray, np.n
     camera = np.linalg.inv(frame.T_base_camera) @ np.c_[points, np.ones(len(points))].T
     uv = (frame.K @ camera[:3])[:2] / camera[2]
     return uv.T, camera[2]
+
+
+def test_a_frame_is_the_whole_scene_s_frame_pixel_for_pixel_for_every_camera():
+    # ``render`` draws the board and pegs once per camera and the arm and rings every frame;
+    # the twin scene is drawn whole by TinyRenderer at the same states: the arm swinging over
+    # the board, the hand closing, a ring tossed into the air; a second, smaller camera (the
+    # motion environment's pixels) drawn after the first still sees the board
+    small = dataclasses.replace(S.SCENE_CAMERA, width=160, height=120)
+    with PegRingScene(6) as composed, PegRingScene(6) as whole:
+        frames = []
+        for k in range(120):
+            for scene in (composed, whole):
+                if k == 0:
+                    ring = scene.rings["red"]
+                    xy = scene.client.getBasePositionAndOrientation(ring)[0][:2]
+                    scene.client.resetBasePositionAndOrientation(
+                        ring, (*xy, 0.12), pybullet.getQuaternionFromEuler((0.6, 0.3, 0.0))
+                    )
+                    scene.client.resetBaseVelocity(ring, (0.1, -0.2, 0.5), (3.0, 1.0, 2.0))
+                wave = math.sin(2 * math.pi * k / 300)
+                scene.set_arm_targets(S.START_Q + np.array([0.4, 0.3, 0, 0.3, 0, -0.2, 0.3]) * wave)
+                if k == 60:
+                    scene.close_gripper()
+                scene.step(2)
+            if k % 20 == 0:
+                for camera in (S.SCENE_CAMERA, small):
+                    frame, reference = composed.render(camera), camera.render(whole.client)
+                    np.testing.assert_array_equal(frame.rgb, reference.rgb, err_msg=f"step {k}")
+                    np.testing.assert_array_equal(frame.depth, reference.depth, err_msg=f"{k}")
+                frames.append(composed.render())
+        assert np.isfinite(frames[0].depth).mean() > 0.5  # the board fills the view
+        assert np.any(frames[0].rgb != frames[-1].rgb)  # and the arm moved in it
 
 
 def test_camera_sees_the_board_at_its_depth_and_the_objects_in_their_colors():
