@@ -245,14 +245,21 @@ def rim_grasp_point(
     return rim[candidates[np.argmin(rim[candidates, 0])]]
 
 
-def ring_around_peg(ring: RingPose, peg: PegPose) -> bool:
+def ring_around_peg(ring: RingPose, peg: PegPose, tolerance: float = 0.003) -> bool:
     """Whether the peg passes through the ring's hole below the peg's top.
 
-    The peg's axis must lie within the hole (centreline radius minus tube radius) of the
-    ring's centre, measured across the peg's axis, and the ring's centre must be below the
-    peg's top.
+    The peg's axis meets the ring's plane (tilted or not) at a point that must lie within
+    the hole's clearance of the ring's centre: the hole's radius (centreline radius minus
+    tube radius) minus the peg's, plus ``tolerance`` (metres) for what the fits miss; and
+    that point must be on the peg, between its foot and its top. A ring standing on edge
+    (its plane along the peg's axis) is around no peg, and neither is one leaning on a peg
+    from outside with its centre within a hole's radius of the axis: the peg would have to
+    pass through the tube.
     """
-    offset = ring.center - peg.position
-    along = float(offset @ peg.axis)
-    across = float(np.linalg.norm(offset - along * peg.axis))
-    return across <= ring.radius - ring.tube_radius and 0.0 <= along <= peg.height
+    facing = float(ring.axis @ peg.axis)
+    if abs(facing) < 1e-6:
+        return False
+    along = float((ring.center - peg.position) @ ring.axis) / facing
+    meet = peg.position + along * peg.axis
+    clearance = ring.radius - ring.tube_radius - peg.radius + tolerance
+    return float(np.linalg.norm(meet - ring.center)) <= clearance and 0.0 <= along <= peg.height

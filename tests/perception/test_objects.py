@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -128,3 +130,14 @@ def test_ring_around_peg():
     assert ring_around_peg(threaded, peg)
     assert not ring_around_peg(beside, peg)
     assert not ring_around_peg(above, peg)
+    # tilted 40 degrees about y, the peg's axis meeting its plane 5 mm from the centre: threaded
+    tilted = np.array([math.sin(0.7), 0.0, math.cos(0.7)])
+    assert ring_around_peg(RingPose(np.array([0.505, 0.0, 0.03]), tilted, R, TUBE), peg)
+    # the same tilt with the centre a hole's radius less 1 mm beside the axis: it leans on the
+    # peg from outside (the peg would pass through its tube), though its centre is over the hole
+    hole = R - TUBE
+    outside = RingPose(np.array([0.5 + hole - 0.001, 0.0, 0.03]), tilted, R, TUBE)
+    assert not ring_around_peg(outside, peg)
+    # standing on edge over the peg's foot: no peg passes through it
+    on_edge = RingPose(np.array([0.5, 0.0, R + TUBE]), np.array([0.0, 1.0, 0.0]), R, TUBE)
+    assert not ring_around_peg(on_edge, peg)
