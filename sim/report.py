@@ -64,12 +64,20 @@ def timeline_figure(summary: dict) -> str:
     end = summary["sim_time"]
     task = summary.get("task", "peg_and_ring")  # peg-and-ring's result.json names no task
     rows = list(get_task(task).vocabulary.decision_actions())
-    for i, item in enumerate(timeline):
+    starts = [item["time"] for item in timeline]
+    ends = [*starts[1:], end]
+    # one bar per decision, drawn in one call (a call per bar cost half a second an episode)
+    ax.barh(
+        [rows.index(item["decision"]["action"]) for item in timeline],
+        np.subtract(ends, starts),
+        left=starts,
+        height=0.6,
+        # a rejected frame names no ring
+        color=[_COLOR.get(item["decision"].get("ring") or "", "0.4") for item in timeline],
+    )
+    for item in timeline:
         decision = item["decision"]
-        t1 = timeline[i + 1]["time"] if i + 1 < len(timeline) else end
         row = rows.index(decision["action"])
-        color = _COLOR.get(decision.get("ring") or "", "0.4")  # a rejected frame names none
-        ax.barh(row, t1 - item["time"], left=item["time"], height=0.6, color=color)
         if decision.get("arm") and item["event"] == "start":
             arms = decision["arm"][0].upper() + (
                 f">{decision['to_arm'][0].upper()}" if decision.get("to_arm") else ""
