@@ -472,9 +472,7 @@ class BulletWorld:
         for body, colors in self._still_colors.items():
             _set_alpha(c, body, colors, None)
         bodies = (c.getBodyUniqueId(i) for i in range(c.getNumBodies()))
-        moving = {body: _visual_colors(c, body) for body in bodies}
-        for body in self._still_colors:
-            del moving[body]
+        moving = {b: _visual_colors(c, b) for b in bodies if b not in self._still_colors}
         for body, colors in moving.items():
             _set_alpha(c, body, colors, 0.0)
         frame = camera.render(c)
