@@ -59,8 +59,9 @@ REACH_LIFT = 0.06
 """A ring is reached when the arm can grasp it and lift it this far (its extraction)."""
 
 REACH_GRID = 0.005
-"""Reach is computed once per position on this grid (metres): perception's millimetre
-jitter does not re-run the IK, and the answer for a place never changes."""
+"""Reach is computed once per position on this grid (metres), at the grid point:
+perception's millimetre jitter does not re-run the IK, and the answer for a place is the
+same whichever episode asked first."""
 
 DROP_PEG_DISTANCE = ts.RING_OUTER_RADIUS + 0.04
 """A drop is injected only while the held ring's centre is this far (metres, in the plane)
@@ -78,8 +79,8 @@ class ReachModel:
     grasp at the rim, the pre-grasp above it and the lift of an extraction; for a peg, the
     grasp frame of a ring held over it and lowered onto it. Pegs are not obstacles here:
     the workspace is the arm's, whatever stands on the board (a ring threaded on a tall
-    peg is still in it; the executor plans around the pegs). Results are cached per place
-    on a ``REACH_GRID`` grid.
+    peg is still in it; the executor plans around the pegs). Each place is rounded to the
+    nearest point of a ``REACH_GRID`` grid, where the poses are solved once and cached.
     """
 
     def __init__(self, kinematics: dict[str, Any] | None = None) -> None:
@@ -94,7 +95,7 @@ class ReachModel:
         reached = []
         for name in ts.ARMS:
             toward = ts.TOWARD_BASE[name]
-            at = np.array([*(centre[:2] + toward * ts.RING_RADIUS), z])
+            at = _on_grid(np.array([*(centre[:2] + toward * ts.RING_RADIUS), z]))
             rotation = down_rotation(math.atan2(toward[1], toward[0]))
             poses = [
                 (at + np.array([0.0, 0.0, PREGRASP_HEIGHT]), rotation),
@@ -108,7 +109,7 @@ class ReachModel:
     def peg(self, position: list[float], height: float) -> list[str]:
         """The arms that reach a peg with its foot at ``position`` (3,), ``height`` tall: a
         ring held by its rim facing the arm's base, over the peg and lowered onto it."""
-        foot = np.asarray(position, dtype=float)
+        foot, height = _on_grid(np.asarray(position, dtype=float)), round(height, 3)
         top = foot[2] + height
         reached = []
         for name in ts.ARMS:
@@ -119,7 +120,7 @@ class ReachModel:
                 (np.array([*rim, top + 0.08 + GRASP_OVER_TUBE]), rotation),
                 (np.array([*rim, top - THREAD_DEPTH + GRASP_OVER_TUBE]), rotation),
             ]
-            if self._reach((name, "peg", *_grid(foot), round(height, 3)), name, poses):
+            if self._reach((name, "peg", *_grid(foot), height), name, poses):
                 reached.append(name)
         return reached
 
@@ -142,6 +143,12 @@ def shared_reach() -> ReachModel:
 
 def _grid(point: np.ndarray) -> tuple[int, ...]:
     return tuple(int(v) for v in np.round(np.asarray(point, dtype=float) / REACH_GRID))
+
+
+def _on_grid(point: np.ndarray) -> np.ndarray:
+    """``point``'s nearest point of the ``REACH_GRID`` grid (a cached answer is that point's,
+    not the first asker's: an evaluation's worker asks in the order its episodes run)."""
+    return np.asarray(_grid(point), dtype=float) * REACH_GRID
 
 
 class TransferFaults(SeededFault):

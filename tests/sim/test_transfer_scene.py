@@ -289,6 +289,21 @@ def test_each_arm_reaches_its_own_side_and_both_reach_the_centre():
     assert reach.point(np.array([0.5, 0.6])) == []  # beyond the board: nobody
 
 
+def test_reach_of_a_place_does_not_depend_on_what_was_asked_before():
+    # An evaluation's worker keeps one ReachModel for all its episodes: the answer for a
+    # place must be the same whether it is the first question or follows any other. Along
+    # 2 cm crossing the left arm's workspace edge, millimetre by millimetre, a model asked
+    # in turn answers as a model asked only that place.
+    asked_in_turn = ReachModel()
+    answers = []
+    for y in np.linspace(-0.16, -0.14, 21):
+        xy = np.array([0.5, y])
+        alone = ReachModel(asked_in_turn.kinematics).point(xy)
+        assert asked_in_turn.point(xy) == alone, f"y = {y:.3f}"
+        answers.append(tuple(alone))
+    assert set(answers) == {("right",), ("left", "right")}  # the line crosses the edge
+
+
 def test_perception_finds_rings_grey_and_colored_pegs_and_which_peg_each_ring_is_on():
     result = accuracy(range(6))
     assert result["rings"]["found"] == result["rings"]["total"] > 0
