@@ -126,6 +126,18 @@ GIVER_RISE_CLEARANCE = 0.05
 """Once withdrawn, the giving hand rises until its fingertips are this far above the upright
 ring's top: its joint-space way back to start then passes over the ring, not through it."""
 
+HOOKED_HEIGHT = ts.RING_OUTER_RADIUS + 0.03
+"""A ring whose centre is this high (metres) stands on no edge and leans on no peg: when no
+hand is closed on it, it hangs from an open one."""
+
+HOOK_REACH = ts.RING_OUTER_RADIUS + 0.05
+"""A ring hangs from an open hand whose grasp point is this close to its centre, metres."""
+
+UNHOOK_PRESS = 0.01
+UNHOOK_STEPS = 10
+"""A hand unhooking a ring lowers it until its lowest point is this far (metres) below the
+board's top, or by the largest of ``UNHOOK_STEPS`` fractions of that with collision-free IK."""
+
 SET_DOWN_CLEARANCE = 0.005
 """A ring set down on the board is let go with its underside this high above it."""
 
@@ -1012,7 +1024,55 @@ class TransferExecutor(DecisionExecutor):
         # each opened hand draws back along its approach axis, the way that finger came in.
         run.phase = "withdraw"
         yield from parallel(*(self._draw_back(name, run) for name in opened))
+        # It can also hang from a hand that was open already: the giver's, whose withdraw
+        # took along a ring the receiver missed (seed 1402: carried up, then to start).
+        hooked = self._hooked_on(run.ring)
+        if hooked is not None:
+            run.phase = "unhook"
+            yield from self._unhook(hooked, run)
         return "done"
+
+    def _hooked_on(self, color: str | None) -> str | None:
+        """The open hand ring ``color`` hangs from, or None (see :meth:`_hangs_at`)."""
+        return next(
+            (
+                name
+                for name in ts.ARMS
+                if self.scene.arm(name).gripper_state() == "open" and self._hangs_at(color, name)
+            ),
+            None,
+        )
+
+    def _hangs_at(self, color: str | None, arm: str) -> bool:
+        """Whether the camera sees ring ``color`` high above the board, where only a hand
+        holds it up, its centre within a ring's reach of ``arm``'s grasp point."""
+        ring = self._perceived(color)
+        if ring is None or ring.pose.center[2] < HOOKED_HEIGHT:
+            return False
+        distance = np.linalg.norm(self.motion[arm].pose()[0] - np.asarray(ring.pose.center))
+        return bool(distance < HOOK_REACH)
+
+    def _unhook(self, arm: str, run: TransferRun) -> ActionGenerator:
+        """Lay the ring hanging from open hand ``arm`` on the board, then draw the hand back
+        along its approach axis and rise: the finger slides out of the ring's hole while
+        the board, not the hand, bears the ring. Drawn back in the air, the hand swings the
+        hanging ring along. The hand goes as low as it has collision-free IK for."""
+        motion = self.motion[arm]
+        ring = self._perceived(run.ring)
+        position, rotation = motion.pose()
+        tilt = abs(float(np.asarray(ring.pose.axis)[2]))
+        lowest = ring.pose.center[2] - ts.RING_OUTER_RADIUS * math.sqrt(max(0.0, 1.0 - tilt**2))
+        lowest -= ts.RING_TUBE_RADIUS * tilt
+        logger.info("drop: the %s ring hangs from the %s hand; laid on the board", run.ring, arm)
+        for k in range(UNHOOK_STEPS, -1, -1):
+            lowered = position - np.array([0.0, 0.0, (lowest + UNHOOK_PRESS) * k / UNHOOK_STEPS])
+            if motion.plan(lowered, rotation).success:
+                break
+        yield from motion.line(run, None, lowered, rotation)
+        yield from motion.wait(0.3)
+        yield from self._draw_back(arm, run)
+        risen = motion.pose()[0] + np.array([0.0, 0.0, CLEAR_VIEW_LIFT])
+        yield from motion.line(run, None, risen, rotation)
 
     def _draw_back(self, arm: str, run: TransferRun) -> ActionGenerator:
         motion = self.motion[arm]

@@ -3,7 +3,8 @@
 Every place on the board is in some arm's workspace, so the rings are knocked off the
 board's far edge, out of both (and out of the camera's view: the frames that follow are
 rejected, the session's sequence names rings no longer seen): the worker must stop at its
-hold timeout and ``result.failure`` must say why and where each ring lies.
+hold timeout and ``result.failure`` must say why and where each ring lies. A traced
+failure that the executor now recovers from is replayed here too.
 """
 
 from __future__ import annotations
@@ -50,3 +51,26 @@ def test_rings_out_of_both_workspaces_end_the_episode_as_a_failure_with_its_reas
     for color in knocked:
         assert f"ring {color} at (" in result.failure
     assert result.failure.count("out of both arms' reach") == 2, result.failure
+
+
+def test_a_ring_left_hanging_from_an_open_hand_is_laid_on_the_board(service):
+    # Seed 1402 (traced): the receiver closes on the green ring, the giver opens and
+    # withdraws, and the ring comes along on the giver's open fingers; tracking is lost,
+    # Q6 drops. Drawn back in the air the hand swung the ring along, then carried it to
+    # start and the re-grasps flung it off the board. Now the drop lays it on the board
+    # first (at 19 s; the next grasp reaches it at 26 s).
+    config = EpisodeConfig(
+        backend="asp", seed=1402, inject="none", control_period=0.1, max_time=21.0
+    )
+    seen = {}
+
+    def watch(run, scene) -> None:
+        if run.name == "drop" and run.ring == "green":
+            seen["drop"] = True
+        seen["green"] = next(r for r in scene.ground_truth()["rings"] if r["color"] == "green")
+
+    run_transfer_episode(config, service.url, keep_trajectories=False, on_tick=watch)
+    assert seen.get("drop"), "the episode no longer drops the green ring from the hand-over"
+    green = seen["green"]
+    assert green["in_gripper"] is None and green["position"][2] < 2 * ts.RING_TUBE_RADIUS
+    assert shared_reach().point(np.array(green["position"][:2]))  # where an arm grasps it
