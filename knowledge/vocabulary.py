@@ -336,10 +336,11 @@ class Vocabulary:
         x, y = to_millimetres(measure.to)
         return x, y
 
-    def universe(self, observation: Observation, facts=None) -> list[str]:
+    def universe(self, observation: Observation, facts=None, structure_facts=None) -> list[str]:
         """Every identifier the observation mentions (keys, references, ids), sorted.
 
-        ``facts``: the observation's :meth:`facts`, when the caller has them already.
+        ``facts``, ``structure_facts``: the observation's :meth:`facts` and
+        :meth:`structure_facts`, when the caller has them already.
         """
         found = set()
         ids = {
@@ -348,7 +349,9 @@ class Vocabulary:
         }
         for pred, args in self.facts(observation) if facts is None else facts:
             found.update(args[i] for i in ids[pred])
-        for _, args in self.structure_facts(observation):
+        if structure_facts is None:
+            structure_facts = self.structure_facts(observation)
+        for _, args in structure_facts:
             found.update(a for a in args if isinstance(a, str))
         return sorted(found)
 

@@ -71,6 +71,14 @@ def _atom(pred: str, args: tuple) -> clingo.Symbol:
     return clingo.Function(pred, [_symbol(a) for a in args])
 
 
+def _fact(symbol: clingo.Symbol) -> tuple[str, tuple]:
+    """An atom as ``(predicate, arguments)``, the way the vocabulary gives facts (the
+    inverse of :func:`_atom`)."""
+    return symbol.name, tuple(
+        a.number if a.type == clingo.SymbolType.Number else a.name for a in symbol.arguments
+    )
+
+
 @dataclass
 class _Program:
     """A task's parsed program: its two parts, what is structural, and the readback map."""
@@ -79,10 +87,12 @@ class _Program:
     base: list
     measure: list
     structural: frozenset[str]
+    #: the predicates of the measures (part ``measure`` only reads them)
+    measures: frozenset[str]
+    #: the predicates part ``measure`` reads: its facts are the observation's facts of these
+    measure_reads: frozenset[str]
     readers: dict[str, tuple]
     guards: list[tuple[tuple[str, bool], ...]]
-    #: (name, arity) of every ``#external`` atom of part ``base``
-    externals: tuple[tuple[str, int], ...]
 
     @classmethod
     def load(cls, task: Task) -> _Program:
@@ -114,18 +124,17 @@ class _Program:
         if model.order:
             readers[model.order] = ("order", None)
         readers["_hold"] = ("hold", None)
-        externals = tuple((name, len(domains)) for name, domains in asp.dynamic(model))
-        externals += tuple(
-            (asp.measured_name(name), model.defined[name].arity) for name in asp.measured(model)
-        )
         return cls(
             model,
             base,
             measure,
             frozenset(structural),
+            frozenset(
+                p.name for p in model.vocabulary.predicates.values() if p.origin == "measure"
+            ),
+            asp.measure_reads(model),
             readers,
             asp.measure_guards(model),
-            externals,
         )
 
     def needs_measure(self, structure: frozenset) -> bool:
@@ -135,31 +144,29 @@ class _Program:
             for guard in self.guards
         )
 
-    def facts(self, observation: Observation) -> tuple[frozenset, set[clingo.Symbol], list]:
-        """(structural facts, the true dynamic atoms, the facts of part ``measure``)."""
+    def facts(self, observation: Observation) -> tuple[frozenset, set[tuple], list[tuple]]:
+        """(structural facts, the true dynamic atoms, the facts of part ``measure``), each
+        fact ``(predicate, arguments)``: plain tuples until a fact enters a Control."""
         v = self.model.vocabulary
-        structure, true, measure = set(), set(), []
+        structure, true = set(), set()
         facts = list(v.facts(observation))
-        for pred, args in (*facts, *v.structure_facts(observation)):
-            if pred in self.structural:
-                structure.add((pred, args))
-            elif v.predicates.get(pred) is not None and v.predicates[pred].origin == "measure":
-                measure.append(_atom(pred, args))
-            else:
-                true.add(_atom(pred, args))
-        structure |= {("_universe", (name,)) for name in v.universe(observation, facts)}
-        if self.measure:  # part `measure` reads the vocabulary's facts
-            measure += [_atom(p, a) for p, a in structure if not p.startswith("_")]
-            measure += [s for s in true if not s.name.startswith("_")]
+        structure_facts = list(v.structure_facts(observation))
+        for fact in (*facts, *structure_facts):
+            if fact[0] in self.structural:
+                structure.add(fact)
+            elif fact[0] not in self.measures:
+                true.add(fact)
+        structure.update(
+            ("_universe", (name,)) for name in v.universe(observation, facts, structure_facts)
+        )
+        measure = [fact for fact in facts if fact[0] in self.measure_reads]
         return frozenset(structure), true, measure
 
-    def derived(self, symbols) -> Derived:
+    def derived(self, atoms) -> Derived:
+        """The relations of the shown ``(predicate, arguments)`` atoms of an answer set."""
         derived = Derived()
-        for symbol in symbols:
-            kind, key = self.readers[symbol.name]
-            values = tuple(
-                a.number if a.type == clingo.SymbolType.Number else a.name for a in symbol.arguments
-            )
+        for name, values in atoms:
+            kind, key = self.readers[name]
             if kind == "hold":
                 derived.hold = True
             elif kind == "order":
@@ -170,32 +177,56 @@ class _Program:
 
 
 class _Grounded:
-    """Part ``base`` grounded for one structure; each decision assigns its externals."""
+    """Part ``base`` grounded for one structure; each decision assigns its externals.
 
-    def __init__(self, control: clingo.Control, externals) -> None:
+    Externals are keyed by their ``(predicate, arguments)`` tuples and assigned by program
+    literal, and answer symbols are read once per structure: a clingo Symbol's name,
+    arguments, hash and equality are each a call into the library, some 10 times the cost
+    of the same on a tuple of Python strings. An external's literal is looked up when a
+    decision first sets it: listing all of them (900 for 4 rings of ring_transfer) cost
+    half as much as grounding.
+    """
+
+    def __init__(self, control: clingo.Control) -> None:
         self.control = control
-        # looked up by signature: the whole ground program has some 100 times more atoms
-        # (iterating all of them cost more than grounding, 4 rings of ring_transfer)
-        atoms = control.symbolic_atoms
-        self.literal = {
-            a.symbol: a.literal
-            for name, arity in externals
-            for a in atoms.by_signature(name, arity)
-            if a.is_external
-        }
-        self.true: set[clingo.Symbol] = set()
+        #: the program literal of each external atom set so far
+        self._literal: dict[tuple, int] = {}
+        self.true: set[int] = set()
+        #: the answer symbols met so far, as facts (bounded by the structure's ground atoms)
+        self._facts: dict[clingo.Symbol, tuple[str, tuple]] = {}
 
-    def assign(self, atoms: set[clingo.Symbol]) -> None:
-        unknown = atoms - self.literal.keys()
-        if unknown:
+    def facts(self, symbols) -> list[tuple[str, tuple]]:
+        """``symbols`` (of this structure's answers, or its part ``measure``'s) as facts."""
+        known = self._facts
+        found = []
+        for symbol in symbols:
+            fact = known.get(symbol)
+            if fact is None:
+                fact = known[symbol] = _fact(symbol)
+            found.append(fact)
+        return found
+
+    def _external(self, fact: tuple) -> int | None:
+        found = self.control.symbolic_atoms[_atom(*fact)]
+        if found is None or not found.is_external:
+            return None
+        literal = self._literal[fact] = found.literal
+        return literal
+
+    def assign(self, atoms: set[tuple]) -> None:
+        known = self._literal
+        true = {known[a] if a in known else self._external(a) for a in atoms}
+        if None in true:
+            unknown = [a for a in atoms if a not in known]
             raise RuntimeError(
-                f"not external atoms of the grounded task: {sorted(map(str, unknown))}"
+                "not external atoms of the grounded task: "
+                f"{sorted(str(_atom(*fact)) for fact in unknown)}"
             )
-        for atom in self.true - atoms:
-            self.control.assign_external(self.literal[atom], False)
-        for atom in atoms - self.true:
-            self.control.assign_external(self.literal[atom], True)
-        self.true = atoms
+        for lit in self.true - true:
+            self.control.assign_external(lit, False)
+        for lit in true - self.true:
+            self.control.assign_external(lit, True)
+        self.true = true
 
 
 class AspBackend:
@@ -282,12 +313,10 @@ class AspBackend:
     def _grounded_for(self, program: _Program, structure: frozenset) -> _Grounded:
         key = (program.model.name, structure)
         if self.mode == "cold":
-            return _Grounded(self._ground(program, structure), program.externals)
+            return _Grounded(self._ground(program, structure))
         grounded = self._grounded.get(key)
         if grounded is None:
-            grounded = self._grounded[key] = _Grounded(
-                self._ground(program, structure), program.externals
-            )
+            grounded = self._grounded[key] = _Grounded(self._ground(program, structure))
             while len(self._grounded) > self.cache_size:
                 self._grounded.popitem(last=False)
         self._grounded.move_to_end(key)
@@ -337,11 +366,11 @@ class AspBackend:
         with self._lock:
             program = self._program(get_task(observation.task))
             structure, true, measure_facts = program.facts(observation)
-            if program.measure and program.needs_measure(structure):
-                ctl = self._control(program.measure, measure_facts)
-                ctl.ground([(MEASURE_PART, [])])
-                true |= set(self._run(ctl, deadline))
             grounded = self._grounded_for(program, structure)
+            if program.measure and program.needs_measure(structure):
+                ctl = self._control(program.measure, (_atom(*fact) for fact in measure_facts))
+                ctl.ground([(MEASURE_PART, [])])
+                true.update(grounded.facts(self._run(ctl, deadline)))
             try:
                 grounded.assign(true)
                 symbols = self._run(grounded.control, deadline)
@@ -349,4 +378,4 @@ class AspBackend:
                 # a cancelled or failed solve leaves the Control unusable
                 self._grounded.pop((program.model.name, structure), None)
                 raise
-            return program, program.derived(symbols)
+            return program, program.derived(grounded.facts(symbols))

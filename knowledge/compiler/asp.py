@@ -268,10 +268,8 @@ def program(model: TaskModel) -> str:
     return "".join(out)
 
 
-def _measure_part(model: TaskModel, by_measure: list[str]) -> list[str]:
-    """Part ``measure``: the definitions that compare measures, over plain facts."""
-    if not by_measure:
-        return []
+def _measure_definitions(model: TaskModel, by_measure: list[str]) -> tuple[list, set[str]]:
+    """The definitions that compare measures, and the defined predicates they use."""
     reading = [
         d for name in by_measure for d in model.defined[name].definitions if reads_measure(model, d)
     ]
@@ -290,6 +288,28 @@ def _measure_part(model: TaskModel, by_measure: list[str]) -> list[str]:
             for e in d.body.elements
             for lit in _literals(e)
         ]
+    return reading, needed
+
+
+def measure_reads(model: TaskModel) -> frozenset[str]:
+    """The vocabulary's predicates that the rules of part ``measure`` read: its answer
+    depends on their facts alone."""
+    reading, needed = _measure_definitions(model, measured(model))
+    definitions = [*reading, *(d for name in needed for d in model.defined[name].definitions)]
+    return frozenset(
+        lit.atom.pred
+        for d in definitions
+        for e in d.body.elements
+        for lit in _literals(e)
+        if lit.atom.pred in model.vocabulary.predicates
+    )
+
+
+def _measure_part(model: TaskModel, by_measure: list[str]) -> list[str]:
+    """Part ``measure``: the definitions that compare measures, over plain facts."""
+    if not by_measure:
+        return []
+    reading, needed = _measure_definitions(model, by_measure)
     out = [
         "\n#program measure.\n% the definitions that compare measures, solved first, over plain facts\n"
     ]
