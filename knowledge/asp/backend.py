@@ -7,11 +7,12 @@ clingo serves a reactive controller:
 - what an episode does not change -- which objects there are, the sequence to follow,
   the identifiers the observation names (its *structure*) -- is grounded once, and the
   grounded program of the last ``cache_size`` structures is kept;
-- every other fact of an observation is an ``#external`` atom: a decision assigns the
-  ones that changed and solves again;
+- every other fact of an observation is an ``#external`` atom, false until a decision
+  first makes it true and free from then on: a decision solves again under assumptions
+  that give each free external its value, so the grounded program stays unchanged;
 - what compares the observation's measures (R1's order by distance) is part
-  ``measure``, grounded afresh in a small Control first, its answer assigned as
-  externals of the rest.
+  ``measure``, grounded afresh in a small Control first, its answer true externals of
+  the rest.
 
 Facts always enter as symbols through clingo's backend, never as program text, so no
 identifier can become code. The stratified program has exactly one answer set; its
@@ -33,6 +34,7 @@ import logging
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import clingo
@@ -177,9 +179,14 @@ class _Program:
 
 
 class _Grounded:
-    """Part ``base`` grounded for one structure; each decision assigns its externals.
+    """Part ``base`` grounded for one structure; each decision solves it under assumptions.
 
-    Externals are keyed by their ``(predicate, arguments)`` tuples and assigned by program
+    An external is false until a decision first makes it true; from then on it is free
+    and every solve assumes its value. Assigning the externals instead is a change of the
+    program: each decision would pay clingo a new step (some 0.4 ms for 4 rings of
+    ring_transfer) for the ones that changed.
+
+    Externals are keyed by their ``(predicate, arguments)`` tuples and assumed by program
     literal, and answer symbols are read once per structure: a clingo Symbol's name,
     arguments, hash and equality are each a call into the library, some 10 times the cost
     of the same on a tuple of Python strings. An external's literal is looked up when a
@@ -191,7 +198,8 @@ class _Grounded:
         self.control = control
         #: the program literal of each external atom set so far
         self._literal: dict[tuple, int] = {}
-        self.true: set[int] = set()
+        #: the externals made free, in the order they were
+        self._free: dict[int, None] = {}
         #: the answer symbols met so far, as facts (bounded by the structure's ground atoms)
         self._facts: dict[clingo.Symbol, tuple[str, tuple]] = {}
 
@@ -213,7 +221,8 @@ class _Grounded:
         literal = self._literal[fact] = found.literal
         return literal
 
-    def assign(self, atoms: set[tuple]) -> None:
+    def assumptions(self, atoms: set[tuple]) -> list[int]:
+        """The assumptions that make exactly ``atoms`` the true externals."""
         known = self._literal
         true = {known[a] if a in known else self._external(a) for a in atoms}
         if None in true:
@@ -222,11 +231,10 @@ class _Grounded:
                 "not external atoms of the grounded task: "
                 f"{sorted(str(_atom(*fact)) for fact in unknown)}"
             )
-        for lit in self.true - true:
-            self.control.assign_external(lit, False)
-        for lit in true - self.true:
-            self.control.assign_external(lit, True)
-        self.true = true
+        for lit in true.difference(self._free):
+            self.control.assign_external(lit, None)
+            self._free[lit] = None
+        return [lit if lit in true else -lit for lit in self._free]
 
 
 class AspBackend:
@@ -323,9 +331,11 @@ class AspBackend:
         return grounded
 
     @staticmethod
-    def _run(ctl: clingo.Control, deadline: float | None) -> list[clingo.Symbol]:
-        """Solve ``ctl``, stopping when ``deadline`` (``time.monotonic()``; None: never)
-        passes.
+    def _run(
+        ctl: clingo.Control, deadline: float | None, assumptions: Sequence[int] = ()
+    ) -> list[clingo.Symbol]:
+        """Solve ``ctl`` under ``assumptions``, stopping when ``deadline``
+        (``time.monotonic()``; None: never) passes.
 
         The solve first runs in the calling thread, where the Control's ``SEARCH_LIMIT``
         bounds it: a solve that decides by propagation (every compiled task's does: the
@@ -338,7 +348,7 @@ class AspBackend:
             symbols.extend(model.symbols(shown=True))
 
         seconds_left(deadline)
-        result = ctl.solve(on_model=on_model)
+        result = ctl.solve(assumptions=assumptions, on_model=on_model)
         if result.unknown:
             logger.debug(
                 "the solve needs a search: continued on clingo's thread until the deadline"
@@ -346,7 +356,7 @@ class AspBackend:
             solve = ctl.configuration.solve
             solve.solve_limit = "umax"
             try:
-                with ctl.solve(on_model=on_model, async_=True) as handle:
+                with ctl.solve(assumptions=assumptions, on_model=on_model, async_=True) as handle:
                     if not handle.wait(seconds_left(deadline)):
                         handle.cancel()
                         raise DecisionTimeout("the ASP solve was cancelled at its deadline")
@@ -372,8 +382,7 @@ class AspBackend:
                 ctl.ground([(MEASURE_PART, [])])
                 true.update(grounded.facts(self._run(ctl, deadline)))
             try:
-                grounded.assign(true)
-                symbols = self._run(grounded.control, deadline)
+                symbols = self._run(grounded.control, deadline, grounded.assumptions(true))
             except BaseException:
                 # a cancelled or failed solve leaves the Control unusable
                 self._grounded.pop((program.model.name, structure), None)
