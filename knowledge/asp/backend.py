@@ -196,6 +196,8 @@ class _Grounded:
 
     def __init__(self, control: clingo.Control) -> None:
         self.control = control
+        # kept: each ``control.symbolic_atoms`` is a new object, as costly as a lookup
+        self._atoms = control.symbolic_atoms
         #: the program literal of each external atom set so far
         self._literal: dict[tuple, int] = {}
         #: the externals made free, in the order they were
@@ -215,7 +217,7 @@ class _Grounded:
         return found
 
     def _external(self, fact: tuple) -> int | None:
-        found = self.control.symbolic_atoms[_atom(*fact)]
+        found = self._atoms[_atom(*fact)]
         if found is None or not found.is_external:
             return None
         literal = self._literal[fact] = found.literal
