@@ -273,9 +273,9 @@ class Vocabulary:
         elif part.kind == "record":
             yield from _field_facts(part.field(pred.field), getattr(value, pred.field), ())
         else:  # a field of each list item
+            f = part.field(pred.field)
             for item in value:
-                key = getattr(item, part.key)
-                yield from _field_facts(part.field(pred.field), getattr(item, pred.field), (key,))
+                yield from _field_facts(f, getattr(item, pred.field), (getattr(item, part.key),))
 
     def structure_facts(self, observation: Observation) -> Iterator[tuple[str, tuple]]:
         """The facts the vocabulary's own constraints read: each list item's key by index
@@ -348,7 +348,8 @@ class Vocabulary:
             for name, p in self.predicates.items()
         }
         for pred, args in self.facts(observation) if facts is None else facts:
-            found.update(args[i] for i in ids[pred])
+            for i in ids[pred]:
+                found.add(args[i])
         if structure_facts is None:
             structure_facts = self.structure_facts(observation)
         for _, args in structure_facts:
