@@ -182,9 +182,9 @@ class _Grounded:
     """Part ``base`` grounded for one structure; each decision solves it under assumptions.
 
     An external is false until a decision first makes it true; from then on it is free
-    and every solve assumes its value. Assigning the externals instead is a change of the
-    program: each decision would pay clingo a new step (some 0.4 ms for 4 rings of
-    ring_transfer) for the ones that changed.
+    and every solve assumes its value. Assigning the externals instead changes the
+    program: clingo updates it before the next solve (the first assignment after a solve
+    took 0.6 ms of CPU for 4 rings of ring_transfer, the solve itself 1 ms).
 
     Externals are keyed by their ``(predicate, arguments)`` tuples and assumed by program
     literal, and answer symbols are read once per structure: a clingo Symbol's name,
