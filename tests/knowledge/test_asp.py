@@ -10,6 +10,8 @@ from pegring import TASK, scenarios, start_observation
 
 from knowledge import harness
 from knowledge.asp.backend import AspBackend
+from knowledge.bench import consistent_sample
+from knowledge.tasks import get_task
 from knowledge.types import DecisionTimeout, InconsistentObservation, Observation
 from tests.pigeon_task import pigeon_task, with_pigeon
 
@@ -112,6 +114,17 @@ def test_warm_and_cold_agree_on_a_sample_and_a_small_cache_evicts():
         AspBackend("lukewarm")
     with pytest.raises(ValueError, match="cache_size"):
         AspBackend(cache_size=0)
+
+
+def test_a_grounded_structure_answers_each_observation_alone_in_any_order():
+    """Warm decisions solve under assumptions: what an earlier observation made true of
+    the same structure is false again when the next one does not say it."""
+    states = consistent_sample(get_task("ring_transfer"), 2, 40, 4343)
+    warm, cold = AspBackend("warm"), AspBackend("cold")
+    alone = [harness.outcome(cold, obs) for obs in states]
+    for order in (range(len(states)), reversed(range(len(states)))):
+        assert [i for i in order if harness.outcome(warm, states[i]) != alone[i]] == []
+    assert len(warm._grounded) < len(states)  # the same structures served several states
 
 
 def test_concurrent_decisions_from_threads(asp_backend):
