@@ -89,7 +89,7 @@ class _Program:
     base: list
     measure: list
     structural: frozenset[str]
-    #: the predicates of the measures (part ``measure`` only reads them)
+    #: the predicates of the measures: numbers, facts of part ``measure`` only
     measures: frozenset[str]
     #: the predicates part ``measure`` reads: its facts are the observation's facts of these
     measure_reads: frozenset[str]
