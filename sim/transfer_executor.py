@@ -905,9 +905,12 @@ class TransferExecutor(DecisionExecutor):
         pushed the ring 3.4 cm deeper into the giver's pinch, past the ring's face where the
         receiving hand has to be (seeds 301 and 603: no receiving pose on any retry), or
         the ring kept turning in the pinch (seed 804: three misses in a row). The receiver
-        goes back to start first; a giver that holds nothing only does that."""
+        goes back to start first; a giver that holds nothing only does that. A ring the
+        fingers lost that stays jammed against the giver's hand is set down all the same
+        (seed 1503: the fingers closed past it, and every retry found no receiving pose),
+        and unhooked if it still hangs there once the hand has opened and risen."""
         yield from self._park_other(giver)
-        if not holds_something(self.scene.arm(giver)):
+        if not (holds_something(self.scene.arm(giver)) or self._hangs_at(run.ring, giver)):
             return
         give = self.motion[giver]
         logger.info("handover(%s): the ring is set down at %s", giver, point)
@@ -932,6 +935,9 @@ class TransferExecutor(DecisionExecutor):
         self.holder.pop(run.ring, None)
         yield from give.wait(0.4, trajectory)
         yield from give.line(run, "withdraw", laid + np.array([0.0, 0.0, STAGING_HEIGHT]))
+        if self._hangs_at(run.ring, giver):
+            run.phase = "unhook"
+            yield from self._unhook(giver, run)
 
     def _opposite_rim(
         self, color: str, held_at: np.ndarray, planned: np.ndarray
