@@ -13,8 +13,10 @@ from motion.demonstrations.generate import generate
 def test_shipped_files_equal_a_fresh_generation(gesture):
     shipped, fresh = load(gesture), generate(gesture)
     assert len(shipped) == len(fresh) == 15
+    # Equal to the last bit on the CPU that wrote them; numpy's SIMD kernels round some
+    # functions differently on others (5.6e-17 m apart without AVX-512, an AMD EPYC).
     for a, b in zip(shipped, fresh, strict=True):
-        np.testing.assert_array_equal(a, b)
+        np.testing.assert_allclose(a, b, rtol=0.0, atol=1e-12)
 
 
 @pytest.mark.parametrize("gesture", GESTURES)
