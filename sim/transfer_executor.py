@@ -1069,7 +1069,9 @@ class TransferExecutor(DecisionExecutor):
         tilt = abs(float(np.asarray(ring.pose.axis)[2]))
         lowest = ring.pose.center[2] - ts.RING_OUTER_RADIUS * math.sqrt(max(0.0, 1.0 - tilt**2))
         lowest -= ts.RING_TUBE_RADIUS * tilt
-        logger.info("drop: the %s ring hangs from the %s hand; laid on the board", run.ring, arm)
+        logger.info(
+            "%s: the %s ring hangs from the %s hand; laid on the board", run.name, run.ring, arm
+        )
         for k in range(UNHOOK_STEPS, -1, -1):
             lowered = position - np.array([0.0, 0.0, (lowest + UNHOOK_PRESS) * k / UNHOOK_STEPS])
             if motion.plan(lowered, rotation).success:

@@ -268,26 +268,23 @@ def program(model: TaskModel) -> str:
     return "".join(out)
 
 
+def _body_predicates(definitions) -> list[str]:
+    """The predicates of every literal in the bodies of ``definitions``."""
+    return [lit.atom.pred for d in definitions for e in d.body.elements for lit in _literals(e)]
+
+
 def _measure_definitions(model: TaskModel, by_measure: list[str]) -> tuple[list, set[str]]:
     """The definitions that compare measures, and the defined predicates they use."""
     reading = [
         d for name in by_measure for d in model.defined[name].definitions if reads_measure(model, d)
     ]
-    needed, queue = (
-        set(),
-        [lit.atom.pred for d in reading for e in d.body.elements for lit in _literals(e)],
-    )
+    needed, queue = set(), _body_predicates(reading)
     while queue:  # the defined predicates those definitions use, with their definitions
         name = queue.pop()
         if name in needed or name not in model.defined:
             continue
         needed.add(name)
-        queue += [
-            lit.atom.pred
-            for d in model.defined[name].definitions
-            for e in d.body.elements
-            for lit in _literals(e)
-        ]
+        queue += _body_predicates(model.defined[name].definitions)
     return reading, needed
 
 
@@ -296,13 +293,7 @@ def measure_reads(model: TaskModel) -> frozenset[str]:
     depends on their facts alone."""
     reading, needed = _measure_definitions(model, measured(model))
     definitions = [*reading, *(d for name in needed for d in model.defined[name].definitions)]
-    return frozenset(
-        lit.atom.pred
-        for d in definitions
-        for e in d.body.elements
-        for lit in _literals(e)
-        if lit.atom.pred in model.vocabulary.predicates
-    )
+    return frozenset(p for p in _body_predicates(definitions) if p in model.vocabulary.predicates)
 
 
 def _measure_part(model: TaskModel, by_measure: list[str]) -> list[str]:
