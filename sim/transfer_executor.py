@@ -116,6 +116,12 @@ STAGING_HEIGHT = 0.06
 """The giver's DMP brings the flat ring's centre this far above the hand-over point; a
 straight line then lowers it there while the wrist turns it upright."""
 
+RIM_FOLLOW_TOLERANCE = 0.003
+RIM_FOLLOW_MOVES = 3
+"""Once reached in, the receiving hand moves again to the rim it sees, at most
+``RIM_FOLLOW_MOVES`` times, while that rim is more than ``RIM_FOLLOW_TOLERANCE`` (metres)
+from its grasp point."""
+
 HANDOVER_BACKOFF = 0.10
 """The receiving hand's DMP ends this far behind the rim, along its approach axis."""
 
@@ -855,6 +861,14 @@ class TransferExecutor(DecisionExecutor):
         # is looked up again from the pre-grasp, before the last straight reach.
         look()
         yield from take.line(run, "reach_in", take_grasp, take_rotation, receiving)
+        # It creeps on during the reach too (seed 1602: the far rim swung 13 mm along the
+        # receiver's approach in 1.5 s, and the fingers closed short of the tube): the hand
+        # follows the rim the camera sees until it is there.
+        for _ in range(RIM_FOLLOW_MOVES):
+            look()
+            if np.linalg.norm(take.pose()[0] - take_grasp) < RIM_FOLLOW_TOLERANCE:
+                break
+            yield from take.line(run, None, take_grasp, take_rotation, receiving)
         run.phase = "close"
         hand.close_gripper()
         yield from take.wait(0.6, receiving)
