@@ -863,10 +863,13 @@ class TransferExecutor(DecisionExecutor):
         yield from take.line(run, "reach_in", take_grasp, take_rotation, receiving)
         # It creeps on during the reach too (seed 1602: the far rim swung 13 mm along the
         # receiver's approach in 1.5 s, and the fingers closed short of the tube): the hand
-        # follows the rim the camera sees until it is there.
+        # follows the rim the camera sees until it is there, where it has a collision-free
+        # pose (a rim pushed deep into the pinch is next to the giver's fingers).
         for _ in range(RIM_FOLLOW_MOVES):
             look()
             if np.linalg.norm(take.pose()[0] - take_grasp) < RIM_FOLLOW_TOLERANCE:
+                break
+            if not take.plan(take_grasp, take_rotation).success:
                 break
             yield from take.line(run, None, take_grasp, take_rotation, receiving)
         run.phase = "close"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sim import transfer_executor
 from sim import transfer_scene as ts
 from sim.episode import EpisodeConfig
 from sim.scene import lay_flat
@@ -67,7 +68,12 @@ def test_rings_out_of_both_workspaces_end_the_episode_as_a_failure_with_its_reas
         (1503, "blue", 25.0),
     ],
 )
-def test_a_ring_left_hanging_from_a_hand_is_laid_on_the_board(service, seed, color, until):
+def test_a_ring_left_hanging_from_a_hand_is_laid_on_the_board(
+    service, monkeypatch, seed, color, until
+):
+    # Both were traced before the receiving hand followed the creeping rim; following it,
+    # both hand-overs complete. Without, the episodes run as traced.
+    monkeypatch.setattr(transfer_executor, "RIM_FOLLOW_MOVES", 0)
     config = EpisodeConfig(
         backend="asp", seed=seed, inject="none", control_period=0.1, max_time=until
     )
