@@ -89,3 +89,28 @@ def test_a_ring_left_hanging_from_a_hand_is_laid_on_the_board(
     ring = seen["ring"]
     assert ring["in_gripper"] is None and ring["position"][2] < 2 * ts.RING_TUBE_RADIUS
     assert shared_reach().point(np.array(ring["position"][:2]))  # where an arm grasps it
+
+
+@pytest.mark.parametrize("follow", [True, False])
+def test_the_receiving_hand_follows_a_rim_that_creeps_during_its_reach(
+    service, monkeypatch, follow
+):
+    # Seed 1602: during the receiver's last straight reach the red ring turned in the
+    # giver's pinch and its far rim swung 13 mm along the receiver's approach, so the
+    # fingers closed short of the tube. Moving again to the rim the camera sees, the hand
+    # holds the ring when the giver lets go (11.7 s); without, it closes on nothing.
+    if not follow:
+        monkeypatch.setattr(transfer_executor, "RIM_FOLLOW_MOVES", 0)
+    config = EpisodeConfig(
+        backend="asp", seed=1602, inject="none", control_period=0.1, max_time=13.0
+    )
+    seen = {}
+
+    def watch(run, scene) -> None:
+        if run.name == "handover":
+            seen["handover"] = (run.arm, run.to_arm, run.ring)
+        seen["ring"] = next(r for r in scene.ground_truth()["rings"] if r["color"] == "red")
+
+    run_transfer_episode(config, service.url, keep_trajectories=False, on_tick=watch)
+    assert seen.get("handover") == ("right", "left", "red"), "not the traced hand-over"
+    assert (seen["ring"]["in_gripper"] == "left") is follow
