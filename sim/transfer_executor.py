@@ -117,10 +117,11 @@ STAGING_HEIGHT = 0.06
 straight line then lowers it there while the wrist turns it upright."""
 
 RIM_FOLLOW_TOLERANCE = 0.003
+RIM_FOLLOW_REACH = 0.02
 RIM_FOLLOW_MOVES = 3
 """Once reached in, the receiving hand moves again to the rim it sees, at most
-``RIM_FOLLOW_MOVES`` times, while that rim is more than ``RIM_FOLLOW_TOLERANCE`` (metres)
-from its grasp point."""
+``RIM_FOLLOW_MOVES`` times, while that rim is between ``RIM_FOLLOW_TOLERANCE`` and
+``RIM_FOLLOW_REACH`` (metres) from its grasp point."""
 
 HANDOVER_BACKOFF = 0.10
 """The receiving hand's DMP ends this far behind the rim, along its approach axis."""
@@ -843,14 +844,16 @@ class TransferExecutor(DecisionExecutor):
             run.phase = "look"
             yield from give.wait(PRESENT_SETTLE, trajectory)
 
-        def look() -> None:
+        def rim() -> tuple[np.ndarray, np.ndarray] | None:
+            return self._opposite_rim(run.ring, give.pose()[0], take_rotation)
+
+        def aim(seen: tuple[np.ndarray, np.ndarray] | None) -> None:
             nonlocal take_grasp, take_rotation, take_pre
-            seen = self._opposite_rim(run.ring, give.pose()[0], take_rotation)
             if seen is not None:
                 take_grasp, take_rotation = seen
                 take_pre = take_grasp - HANDOVER_BACKOFF * take_rotation[:, 2]
 
-        look()
+        aim(rim())
         receiving = self._begin("handover", run.ring, arm=receiver)
         hand = self.scene.arm(receiver)
         open_hand(hand)
@@ -859,18 +862,20 @@ class TransferExecutor(DecisionExecutor):
         )
         # The pinch creeps on while the receiver comes (2.3 cm in 2 s, seed 301): the rim
         # is looked up again from the pre-grasp, before the last straight reach.
-        look()
+        aim(rim())
         yield from take.line(run, "reach_in", take_grasp, take_rotation, receiving)
         # It creeps on during the reach too (seed 1602: the far rim swung 13 mm along the
         # receiver's approach in 1.5 s, and the fingers closed short of the tube): the hand
-        # follows the rim the camera sees until it is there, where it has a collision-free
-        # pose (a rim pushed deep into the pinch is next to the giver's fingers).
+        # follows the rim the camera sees, where it has a collision-free pose. A rim further
+        # off than creep takes it there was knocked, and is not chased.
         for _ in range(RIM_FOLLOW_MOVES):
-            look()
-            if np.linalg.norm(take.pose()[0] - take_grasp) < RIM_FOLLOW_TOLERANCE:
+            seen = rim()
+            if seen is None:
                 break
-            if not take.plan(take_grasp, take_rotation).success:
+            off = float(np.linalg.norm(take.pose()[0] - seen[0]))
+            if not RIM_FOLLOW_TOLERANCE < off < RIM_FOLLOW_REACH or not take.plan(*seen).success:
                 break
+            aim(seen)
             yield from take.line(run, None, take_grasp, take_rotation, receiving)
         run.phase = "close"
         hand.close_gripper()
