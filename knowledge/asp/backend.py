@@ -95,6 +95,9 @@ class _Program:
     measure_reads: frozenset[str]
     readers: dict[str, tuple]
     guards: list[tuple[tuple[str, bool], ...]]
+    #: per external fact that references list items: (argument, ``_key_<list>``,
+    #: ``_stray_<list>``) of each reference
+    references: dict[str, tuple[tuple[int, str, str], ...]]
 
     @classmethod
     def load(cls, task: Task) -> _Program:
@@ -114,6 +117,7 @@ class _Program:
             p.name for p in model.vocabulary.predicates.values() if p.origin in asp.STRUCTURAL
         }
         structural |= {f.name for f in asp.internal_facts(model) if f.structural}
+        structural |= {asp.stray_name(part) for part in asp.referenced(model)}
         readers: dict[str, tuple] = {}
         for plan in model.rules:
             readers[asp.fired_name(plan)] = ("fired", plan.index)
@@ -137,6 +141,14 @@ class _Program:
             asp.measure_reads(model),
             readers,
             asp.measure_guards(model),
+            {
+                name: tuple(
+                    (i, asp.key_name(part), asp.stray_name(part))
+                    for i, part in enumerate(refs)
+                    if part
+                )
+                for name, refs in asp.references(model).items()
+            },
         )
 
     def needs_measure(self, structure: frozenset) -> bool:
@@ -161,6 +173,12 @@ class _Program:
         structure.update(
             ("_universe", (name,)) for name in v.universe(observation, facts, structure_facts)
         )
+        # a reference that names no key of its list (a conflict) is a stray of the list
+        keys = {(pred, args[1]) for pred, args in structure if pred.startswith(asp.key_name(""))}
+        for pred, args in true:
+            for i, key, stray in self.references.get(pred, ()):
+                if (key, args[i]) not in keys:
+                    structure.add((stray, (args[i],)))
         measure = [fact for fact in facts if fact[0] in self.measure_reads]
         return frozenset(structure), true, measure
 

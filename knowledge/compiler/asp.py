@@ -172,18 +172,52 @@ def _domain(model: TaskModel, pred: str, index: int, var: str) -> str:
         sort, part, values = p.sorts[index], p.parts[index], p.values[index]
         if values is not None:
             return f"{var} = ({'; '.join(values)})" if len(values) > 1 else f"{var} = {values[0]}"
-        item_key = (
-            index == 0
-            and p.origin in ("field", "measure")
-            and model.vocabulary.parts[p.part].kind == "list"
-        )
+        item_key = index == 0 and _item_key(model, p)
         if part is not None and item_key:
             return f"{key_name(part)}(_, {var})"
+        if part is not None:
+            return f"{ref_name(part)}({var})"
         return f"_universe({var})"
     sort = model.defined[pred].sorts[index]
     if sort is not None and sort.part is not None:
         return f"{key_name(sort.part)}(_, {var})"
     return f"_universe({var})"
+
+
+def ref_name(part: str) -> str:
+    return f"_ref_{part}"
+
+
+def stray_name(part: str) -> str:
+    return f"_stray_{part}"
+
+
+def _item_key(model: TaskModel, p) -> bool:
+    """Whether argument 0 of vocabulary predicate ``p`` is the key of the item it is about."""
+    return p.origin in ("field", "measure") and model.vocabulary.parts[p.part].kind == "list"
+
+
+def references(model: TaskModel) -> dict[str, tuple[str | None, ...]]:
+    """Per external fact, the list part each argument references (None: no reference).
+
+    Such an argument's domain is ``_ref_<list>``: the list's keys and the observation's
+    *strays* (``_stray_<list>``), the identifiers it names there that are no key of the
+    list (each one a conflict). With the whole universe instead, 4 rings of ring_transfer
+    had 915 external atoms, most of which no observation of the structure can make true.
+    """
+    found = {}
+    for p in model.vocabulary.predicates.values():
+        if p.origin not in (*STRUCTURAL, "measure"):
+            found[p.name] = tuple(
+                None if i == 0 and _item_key(model, p) else part for i, part in enumerate(p.parts)
+            )
+    found.update((f.name, f.refs) for f in internal_facts(model) if not f.structural)
+    return {name: refs for name, refs in found.items() if any(refs)}
+
+
+def referenced(model: TaskModel) -> list[str]:
+    """The list parts an external fact references: the ones with ``_ref_<list>``."""
+    return sorted({part for refs in references(model).values() for part in refs if part})
 
 
 def dynamic(model: TaskModel) -> list[tuple[str, list[str]]]:
@@ -214,10 +248,15 @@ def program(model: TaskModel) -> str:
     structural.append(("_universe", 1))
     out.append(
         "% Grounded once per task's objects: the facts of its structure (which objects there\n"
-        "% are, the sequence, every identifier the observation names: _universe/1); each\n"
+        "% are, the sequence, every identifier the observation names: _universe/1, and those\n"
+        "% it names as references that are no key of their list: _stray_<list>/1); each\n"
         "% observation then assigns the external atoms below, and part `measure` first.\n"
     )
     out += [f"#defined {name}/{arity}.\n" for name, arity in structural]
+    out += [f"#defined {stray_name(part)}/1.\n" for part in referenced(model)]
+    for part in referenced(model):
+        out.append(f"{ref_name(part)}(X) :- {key_name(part)}(_, X).\n")
+        out.append(f"{ref_name(part)}(X) :- {stray_name(part)}(X).\n")
     out += [_external(name, domains) for name, domains in dynamic(model)]
     by_measure = measured(model)
     for name in by_measure:
@@ -396,6 +435,8 @@ class InternalFact:
     name: str
     structural: bool
     domains: list[str]  # per argument, a condition listing its values (for an external)
+    #: per argument, the list part whose keys it references (None: no reference)
+    refs: tuple[str | None, ...] = ()
 
 
 def internal_facts(model: TaskModel) -> list[InternalFact]:
@@ -410,19 +451,23 @@ def internal_facts(model: TaskModel) -> list[InternalFact]:
         if c is None or c.kind in ("duplicate", "exact"):
             continue
         part = v.parts[c.part]
+        to = part.field(c.field).to if c.field else part.to
+        value = "_universe(X{})" if to is None else f"{ref_name(to)}(X{{}})"
         if c.kind == "repeated_item":
             name = again_name(c)
-            found[name] = InternalFact(name, False, [f"{key_name(c.part)}(_, X0)", "_universe(X1)"])
+            domains = [f"{key_name(c.part)}(_, X0)", value.format(1)]
+            found[name] = InternalFact(name, False, domains, (None, to))
             continue
         name = val_name(c)
         if part.kind == "record":
-            found[name] = InternalFact(name, False, ["_universe(X0)"])
+            found[name] = InternalFact(name, False, [value.format(0)], (to,))
         elif part.kind == "refs":
             found[name] = InternalFact(name, True, ["I", "V"])
             if c.kind == "omitted":
                 found[given_name(c.part)] = InternalFact(given_name(c.part), True, [])
         else:
-            found[name] = InternalFact(name, False, [f"{key_name(c.part)}(_, X0)", "_universe(X1)"])
+            domains = [f"{key_name(c.part)}(_, X0)", value.format(1)]
+            found[name] = InternalFact(name, False, domains, (None, to))
     return sorted(found.values(), key=lambda f: f.name)
 
 
