@@ -98,6 +98,8 @@ class _Program:
     #: per external fact that references list items: (argument, ``_key_<list>``,
     #: ``_stray_<list>``) of each reference
     references: dict[str, tuple[tuple[int, str, str], ...]]
+    #: (part, ``_index_<part>``) of each list of references, a fact per position
+    indexed: tuple[tuple[str, str], ...]
 
     @classmethod
     def load(cls, task: Task) -> _Program:
@@ -149,6 +151,11 @@ class _Program:
                 )
                 for name, refs in asp.references(model).items()
             },
+            tuple(
+                (name, asp.index_name(name))
+                for name, part in model.vocabulary.parts.items()
+                if part.kind == "refs"
+            ),
         )
 
     def needs_measure(self, structure: frozenset) -> bool:
@@ -173,6 +180,10 @@ class _Program:
         structure.update(
             ("_universe", (name,)) for name in v.universe(observation, facts, structure_facts)
         )
+        for part, name in self.indexed:
+            value = getattr(observation, part)
+            if value is not None:
+                structure.update((name, (i,)) for i in range(len(value)))
         # a reference that names no key of its list (a conflict) is a stray of the list
         keys = {(pred, args[1]) for pred, args in structure if pred.startswith(asp.key_name(""))}
         for pred, args in true:

@@ -107,9 +107,12 @@ def shown(model: TaskModel) -> list[tuple[str, int]]:
 
 
 # ------------------------------------------------------------------------- program
-#: Predicates whose facts are fixed for a task's objects (which there are, the sequence):
-#: the program is grounded once for them; the others are ``#external`` atoms.
-STRUCTURAL = ("member", "list", "given")
+#: Predicates whose facts are fixed for a task's objects (which there are, whether a
+#: sequence is given): the program is grounded once for them; the others are
+#: ``#external`` atoms. A list of references (the sequence) is external over its
+#: positions (``_index_<part>``), so the order it gives is no part of the structure: with
+#: it, 300 random 4-ring states of ring_transfer grounded some 100 structures.
+STRUCTURAL = ("member", "given")
 
 
 def reads_measure(model: TaskModel, d) -> bool:
@@ -172,6 +175,8 @@ def _domain(model: TaskModel, pred: str, index: int, var: str) -> str:
         sort, part, values = p.sorts[index], p.parts[index], p.values[index]
         if values is not None:
             return f"{var} = ({'; '.join(values)})" if len(values) > 1 else f"{var} = {values[0]}"
+        if p.origin == "list" and index == 0:
+            return f"{index_name(p.part)}({var})"
         item_key = index == 0 and _item_key(model, p)
         if part is not None and item_key:
             return f"{key_name(part)}(_, {var})"
@@ -248,9 +253,10 @@ def program(model: TaskModel) -> str:
     structural.append(("_universe", 1))
     out.append(
         "% Grounded once per task's objects: the facts of its structure (which objects there\n"
-        "% are, the sequence, every identifier the observation names: _universe/1, and those\n"
-        "% it names as references that are no key of their list: _stray_<list>/1); each\n"
-        "% observation then assigns the external atoms below, and part `measure` first.\n"
+        "% are, the positions of a list of references such as the sequence, every identifier\n"
+        "% the observation names: _universe/1, and those it names as references that are no\n"
+        "% key of their list: _stray_<list>/1); each observation then assigns the external\n"
+        "% atoms below, and part `measure` first.\n"
     )
     out += [f"#defined {name}/{arity}.\n" for name, arity in structural]
     out += [f"#defined {stray_name(part)}/1.\n" for part in referenced(model)]
@@ -428,6 +434,10 @@ def given_name(part: str) -> str:
     return f"_given_{part}"
 
 
+def index_name(part: str) -> str:
+    return f"_index_{part}"
+
+
 @dataclass(frozen=True)
 class InternalFact:
     """A fact of the observation's structure that the vocabulary's constraints read."""
@@ -446,6 +456,11 @@ def internal_facts(model: TaskModel) -> list[InternalFact]:
         for n, p in v.parts.items()
         if p.kind == "list"
     }
+    found.update(
+        (index_name(n), InternalFact(index_name(n), True, ["I"]))
+        for n, p in v.parts.items()
+        if p.kind == "refs"
+    )
     for plan in model.conflicts:
         c = plan.constraint
         if c is None or c.kind in ("duplicate", "exact"):
@@ -462,7 +477,8 @@ def internal_facts(model: TaskModel) -> list[InternalFact]:
         if part.kind == "record":
             found[name] = InternalFact(name, False, [value.format(0)], (to,))
         elif part.kind == "refs":
-            found[name] = InternalFact(name, True, ["I", "V"])
+            domains = [f"{index_name(c.part)}(X0)", value.format(1)]
+            found[name] = InternalFact(name, False, domains, (None, to))
             if c.kind == "omitted":
                 found[given_name(c.part)] = InternalFact(given_name(c.part), True, [])
         else:

@@ -127,6 +127,27 @@ def test_a_grounded_structure_answers_each_observation_alone_in_any_order():
     assert len(warm._grounded) < len(states)  # the same structures served several states
 
 
+def test_every_order_shares_one_grounded_structure_and_strays_extend_it():
+    """The sequence is external over its positions, so observations that differ in their
+    order share one grounded program and still decide each alone; a reference that names
+    no key of its list (a stray) is part of the structure, and its conflict is found."""
+    states = consistent_sample(get_task("ring_transfer"), 3, 60, 5151)
+    given = [obs for obs in states if obs.sequence is not None]
+    assert len({tuple(obs.sequence) for obs in given}) == 6  # every order of 3 rings
+    warm, cold = AspBackend("warm"), AspBackend("cold")
+    for obs in given:
+        assert harness.outcome(warm, obs) == harness.outcome(cold, obs)
+    assert len(warm._grounded) == 1
+    pegs = ("nowhere", "left", "red", "nowhere", "elsewhere", "red")
+    for obs, peg in zip(given[:6], pegs, strict=True):
+        rings = obs.to_json()["rings"]
+        rings[0]["on_peg"] = peg
+        stray = obs.updated(rings=rings)
+        assert harness.outcome(warm, stray) == harness.outcome(cold, stray)
+        assert f"ring {rings[0]['color']} is on unknown peg {peg}" in warm.check(stray)
+        assert harness.outcome(warm, obs) == harness.outcome(cold, obs)
+
+
 def test_concurrent_decisions_from_threads(asp_backend):
     observations = harness.space_states(TASK, None)[:1200:7]
 
