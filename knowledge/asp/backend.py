@@ -100,6 +100,10 @@ class _Program:
     references: dict[str, tuple[tuple[int, str, str], ...]]
     #: (part, ``_index_<part>``) of each list of references, a fact per position
     indexed: tuple[tuple[str, str], ...]
+    #: the ``_key_<list>`` facts' names
+    keys: frozenset[str]
+    #: per vocabulary predicate, the arguments that are identifiers (the universe's)
+    ids: dict[str, tuple[int, ...]]
 
     @classmethod
     def load(cls, task: Task) -> _Program:
@@ -156,6 +160,15 @@ class _Program:
                 for name, part in model.vocabulary.parts.items()
                 if part.kind == "refs"
             ),
+            frozenset(
+                asp.key_name(name)
+                for name, part in model.vocabulary.parts.items()
+                if part.kind == "list"
+            ),
+            {
+                p.name: tuple(i for i, sort in enumerate(p.sorts) if sort == "id")
+                for p in model.vocabulary.predicates.values()
+            },
         )
 
     def needs_measure(self, structure: frozenset) -> bool:
@@ -167,30 +180,41 @@ class _Program:
 
     def facts(self, observation: Observation) -> tuple[frozenset, set[tuple], list[tuple]]:
         """(structural facts, the true dynamic atoms, the facts of part ``measure``), each
-        fact ``(predicate, arguments)``: plain tuples until a fact enters a Control."""
+        fact ``(predicate, arguments)``: plain tuples until a fact enters a Control.
+
+        One pass over the facts sorts them and collects the universe (what
+        ``Vocabulary.universe`` gives, without a second pass)."""
         v = self.model.vocabulary
-        structure, true = set(), set()
-        facts = list(v.facts(observation))
-        structure_facts = list(v.structure_facts(observation))
-        for fact in (*facts, *structure_facts):
-            if fact[0] in self.structural:
+        structural, measures, ids = self.structural, self.measures, self.ids
+        structure, true, names = set(), set(), set()
+        measure = []
+        for fact in v.facts(observation):
+            pred, args = fact
+            for i in ids[pred]:
+                names.add(args[i])
+            if pred in structural:
                 structure.add(fact)
-            elif fact[0] not in self.measures:
+            elif pred not in measures:
                 true.add(fact)
-        structure.update(
-            ("_universe", (name,)) for name in v.universe(observation, facts, structure_facts)
-        )
+            if pred in self.measure_reads:
+                measure.append(fact)
+        for fact in v.structure_facts(observation):
+            names.update(a for a in fact[1] if isinstance(a, str))
+            if fact[0] in structural:
+                structure.add(fact)
+            else:
+                true.add(fact)
+        structure.update(("_universe", (name,)) for name in names)
         for part, name in self.indexed:
             value = getattr(observation, part)
             if value is not None:
                 structure.update((name, (i,)) for i in range(len(value)))
         # a reference that names no key of its list (a conflict) is a stray of the list
-        keys = {(pred, args[1]) for pred, args in structure if pred.startswith(asp.key_name(""))}
+        keys = {(pred, args[1]) for pred, args in structure if pred in self.keys}
         for pred, args in true:
             for i, key, stray in self.references.get(pred, ()):
                 if (key, args[i]) not in keys:
                     structure.add((stray, (args[i],)))
-        measure = [fact for fact in facts if fact[0] in self.measure_reads]
         return frozenset(structure), true, measure
 
     def derived(self, atoms) -> Derived:
