@@ -93,6 +93,8 @@ class _Program:
     measures: frozenset[str]
     #: the predicates part ``measure`` reads: its facts are the observation's facts of these
     measure_reads: frozenset[str]
+    #: the signatures part ``measure`` shows: (name, arity)
+    measured: tuple[tuple[str, int], ...]
     readers: dict[str, tuple]
     guards: list[tuple[tuple[str, bool], ...]]
     #: per external fact that references list items: (argument, ``_key_<list>``,
@@ -115,6 +117,10 @@ class _Program:
             nonlocal current
             if statement.ast_type == clingo_ast.ASTType.Program:
                 current = measure if statement.name == MEASURE_PART else base
+            # part measure is added to a new Control per decision; a ``#defined`` only
+            # silences a warning, and every Control runs with ``--warn=none``
+            if current is measure and statement.ast_type == clingo_ast.ASTType.Defined:
+                return
             current.append(statement)
 
         clingo_ast.parse_files([str(task.asp_path)], sort)
@@ -145,6 +151,9 @@ class _Program:
                 p.name for p in model.vocabulary.predicates.values() if p.origin == "measure"
             ),
             asp.measure_reads(model),
+            tuple(
+                (asp.measured_name(name), model.defined[name].arity) for name in asp.measured(model)
+            ),
             readers,
             asp.measure_guards(model),
             {
@@ -422,6 +431,25 @@ class AspBackend:
             raise RuntimeError("the task's program has no answer set (a bug in the compiler)")
         return symbols
 
+    def _measured(
+        self, program: _Program, ctl: clingo.Control, deadline: float | None
+    ) -> list[clingo.Symbol]:
+        """The shown atoms of part ``measure``'s answer, grounded in ``ctl``.
+
+        The part is stratified, so grounding it decides it: every atom the grounder
+        keeps of a shown signature is a fact, and the answer is read off the symbolic
+        atoms without a solve (a solve took about a third of the part's CPU). An atom
+        the grounder left undecided sends the part to the solver, as before.
+        """
+        atoms = ctl.symbolic_atoms
+        found = []
+        for name, arity in program.measured:
+            for atom in atoms.by_signature(name, arity):
+                if not atom.is_fact:
+                    return self._run(ctl, deadline)
+                found.append(atom.symbol)
+        return found
+
     def _solve(self, observation: Observation, deadline: float | None) -> tuple[_Program, Derived]:
         if not isinstance(observation, Observation):
             raise ValueError(
@@ -435,7 +463,7 @@ class AspBackend:
             if program.measure and program.needs_measure(structure):
                 ctl = self._control(program.measure, (_atom(*fact) for fact in measure_facts))
                 ctl.ground([(MEASURE_PART, [])])
-                true.update(grounded.facts(self._run(ctl, deadline)))
+                true.update(grounded.facts(self._measured(program, ctl, deadline)))
             try:
                 symbols = self._run(grounded.control, deadline, grounded.assumptions(true))
             except BaseException:
