@@ -100,6 +100,8 @@ class _Program:
     #: per external fact that references list items: (argument, ``_key_<list>``,
     #: ``_stray_<list>``) of each reference
     references: dict[str, tuple[tuple[int, str, str], ...]]
+    #: per external fact with identifiers that name no object: (argument, ``_value_`` fact)
+    values: dict[str, tuple[tuple[int, str], ...]]
     #: (part, ``_index_<part>``) of each list of references, a fact per position
     indexed: tuple[tuple[str, str], ...]
     #: the ``_key_<list>`` facts' names
@@ -130,6 +132,8 @@ class _Program:
         }
         structural |= {f.name for f in asp.internal_facts(model) if f.structural}
         structural |= {asp.stray_name(part) for part in asp.referenced(model)}
+        valued = asp.valued(model)
+        structural |= {asp.value_name(pred, i) for pred, args in valued.items() for i in args}
         readers: dict[str, tuple] = {}
         for plan in model.rules:
             readers[asp.fired_name(plan)] = ("fired", plan.index)
@@ -163,6 +167,10 @@ class _Program:
                     if part
                 )
                 for name, refs in asp.references(model).items()
+            },
+            {
+                pred: tuple((i, asp.value_name(pred, i)) for i in args)
+                for pred, args in valued.items()
             },
             tuple(
                 (name, asp.index_name(name))
@@ -224,6 +232,8 @@ class _Program:
             for i, key, stray in self.references.get(pred, ()):
                 if (key, args[i]) not in keys:
                     structure.add((stray, (args[i],)))
+            for i, name in self.values.get(pred, ()):
+                structure.add((name, (args[i],)))
         return frozenset(structure), true, measure
 
     def derived(self, atoms) -> Derived:

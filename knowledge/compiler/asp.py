@@ -182,6 +182,8 @@ def _domain(model: TaskModel, pred: str, index: int, var: str) -> str:
             return f"{key_name(part)}(_, {var})"
         if part is not None:
             return f"{ref_name(part)}({var})"
+        if sort == "id":
+            return f"{value_name(pred, index)}({var})"
         return f"_universe({var})"
     sort = model.defined[pred].sorts[index]
     if sort is not None and sort.part is not None:
@@ -220,6 +222,32 @@ def references(model: TaskModel) -> dict[str, tuple[str | None, ...]]:
     return {name: refs for name, refs in found.items() if any(refs)}
 
 
+def value_name(pred: str, index: int) -> str:
+    return f"_value_{pred}_{index}"
+
+
+def valued(model: TaskModel) -> dict[str, tuple[int, ...]]:
+    """Per external fact of the vocabulary, its arguments that are identifiers naming no
+    list item (a peg's color).
+
+    Such an argument ranges over the values the observation gives it there
+    (``_value_<pred>_<i>``, structural facts): a new value is a new structure, as a new
+    identifier of the universe always was. Over the whole universe, a peg's color gave
+    4 rings of ring_transfer 120 external atoms, 8 of them ever true, and 392 ground
+    rules of the conflict "two pegs of color K".
+    """
+    found = {}
+    for p in model.vocabulary.predicates.values():
+        if p.origin in (*STRUCTURAL, "measure"):
+            continue
+        found[p.name] = tuple(
+            i
+            for i, (sort, part, values) in enumerate(zip(p.sorts, p.parts, p.values, strict=True))
+            if sort == "id" and part is None and values is None
+        )
+    return {name: found[name] for name in found if found[name]}
+
+
 def referenced(model: TaskModel) -> list[str]:
     """The list parts an external fact references: the ones with ``_ref_<list>``."""
     return sorted({part for refs in references(model).values() for part in refs if part})
@@ -255,11 +283,17 @@ def program(model: TaskModel) -> str:
         "% Grounded once per task's objects: the facts of its structure (which objects there\n"
         "% are, the positions of a list of references such as the sequence, every identifier\n"
         "% the observation names: _universe/1, and those it names as references that are no\n"
-        "% key of their list: _stray_<list>/1); each observation then assigns the external\n"
+        "% key of their list: _stray_<list>/1, and the values of identifiers that name no\n"
+        "% object: _value_<fact>_<argument>/1); each observation then assigns the external\n"
         "% atoms below, and part `measure` first.\n"
     )
     out += [f"#defined {name}/{arity}.\n" for name, arity in structural]
     out += [f"#defined {stray_name(part)}/1.\n" for part in referenced(model)]
+    out += [
+        f"#defined {value_name(pred, i)}/1.\n"
+        for pred, positions in valued(model).items()
+        for i in positions
+    ]
     for part in referenced(model):
         out.append(f"{ref_name(part)}(X) :- {key_name(part)}(_, X).\n")
         out.append(f"{ref_name(part)}(X) :- {stray_name(part)}(X).\n")

@@ -4,7 +4,8 @@
 % Grounded once per task's objects: the facts of its structure (which objects there
 % are, the positions of a list of references such as the sequence, every identifier
 % the observation names: _universe/1, and those it names as references that are no
-% key of their list: _stray_<list>/1); each observation then assigns the external
+% key of their list: _stray_<list>/1, and the values of identifiers that name no
+% object: _value_<fact>_<argument>/1); each observation then assigns the external
 % atoms below, and part `measure` first.
 #defined ring/1.
 #defined peg/1.

@@ -4,7 +4,8 @@
 % Grounded once per task's objects: the facts of its structure (which objects there
 % are, the positions of a list of references such as the sequence, every identifier
 % the observation names: _universe/1, and those it names as references that are no
-% key of their list: _stray_<list>/1); each observation then assigns the external
+% key of their list: _stray_<list>/1, and the values of identifiers that name no
+% object: _value_<fact>_<argument>/1); each observation then assigns the external
 % atoms below, and part `measure` first.
 #defined arm/1.
 #defined ring/1.
@@ -19,6 +20,7 @@
 #defined _stray_arms/1.
 #defined _stray_pegs/1.
 #defined _stray_rings/1.
+#defined _value_peg_color_1/1.
 _ref_arms(X) :- _key_arms(_, X).
 _ref_arms(X) :- _stray_arms(X).
 _ref_pegs(X) :- _key_pegs(_, X).
@@ -29,7 +31,7 @@ _ref_rings(X) :- _stray_rings(X).
 #external gripper(X0,X1) : _key_arms(_, X0); X1 = (open; closed).
 #external on(X0,X1) : _key_rings(_, X0); _ref_pegs(X1).
 #external reach(X0,X1) : _key_rings(_, X0); _ref_arms(X1).
-#external peg_color(X0,X1) : _key_pegs(_, X0); _universe(X1).
+#external peg_color(X0,X1) : _key_pegs(_, X0); _value_peg_color_1(X1).
 #external peg_reach(X0,X1) : _key_pegs(_, X0); _ref_arms(X1).
 #external sequence(X0,X1) : _index_sequence(X0); _ref_rings(X1).
 #external tracking(X0) : X0 = (true; false).

@@ -4,7 +4,8 @@
 % Grounded once per task's objects: the facts of its structure (which objects there
 % are, the positions of a list of references such as the sequence, every identifier
 % the observation names: _universe/1, and those it names as references that are no
-% key of their list: _stray_<list>/1); each observation then assigns the external
+% key of their list: _stray_<list>/1, and the values of identifiers that name no
+% object: _value_<fact>_<argument>/1); each observation then assigns the external
 % atoms below, and part `measure` first.
 #defined block/1.
 #defined bin/1.
@@ -13,14 +14,16 @@
 #defined _universe/1.
 #defined _stray_bins/1.
 #defined _stray_blocks/1.
+#defined _value_color_1/1.
+#defined _value_accepts_1/1.
 _ref_bins(X) :- _key_bins(_, X).
 _ref_bins(X) :- _stray_bins(X).
 _ref_blocks(X) :- _key_blocks(_, X).
 _ref_blocks(X) :- _stray_blocks(X).
 #external holding.
-#external color(X0,X1) : _key_blocks(_, X0); _universe(X1).
+#external color(X0,X1) : _key_blocks(_, X0); _value_color_1(X1).
 #external in_bin(X0,X1) : _key_blocks(_, X0); _ref_bins(X1).
-#external accepts(X0,X1) : _key_bins(_, X0); _universe(X1).
+#external accepts(X0,X1) : _key_bins(_, X0); _value_accepts_1(X1).
 #external last_block(X0) : _ref_blocks(X0).
 #external last(X0,X1) : X0 = (pick; place; end); X1 = (running; done; failed).
 #external _val_blocks_bin(X0,X1) : _key_blocks(_, X0); _ref_bins(X1).
