@@ -26,7 +26,7 @@ import dataclasses
 import math
 import re
 import tomllib
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -237,14 +237,18 @@ class Vocabulary:
         return data
 
     # -- facts ------------------------------------------------------------------------
-    def facts(self, observation: Observation) -> Iterator[tuple[str, tuple]]:
+    def facts(
+        self, observation: Observation, only: Collection[str] | None = None
+    ) -> Iterator[tuple[str, tuple]]:
         """The observation's facts as ``(predicate, arguments)``; bools read ``true``/``false``.
 
         Every predicate of :attr:`predicates` is read here and nowhere else; a key that
-        appears twice gives its facts twice (the duplicate is a conflict).
+        appears twice gives its facts twice (the duplicate is a conflict). ``only``: the
+        names of the predicates to read (None: all).
         """
         for pred in self.predicates.values():
-            yield from ((pred.name, args) for args in self._facts_of(pred, observation))
+            if only is None or pred.name in only:
+                yield from ((pred.name, args) for args in self._facts_of(pred, observation))
 
     def _facts_of(self, pred: Predicate, obs: Observation) -> Iterator[tuple]:
         part = self.parts[pred.part]

@@ -108,6 +108,10 @@ class _Program:
     keys: frozenset[str]
     #: per vocabulary predicate, the arguments that are identifiers (the universe's)
     ids: dict[str, tuple[int, ...]]
+    #: the vocabulary's predicates but the measures
+    observed: frozenset[str]
+    #: whether part ``base`` reads ``_universe/1`` (a hand-written program may)
+    reads_universe: bool
 
     @classmethod
     def load(cls, task: Task) -> _Program:
@@ -186,6 +190,14 @@ class _Program:
                 p.name: tuple(i for i, sort in enumerate(p.sorts) if sort == "id")
                 for p in model.vocabulary.predicates.values()
             },
+            frozenset(
+                p.name for p in model.vocabulary.predicates.values() if p.origin != "measure"
+            ),
+            any(
+                "_universe" in str(statement)
+                for statement in base
+                if statement.ast_type != clingo_ast.ASTType.Defined
+            ),
         )
 
     def needs_measure(self, structure: frozenset) -> bool:
@@ -196,32 +208,37 @@ class _Program:
         )
 
     def facts(self, observation: Observation) -> tuple[frozenset, set[tuple], list[tuple]]:
-        """(structural facts, the true dynamic atoms, the facts of part ``measure``), each
-        fact ``(predicate, arguments)``: plain tuples until a fact enters a Control.
+        """(structural facts, the true dynamic atoms, the facts part ``measure`` reads but
+        the measures), each fact ``(predicate, arguments)``: plain tuples until a fact
+        enters a Control.
 
         One pass over the facts sorts them and collects the universe (what
-        ``Vocabulary.universe`` gives, without a second pass)."""
+        ``Vocabulary.universe`` gives, without a second pass), when the program reads it
+        (a generated one does not: a reference ranges over ``_ref_<list>``, an identifier
+        that names no object over ``_value_<fact>_<argument>``). The measures are read by
+        :meth:`measure_facts`, only for a structure that needs part ``measure``."""
         v = self.model.vocabulary
-        structural, measures, ids = self.structural, self.measures, self.ids
-        structure, true, names = set(), set(), set()
+        structural, reads = self.structural, self.measure_reads
+        structure, true = set(), set()
         measure = []
-        for fact in v.facts(observation):
-            pred, args = fact
-            for i in ids[pred]:
-                names.add(args[i])
-            if pred in structural:
-                structure.add(fact)
-            elif pred not in measures:
-                true.add(fact)
-            if pred in self.measure_reads:
-                measure.append(fact)
-        for fact in v.structure_facts(observation):
-            names.update(a for a in fact[1] if isinstance(a, str))
+        facts = list(v.facts(observation, self.observed))
+        structure_facts = list(v.structure_facts(observation))
+        for fact in facts:
             if fact[0] in structural:
                 structure.add(fact)
             else:
                 true.add(fact)
-        structure.update(("_universe", (name,)) for name in names)
+            if fact[0] in reads:
+                measure.append(fact)
+        for fact in structure_facts:
+            if fact[0] in structural:
+                structure.add(fact)
+            else:
+                true.add(fact)
+        if self.reads_universe:
+            names = {args[i] for pred, args in facts for i in self.ids[pred]}
+            names.update(a for _, args in structure_facts for a in args if isinstance(a, str))
+            structure.update(("_universe", (name,)) for name in names)
         for part, name in self.indexed:
             value = getattr(observation, part)
             if value is not None:
@@ -235,6 +252,10 @@ class _Program:
             for i, name in self.values.get(pred, ()):
                 structure.add((name, (args[i],)))
         return frozenset(structure), true, measure
+
+    def measure_facts(self, observation: Observation, read: list[tuple]) -> list[tuple]:
+        """The facts of part ``measure``: ``read`` (from :meth:`facts`) and the measures."""
+        return [*read, *self.model.vocabulary.facts(observation, self.measures)]
 
     def derived(self, atoms) -> Derived:
         """The relations of the shown ``(predicate, arguments)`` atoms of an answer set."""
@@ -471,6 +492,7 @@ class AspBackend:
             structure, true, measure_facts = program.facts(observation)
             grounded = self._grounded_for(program, structure)
             if program.measure and program.needs_measure(structure):
+                measure_facts = program.measure_facts(observation, measure_facts)
                 ctl = self._control(program.measure, (_atom(*fact) for fact in measure_facts))
                 ctl.ground([(MEASURE_PART, [])])
                 true.update(grounded.facts(self._measured(program, ctl, deadline)))
