@@ -112,6 +112,8 @@ class _Program:
     observed: frozenset[str]
     #: whether part ``base`` reads ``_universe/1`` (a hand-written program may)
     reads_universe: bool
+    #: the vocabulary's internal facts that the program derives (``asp.derived_facts``)
+    by_rule: frozenset[str]
 
     @classmethod
     def load(cls, task: Task) -> _Program:
@@ -198,6 +200,7 @@ class _Program:
                 for statement in base
                 if statement.ast_type != clingo_ast.ASTType.Defined
             ),
+            frozenset(f.name for f in asp.derived_facts(model)),
         )
 
     def needs_measure(self, structure: frozenset) -> bool:
@@ -233,7 +236,7 @@ class _Program:
         for fact in structure_facts:
             if fact[0] in structural:
                 structure.add(fact)
-            else:
+            elif fact[0] not in self.by_rule:
                 true.add(fact)
         if self.reads_universe:
             names = {args[i] for pred, args in facts for i in self.ids[pred]}

@@ -218,7 +218,9 @@ def references(model: TaskModel) -> dict[str, tuple[str | None, ...]]:
             found[p.name] = tuple(
                 None if i == 0 and _item_key(model, p) else part for i, part in enumerate(p.parts)
             )
-    found.update((f.name, f.refs) for f in internal_facts(model) if not f.structural)
+    found.update(
+        (f.name, f.refs) for f in internal_facts(model) if not f.structural and f.source is None
+    )
     return {name: refs for name, refs in found.items() if any(refs)}
 
 
@@ -261,7 +263,7 @@ def dynamic(model: TaskModel) -> list[tuple[str, list[str]]]:
         if p.origin not in (*STRUCTURAL, "measure"):
             found.append((p.name, [_domain(model, p.name, i, f"X{i}") for i in range(p.arity)]))
     for fact in internal_facts(model):
-        if not fact.structural:
+        if not fact.structural and fact.source is None:
             found.append((fact.name, fact.domains))
     return found
 
@@ -327,6 +329,9 @@ def program(model: TaskModel) -> str:
         for n, p in v.parts.items()
         if p.kind == "list"
     ]
+    for fact in derived_facts(model):  # the values a field names, for its constraints
+        args = [f"X{i}" for i in range(len(fact.domains))]
+        out.append(rule_text(atom(fact.name, args), [atom(fact.source, args)]) + "\n")
     for plan in model.conflicts:
         out += [text + "\n" for text in _conflict_rules(plan)]
     out += [
@@ -481,6 +486,9 @@ class InternalFact:
     domains: list[str]  # per argument, a condition listing its values (for an external)
     #: per argument, the list part whose keys it references (None: no reference)
     refs: tuple[str | None, ...] = ()
+    #: the vocabulary predicate with exactly these facts (a field's own fact): then a rule
+    #: derives this one from it, and it is no external atom
+    source: str | None = None
 
 
 def internal_facts(model: TaskModel) -> list[InternalFact]:
@@ -508,17 +516,32 @@ def internal_facts(model: TaskModel) -> list[InternalFact]:
             found[name] = InternalFact(name, False, domains, (None, to))
             continue
         name = val_name(c)
+        source = _own_fact(model, c.part, c.field)
         if part.kind == "record":
-            found[name] = InternalFact(name, False, [value.format(0)], (to,))
+            found[name] = InternalFact(name, False, [value.format(0)], (to,), source)
         elif part.kind == "refs":
             domains = [f"{index_name(c.part)}(X0)", value.format(1)]
-            found[name] = InternalFact(name, False, domains, (None, to))
+            found[name] = InternalFact(name, False, domains, (None, to), source)
             if c.kind == "omitted":
                 found[given_name(c.part)] = InternalFact(given_name(c.part), True, [])
         else:
             domains = [f"{key_name(c.part)}(_, X0)", value.format(1)]
-            found[name] = InternalFact(name, False, domains, (None, to))
+            found[name] = InternalFact(name, False, domains, (None, to), source)
     return sorted(found.values(), key=lambda f: f.name)
+
+
+def _own_fact(model: TaskModel, part: str, field: str | None) -> str | None:
+    """The vocabulary's predicate of a field (or of a list of references): its facts are
+    the field's ``_val_`` facts, the key (if any) and each value it names."""
+    for p in model.vocabulary.predicates.values():
+        if p.part == part and p.field == field and p.origin in ("field", "list"):
+            return p.name
+    return None
+
+
+def derived_facts(model: TaskModel) -> list[InternalFact]:
+    """The internal facts a rule derives from the vocabulary's own (see ``source``)."""
+    return [f for f in internal_facts(model) if f.source is not None]
 
 
 def member_name(part: str) -> str:

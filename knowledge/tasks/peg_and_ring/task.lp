@@ -25,8 +25,6 @@ _ref_rings(X) :- _stray_rings(X).
 #external tracking(X0) : X0 = (true; false).
 #external last_ring(X0) : _ref_rings(X0).
 #external last(X0,X1) : X0 = (move_to_start; move_and_grasp; carry_and_leave; drop; end); X1 = (running; done; failed).
-#external _val_last_action_ring(X0) : _ref_rings(X0).
-#external _val_sequence(X0,X1) : _index_sequence(X0); _ref_rings(X1).
 #external before__measured(X0,X1) : _key_rings(_, X0); _key_rings(_, X1).
 
 % ------------------------------------------------ defined conditions (rules.kb)
@@ -39,6 +37,8 @@ start :- ee_at_start; gripper(open); not ring_action_ran.
 % -------------------------------------------------------------------- conflicts
 _member_rings(K) :- _key_rings(_, K).
 _member_pegs(K) :- _key_pegs(_, K).
+_val_last_action_ring(X0) :- last_ring(X0).
+_val_sequence(X0,X1) :- sequence(X0,X1).
 _conflict_c0(C) :- ring(C); not peg(C).
 _conflict_c1(C) :- tracking(true); last_ring(C); on_peg(C).
 _conflict_v0(K) :- _key_rings(I, K); _key_rings(J, K); I < J.

@@ -41,13 +41,6 @@ _ref_rings(X) :- _stray_rings(X).
 #external last(X0,X1) : X0 = (move_to_start; move_and_grasp; extract; carry_and_leave; handover; drop; end); X1 = (running; done; failed).
 #external _again_pegs_reach(X0,X1) : _key_pegs(_, X0); _ref_arms(X1).
 #external _again_rings_reach(X0,X1) : _key_rings(_, X0); _ref_arms(X1).
-#external _val_last_action_arm(X0) : _ref_arms(X0).
-#external _val_last_action_ring(X0) : _ref_rings(X0).
-#external _val_last_action_to_arm(X0) : _ref_arms(X0).
-#external _val_pegs_reach(X0,X1) : _key_pegs(_, X0); _ref_arms(X1).
-#external _val_rings_on_peg(X0,X1) : _key_rings(_, X0); _ref_pegs(X1).
-#external _val_rings_reach(X0,X1) : _key_rings(_, X0); _ref_arms(X1).
-#external _val_sequence(X0,X1) : _index_sequence(X0); _ref_rings(X1).
 #external before__measured(X0,X1) : _key_rings(_, X0); _key_rings(_, X1).
 
 % ------------------------------------------------ defined conditions (rules.kb)
@@ -72,6 +65,13 @@ start :- at_start(A) : arm(A); both_open; not ring_action_ran.
 _member_arms(K) :- _key_arms(_, K).
 _member_rings(K) :- _key_rings(_, K).
 _member_pegs(K) :- _key_pegs(_, K).
+_val_last_action_arm(X0) :- last_arm(X0).
+_val_last_action_ring(X0) :- last_ring(X0).
+_val_last_action_to_arm(X0) :- last_to_arm(X0).
+_val_pegs_reach(X0,X1) :- peg_reach(X0,X1).
+_val_rings_on_peg(X0,X1) :- on(X0,X1).
+_val_rings_reach(X0,X1) :- reach(X0,X1).
+_val_sequence(X0,X1) :- sequence(X0,X1).
 _conflict_c0(C) :- ring(C); not target(C,_).
 _conflict_c1(K) :- peg_color(P,K); peg_color(Q,K); P < Q; K != grey.
 _conflict_c2(C,D) :- on(C,P); on(D,P); C < D.

@@ -26,8 +26,6 @@ _ref_blocks(X) :- _stray_blocks(X).
 #external accepts(X0,X1) : _key_bins(_, X0); _value_accepts_1(X1).
 #external last_block(X0) : _ref_blocks(X0).
 #external last(X0,X1) : X0 = (pick; place; end); X1 = (running; done; failed).
-#external _val_blocks_bin(X0,X1) : _key_blocks(_, X0); _ref_bins(X1).
-#external _val_last_action_block(X0) : _ref_blocks(X0).
 
 % ------------------------------------------------ defined conditions (rules.kb)
 sorted(B) :- block(B); color(B,C); in_bin(B,N); accepts(N,C).
@@ -38,6 +36,8 @@ goal(B,N) :- color(B,C); accepts(N,C).
 % -------------------------------------------------------------------- conflicts
 _member_blocks(K) :- _key_blocks(_, K).
 _member_bins(K) :- _key_bins(_, K).
+_val_blocks_bin(X0,X1) :- in_bin(X0,X1).
+_val_last_action_block(X0) :- last_block(X0).
 _conflict_c0(B) :- color(B,C); not accepts(_,C).
 _conflict_c1(B) :- holding; last_block(B); in_bin(B,_); last(pick,done).
 _conflict_v0(K) :- _key_blocks(I, K); _key_blocks(J, K); I < J.
