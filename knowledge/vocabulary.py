@@ -281,11 +281,16 @@ class Vocabulary:
             for item in value:
                 yield from _field_facts(f, getattr(item, pred.field), (getattr(item, part.key),))
 
-    def structure_facts(self, observation: Observation) -> Iterator[tuple[str, tuple]]:
+    def structure_facts(
+        self, observation: Observation, parts: Collection[str] | None = None
+    ) -> Iterator[tuple[str, tuple]]:
         """The facts the vocabulary's own constraints read: each list item's key by index
         (``_key_P(I, K)``), the values of constrained references (``_val_P_F``) and
-        whether an optional list is given (``_given_P``)."""
+        whether an optional list is given (``_given_P``). ``parts``: the names of the
+        parts to read (None: all); the facts of a part depend on that part alone."""
         for part in self.parts.values():
+            if parts is not None and part.name not in parts:
+                continue
             value = getattr(observation, part.name)
             if part.kind == "list" and value is not None:
                 yield from (
@@ -294,7 +299,7 @@ class Vocabulary:
                 )
         emitted = set()
         for c in self.constraints:
-            if c.kind in ("duplicate", "exact"):
+            if c.kind in ("duplicate", "exact") or (parts is not None and c.part not in parts):
                 continue
             if c.kind == "repeated_item":
                 for _, key, ref in self.listed_again(observation, c.part, c.field):

@@ -35,7 +35,7 @@ import threading
 import time
 from collections import OrderedDict
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import clingo
 from clingo import ast as clingo_ast
@@ -61,6 +61,8 @@ MEASURE_PART = "measure"
 #: solves end in the calling thread, which an asynchronous solve would cost a thread start
 #: and two hand-offs: about 0.2 ms of CPU, as much as a whole 3-ring solve.
 SEARCH_LIMIT = "1"
+#: values kept per part of the observation with their facts (see ``_Program.facts``)
+PART_CACHE = 16
 
 
 def _symbol(value) -> clingo.Symbol:
@@ -102,18 +104,20 @@ class _Program:
     references: dict[str, tuple[tuple[int, str, str], ...]]
     #: per external fact with identifiers that name no object: (argument, ``_value_`` fact)
     values: dict[str, tuple[tuple[int, str], ...]]
-    #: (part, ``_index_<part>``) of each list of references, a fact per position
-    indexed: tuple[tuple[str, str], ...]
+    #: ``_index_<part>`` of each list of references, a fact per position
+    indexed: dict[str, str]
     #: the ``_key_<list>`` facts' names
     keys: frozenset[str]
     #: per vocabulary predicate, the arguments that are identifiers (the universe's)
     ids: dict[str, tuple[int, ...]]
-    #: the vocabulary's predicates but the measures
-    observed: frozenset[str]
     #: whether part ``base`` reads ``_universe/1`` (a hand-written program may)
     reads_universe: bool
     #: the vocabulary's internal facts that the program derives (``asp.derived_facts``)
     by_rule: frozenset[str]
+    #: each part of the observation, with its predicates but the measures
+    parts: tuple[tuple[str, frozenset[str]], ...]
+    #: per part, its last values with their facts (see :meth:`facts`)
+    cache: dict[str, dict] = field(default_factory=dict, repr=False)
 
     @classmethod
     def load(cls, task: Task) -> _Program:
@@ -178,11 +182,11 @@ class _Program:
                 pred: tuple((i, asp.value_name(pred, i)) for i in args)
                 for pred, args in valued.items()
             },
-            tuple(
-                (name, asp.index_name(name))
+            {
+                name: asp.index_name(name)
                 for name, part in model.vocabulary.parts.items()
                 if part.kind == "refs"
-            ),
+            },
             frozenset(
                 asp.key_name(name)
                 for name, part in model.vocabulary.parts.items()
@@ -192,15 +196,23 @@ class _Program:
                 p.name: tuple(i for i, sort in enumerate(p.sorts) if sort == "id")
                 for p in model.vocabulary.predicates.values()
             },
-            frozenset(
-                p.name for p in model.vocabulary.predicates.values() if p.origin != "measure"
-            ),
             any(
                 "_universe" in str(statement)
                 for statement in base
                 if statement.ast_type != clingo_ast.ASTType.Defined
             ),
             frozenset(f.name for f in asp.derived_facts(model)),
+            tuple(
+                (
+                    name,
+                    frozenset(
+                        p.name
+                        for p in model.vocabulary.predicates.values()
+                        if p.part == name and p.origin != "measure"
+                    ),
+                )
+                for name in model.vocabulary.parts
+            ),
         )
 
     def needs_measure(self, structure: frozenset) -> bool:
@@ -215,37 +227,23 @@ class _Program:
         the measures), each fact ``(predicate, arguments)``: plain tuples until a fact
         enters a Control.
 
-        One pass over the facts sorts them and collects the universe (what
-        ``Vocabulary.universe`` gives, without a second pass), when the program reads it
-        (a generated one does not: a reference ranges over ``_ref_<list>``, an identifier
-        that names no object over ``_value_<fact>_<argument>``). The measures are read by
-        :meth:`measure_facts`, only for a structure that needs part ``measure``."""
-        v = self.model.vocabulary
-        structural, reads = self.structural, self.measure_reads
-        structure, true = set(), set()
-        measure = []
-        facts = list(v.facts(observation, self.observed))
-        structure_facts = list(v.structure_facts(observation))
-        for fact in facts:
-            if fact[0] in structural:
-                structure.add(fact)
-            else:
-                true.add(fact)
-            if fact[0] in reads:
-                measure.append(fact)
-        for fact in structure_facts:
-            if fact[0] in structural:
-                structure.add(fact)
-            elif fact[0] not in self.by_rule:
-                true.add(fact)
-        if self.reads_universe:
-            names = {args[i] for pred, args in facts for i in self.ids[pred]}
-            names.update(a for _, args in structure_facts for a in args if isinstance(a, str))
-            structure.update(("_universe", (name,)) for name in names)
-        for part, name in self.indexed:
+        The facts are read part by part (:meth:`_part_facts`), and the last
+        ``PART_CACHE`` values of each part are kept with theirs: a part that repeats (the
+        pegs; in an episode, also the arms or the last action) is not read again. The
+        measures are read by :meth:`measure_facts`, only for a structure that needs part
+        ``measure``."""
+        structure, true, measure = set(), set(), []
+        for part, predicates in self.parts:
             value = getattr(observation, part)
-            if value is not None:
-                structure.update((name, (i,)) for i in range(len(value)))
+            cache = self.cache.setdefault(part, {})
+            found = cache.get(value)
+            if found is None:
+                if len(cache) >= PART_CACHE:
+                    cache.clear()
+                found = cache[value] = self._part_facts(observation, part, predicates)
+            structure.update(found[0])
+            true.update(found[1])
+            measure += found[2]
         # a reference that names no key of its list (a conflict) is a stray of the list
         keys = {(pred, args[1]) for pred, args in structure if pred in self.keys}
         for pred, args in true:
@@ -255,6 +253,31 @@ class _Program:
             for i, name in self.values.get(pred, ()):
                 structure.add((name, (args[i],)))
         return frozenset(structure), true, measure
+
+    def _part_facts(
+        self, observation: Observation, part: str, predicates: frozenset[str]
+    ) -> tuple[tuple, tuple, tuple]:
+        """(structural, dynamic, read by part ``measure``) facts of one part, which depend
+        on that part's value alone. The universe (what ``Vocabulary.universe`` gives) is
+        collected only for a program that reads it: a generated one does not, since a
+        reference ranges over ``_ref_<list>`` and an identifier that names no object over
+        ``_value_<fact>_<argument>``."""
+        v = self.model.vocabulary
+        facts = list(v.facts(observation, predicates))
+        structure_facts = list(v.structure_facts(observation, (part,)))
+        structure = [f for f in (*facts, *structure_facts) if f[0] in self.structural]
+        true = [f for f in facts if f[0] not in self.structural]
+        true += [f for f in structure_facts if f[0] not in self.structural | self.by_rule]
+        measure = [f for f in facts if f[0] in self.measure_reads]
+        if self.reads_universe:
+            names = {args[i] for pred, args in facts for i in self.ids[pred]}
+            names.update(a for _, args in structure_facts for a in args if isinstance(a, str))
+            structure += [("_universe", (name,)) for name in sorted(names)]
+        index = self.indexed.get(part)
+        value = getattr(observation, part)
+        if index is not None and value is not None:
+            structure += [(index, (i,)) for i in range(len(value))]
+        return tuple(structure), tuple(true), tuple(measure)
 
     def measure_facts(self, observation: Observation, read: list[tuple]) -> list[tuple]:
         """The facts of part ``measure``: ``read`` (from :meth:`facts`) and the measures."""

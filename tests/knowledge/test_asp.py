@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 
@@ -146,6 +147,19 @@ def test_every_order_shares_one_grounded_structure_and_strays_extend_it():
         assert harness.outcome(warm, stray) == harness.outcome(cold, stray)
         assert f"ring {rings[0]['color']} is on unknown peg {peg}" in warm.check(stray)
         assert harness.outcome(warm, obs) == harness.outcome(cold, obs)
+
+
+def test_facts_kept_per_part_are_those_of_its_value():
+    """The backend keeps each part's last values with their facts: an observation that
+    repeats some parts of earlier ones (the pegs, the arms) decides as a cold backend."""
+    states = consistent_sample(get_task("ring_transfer"), 3, 30, 6262)
+    warm, cold = AspBackend("warm"), AspBackend("cold")
+    for obs, other in itertools.pairwise(states):
+        mixed = obs.updated(
+            arms=other.to_json()["arms"], last_action=other.to_json()["last_action"]
+        )
+        for o in (obs, mixed, other):
+            assert harness.outcome(warm, o) == harness.outcome(cold, o)
 
 
 def test_concurrent_decisions_from_threads(asp_backend):
