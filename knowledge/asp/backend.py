@@ -4,15 +4,17 @@ The program is the one ``surgkb task compile`` generated from the task's rule so
 (``knowledge.compiler.asp``); it is parsed once per task and solved multi-shot, the way
 clingo serves a reactive controller:
 
-- what an episode does not change -- which objects there are, the sequence to follow,
-  the identifiers the observation names (its *structure*) -- is grounded once, and the
-  grounded program of the last ``cache_size`` structures is kept;
-- every other fact of an observation is an ``#external`` atom, false until a decision
-  first makes it true and free from then on: a decision solves again under assumptions
-  that give each free external its value, so the grounded program stays unchanged;
+- what an episode does not change -- which objects there are, whether a sequence is
+  given and its length, the references that name no object and the values of
+  identifiers that name none (its *structure*) -- is grounded once, and the grounded
+  program of the last ``cache_size`` structures is kept;
+- every other fact of an observation (the sequence's order included) is an
+  ``#external`` atom, false until a decision first makes it true and free from then
+  on: a decision solves again under assumptions that give each free external its
+  value, so the grounded program stays unchanged;
 - what compares the observation's measures (R1's order by distance) is part
-  ``measure``, grounded afresh in a small Control first, its answer true externals of
-  the rest.
+  ``measure``, grounded afresh in a small Control first (grounding decides it), its
+  answer true externals of the rest.
 
 Facts always enter as symbols through clingo's backend, never as program text, so no
 identifier can become code. The stratified program has exactly one answer set; its
@@ -309,8 +311,9 @@ class _Grounded:
     literal, and answer symbols are read once per structure: a clingo Symbol's name,
     arguments, hash and equality are each a call into the library, some 10 times the cost
     of the same on a tuple of Python strings. An external's literal is looked up when a
-    decision first sets it: listing all of them (900 for 4 rings of ring_transfer) cost
-    half as much as grounding.
+    decision first sets it: listing all of them (then 900 for 4 rings of ring_transfer,
+    189 since references and identifiers range over what the structure names) cost half
+    as much as grounding.
     """
 
     def __init__(self, control: clingo.Control) -> None:
