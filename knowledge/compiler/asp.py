@@ -233,10 +233,11 @@ def valued(model: TaskModel) -> dict[str, tuple[int, ...]]:
     list item (a peg's color).
 
     Such an argument ranges over the values the observation gives it there
-    (``_value_<pred>_<i>``, structural facts): a new value is a new structure, as a new
-    identifier of the universe always was. Over the whole universe, a peg's color gave
-    4 rings of ring_transfer 120 external atoms, 8 of them ever true, and 392 ground
-    rules of the conflict "two pegs of color K".
+    (``_value_<pred>_<i>``, structural facts), so a new value is a new structure: such
+    identifiers name what does not change within a task (a peg's color), where a new
+    identifier anywhere in the observation was a new structure before. Over the whole
+    universe, a peg's color gave 4 rings of ring_transfer 120 external atoms, 8 of them
+    ever true, and 392 ground rules of the conflict "two pegs of color K".
     """
     found = {}
     for p in model.vocabulary.predicates.values():
