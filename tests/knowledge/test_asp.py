@@ -147,6 +147,12 @@ def test_every_order_shares_one_grounded_structure_and_strays_extend_it():
         assert harness.outcome(warm, stray) == harness.outcome(cold, stray)
         assert f"ring {rings[0]['color']} is on unknown peg {peg}" in warm.check(stray)
         assert harness.outcome(warm, obs) == harness.outcome(cold, obs)
+    # a peg's color is a value of the structure: another one grounds another structure
+    pegs = given[0].to_json()["pegs"]
+    pegs[0]["color"] = "red"
+    recolored = given[0].updated(pegs=pegs)
+    assert harness.outcome(warm, recolored) == harness.outcome(cold, recolored)
+    assert "two pegs of color red" in warm.check(recolored)
 
 
 def test_facts_kept_per_part_are_those_of_its_value():
