@@ -4,15 +4,17 @@ The program is the one ``surgkb task compile`` generated from the task's rule so
 (``knowledge.compiler.asp``); it is parsed once per task and solved multi-shot, the way
 clingo serves a reactive controller:
 
-- what an episode does not change -- which objects there are, the sequence to follow,
-  the identifiers the observation names (its *structure*) -- is grounded once, and the
-  grounded program of the last ``cache_size`` structures is kept;
-- every other fact of an observation is an ``#external`` atom, false until a decision
-  first makes it true and free from then on: a decision solves again under assumptions
-  that give each free external its value, so the grounded program stays unchanged;
+- what an episode does not change -- which objects there are, whether a sequence is
+  given and its length, the references that name no object and the values of
+  identifiers that name none (its *structure*) -- is grounded once, and the grounded
+  program of the last ``cache_size`` structures is kept;
+- every other fact of an observation (the sequence's order included) is an
+  ``#external`` atom, false until a decision first makes it true and free from then
+  on: a decision solves again under assumptions that give each free external its
+  value, so the grounded program stays unchanged;
 - what compares the observation's measures (R1's order by distance) is part
-  ``measure``, grounded afresh in a small Control first, its answer true externals of
-  the rest.
+  ``measure``, grounded afresh in a small Control first (grounding decides it), its
+  answer true externals of the rest.
 
 Facts always enter as symbols through clingo's backend, never as program text, so no
 identifier can become code. The stratified program has exactly one answer set; its
@@ -35,7 +37,7 @@ import threading
 import time
 from collections import OrderedDict
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import clingo
 from clingo import ast as clingo_ast
@@ -61,6 +63,8 @@ MEASURE_PART = "measure"
 #: solves end in the calling thread, which an asynchronous solve would cost a thread start
 #: and two hand-offs: about 0.2 ms of CPU, as much as a whole 3-ring solve.
 SEARCH_LIMIT = "1"
+#: values kept per part of the observation with their facts (see ``_Program.facts``)
+PART_CACHE = 16
 
 
 def _symbol(value) -> clingo.Symbol:
@@ -93,8 +97,29 @@ class _Program:
     measures: frozenset[str]
     #: the predicates part ``measure`` reads: its facts are the observation's facts of these
     measure_reads: frozenset[str]
+    #: the signatures part ``measure`` shows: (name, arity)
+    measured: tuple[tuple[str, int], ...]
     readers: dict[str, tuple]
     guards: list[tuple[tuple[str, bool], ...]]
+    #: per external fact that references list items: (argument, ``_key_<list>``,
+    #: ``_stray_<list>``) of each reference
+    references: dict[str, tuple[tuple[int, str, str], ...]]
+    #: per external fact with identifiers that name no object: (argument, ``_value_`` fact)
+    values: dict[str, tuple[tuple[int, str], ...]]
+    #: ``_index_<part>`` of each list of references, a fact per position
+    indexed: dict[str, str]
+    #: the ``_key_<list>`` facts' names
+    keys: frozenset[str]
+    #: per vocabulary predicate, the arguments that are identifiers (the universe's)
+    ids: dict[str, tuple[int, ...]]
+    #: whether part ``base`` reads ``_universe/1`` (a hand-written program may)
+    reads_universe: bool
+    #: the vocabulary's internal facts that the program derives (``asp.derived_facts``)
+    by_rule: frozenset[str]
+    #: each part of the observation, with its predicates but the measures
+    parts: tuple[tuple[str, frozenset[str]], ...]
+    #: per part, its last values with their facts (see :meth:`facts`)
+    cache: dict[str, dict] = field(default_factory=dict, repr=False)
 
     @classmethod
     def load(cls, task: Task) -> _Program:
@@ -106,6 +131,10 @@ class _Program:
             nonlocal current
             if statement.ast_type == clingo_ast.ASTType.Program:
                 current = measure if statement.name == MEASURE_PART else base
+            # part measure is added to a new Control per decision; a ``#defined`` only
+            # silences a warning, and every Control runs with ``--warn=none``
+            if current is measure and statement.ast_type == clingo_ast.ASTType.Defined:
+                return
             current.append(statement)
 
         clingo_ast.parse_files([str(task.asp_path)], sort)
@@ -114,6 +143,9 @@ class _Program:
             p.name for p in model.vocabulary.predicates.values() if p.origin in asp.STRUCTURAL
         }
         structural |= {f.name for f in asp.internal_facts(model) if f.structural}
+        structural |= {asp.stray_name(part) for part in asp.referenced(model)}
+        valued = asp.valued(model)
+        structural |= {asp.value_name(pred, i) for pred, args in valued.items() for i in args}
         readers: dict[str, tuple] = {}
         for plan in model.rules:
             readers[asp.fired_name(plan)] = ("fired", plan.index)
@@ -135,8 +167,54 @@ class _Program:
                 p.name for p in model.vocabulary.predicates.values() if p.origin == "measure"
             ),
             asp.measure_reads(model),
+            tuple(
+                (asp.measured_name(name), model.defined[name].arity) for name in asp.measured(model)
+            ),
             readers,
             asp.measure_guards(model),
+            {
+                name: tuple(
+                    (i, asp.key_name(part), asp.stray_name(part))
+                    for i, part in enumerate(refs)
+                    if part
+                )
+                for name, refs in asp.references(model).items()
+            },
+            {
+                pred: tuple((i, asp.value_name(pred, i)) for i in args)
+                for pred, args in valued.items()
+            },
+            {
+                name: asp.index_name(name)
+                for name, part in model.vocabulary.parts.items()
+                if part.kind == "refs"
+            },
+            frozenset(
+                asp.key_name(name)
+                for name, part in model.vocabulary.parts.items()
+                if part.kind == "list"
+            ),
+            {
+                p.name: tuple(i for i, sort in enumerate(p.sorts) if sort == "id")
+                for p in model.vocabulary.predicates.values()
+            },
+            any(
+                "_universe" in str(statement)
+                for statement in base
+                if statement.ast_type != clingo_ast.ASTType.Defined
+            ),
+            frozenset(f.name for f in asp.derived_facts(model)),
+            tuple(
+                (
+                    name,
+                    frozenset(
+                        p.name
+                        for p in model.vocabulary.predicates.values()
+                        if p.part == name and p.origin != "measure"
+                    ),
+                )
+                for name in model.vocabulary.parts
+            ),
         )
 
     def needs_measure(self, structure: frozenset) -> bool:
@@ -147,22 +225,65 @@ class _Program:
         )
 
     def facts(self, observation: Observation) -> tuple[frozenset, set[tuple], list[tuple]]:
-        """(structural facts, the true dynamic atoms, the facts of part ``measure``), each
-        fact ``(predicate, arguments)``: plain tuples until a fact enters a Control."""
-        v = self.model.vocabulary
-        structure, true = set(), set()
-        facts = list(v.facts(observation))
-        structure_facts = list(v.structure_facts(observation))
-        for fact in (*facts, *structure_facts):
-            if fact[0] in self.structural:
-                structure.add(fact)
-            elif fact[0] not in self.measures:
-                true.add(fact)
-        structure.update(
-            ("_universe", (name,)) for name in v.universe(observation, facts, structure_facts)
-        )
-        measure = [fact for fact in facts if fact[0] in self.measure_reads]
+        """(structural facts, the true dynamic atoms, the facts part ``measure`` reads but
+        the measures), each fact ``(predicate, arguments)``: plain tuples until a fact
+        enters a Control.
+
+        The facts are read part by part (:meth:`_part_facts`), and the last
+        ``PART_CACHE`` values of each part are kept with theirs: a part that repeats (the
+        pegs; in an episode, also the arms or the last action) is not read again. The
+        measures are read by :meth:`measure_facts`, only for a structure that needs part
+        ``measure``."""
+        structure, true, measure = set(), set(), []
+        for part, predicates in self.parts:
+            value = getattr(observation, part)
+            cache = self.cache.setdefault(part, {})
+            found = cache.get(value)
+            if found is None:
+                if len(cache) >= PART_CACHE:
+                    cache.clear()
+                found = cache[value] = self._part_facts(observation, part, predicates)
+            structure.update(found[0])
+            true.update(found[1])
+            measure += found[2]
+        # a reference that names no key of its list (a conflict) is a stray of the list
+        keys = {(pred, args[1]) for pred, args in structure if pred in self.keys}
+        for pred, args in true:
+            for i, key, stray in self.references.get(pred, ()):
+                if (key, args[i]) not in keys:
+                    structure.add((stray, (args[i],)))
+            for i, name in self.values.get(pred, ()):
+                structure.add((name, (args[i],)))
         return frozenset(structure), true, measure
+
+    def _part_facts(
+        self, observation: Observation, part: str, predicates: frozenset[str]
+    ) -> tuple[tuple, tuple, tuple]:
+        """(structural, dynamic, read by part ``measure``) facts of one part, which depend
+        on that part's value alone. The universe (what ``Vocabulary.universe`` gives) is
+        collected only for a program that reads it: a generated one does not, since a
+        reference ranges over ``_ref_<list>`` and an identifier that names no object over
+        ``_value_<fact>_<argument>``."""
+        v = self.model.vocabulary
+        facts = list(v.facts(observation, predicates))
+        structure_facts = list(v.structure_facts(observation, (part,)))
+        structure = [f for f in (*facts, *structure_facts) if f[0] in self.structural]
+        true = [f for f in facts if f[0] not in self.structural]
+        true += [f for f in structure_facts if f[0] not in self.structural | self.by_rule]
+        measure = [f for f in facts if f[0] in self.measure_reads]
+        if self.reads_universe:
+            names = {args[i] for pred, args in facts for i in self.ids[pred]}
+            names.update(a for _, args in structure_facts for a in args if isinstance(a, str))
+            structure += [("_universe", (name,)) for name in sorted(names)]
+        index = self.indexed.get(part)
+        value = getattr(observation, part)
+        if index is not None and value is not None:
+            structure += [(index, (i,)) for i in range(len(value))]
+        return tuple(structure), tuple(true), tuple(measure)
+
+    def measure_facts(self, observation: Observation, read: list[tuple]) -> list[tuple]:
+        """The facts of part ``measure``: ``read`` (from :meth:`facts`) and the measures."""
+        return [*read, *self.model.vocabulary.facts(observation, self.measures)]
 
     def derived(self, atoms) -> Derived:
         """The relations of the shown ``(predicate, arguments)`` atoms of an answer set."""
@@ -190,8 +311,9 @@ class _Grounded:
     literal, and answer symbols are read once per structure: a clingo Symbol's name,
     arguments, hash and equality are each a call into the library, some 10 times the cost
     of the same on a tuple of Python strings. An external's literal is looked up when a
-    decision first sets it: listing all of them (900 for 4 rings of ring_transfer) cost
-    half as much as grounding.
+    decision first sets it: listing all of them (then 900 for 4 rings of ring_transfer,
+    189 since references and identifiers range over what the structure names) cost half
+    as much as grounding.
     """
 
     def __init__(self, control: clingo.Control) -> None:
@@ -369,6 +491,25 @@ class AspBackend:
             raise RuntimeError("the task's program has no answer set (a bug in the compiler)")
         return symbols
 
+    def _measured(
+        self, program: _Program, ctl: clingo.Control, deadline: float | None
+    ) -> list[clingo.Symbol]:
+        """The shown atoms of part ``measure``'s answer, grounded in ``ctl``.
+
+        The part is stratified, so grounding it decides it: every atom the grounder
+        keeps of a shown signature is a fact, and the answer is read off the symbolic
+        atoms without a solve (a solve took about a third of the part's CPU). An atom
+        the grounder left undecided sends the part to the solver, as before.
+        """
+        atoms = ctl.symbolic_atoms
+        found = []
+        for name, arity in program.measured:
+            for atom in atoms.by_signature(name, arity):
+                if not atom.is_fact:
+                    return self._run(ctl, deadline)
+                found.append(atom.symbol)
+        return found
+
     def _solve(self, observation: Observation, deadline: float | None) -> tuple[_Program, Derived]:
         if not isinstance(observation, Observation):
             raise ValueError(
@@ -380,9 +521,10 @@ class AspBackend:
             structure, true, measure_facts = program.facts(observation)
             grounded = self._grounded_for(program, structure)
             if program.measure and program.needs_measure(structure):
+                measure_facts = program.measure_facts(observation, measure_facts)
                 ctl = self._control(program.measure, (_atom(*fact) for fact in measure_facts))
                 ctl.ground([(MEASURE_PART, [])])
-                true.update(grounded.facts(self._run(ctl, deadline)))
+                true.update(grounded.facts(self._measured(program, ctl, deadline)))
             try:
                 symbols = self._run(grounded.control, deadline, grounded.assumptions(true))
             except BaseException:

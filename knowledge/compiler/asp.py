@@ -107,9 +107,12 @@ def shown(model: TaskModel) -> list[tuple[str, int]]:
 
 
 # ------------------------------------------------------------------------- program
-#: Predicates whose facts are fixed for a task's objects (which there are, the sequence):
-#: the program is grounded once for them; the others are ``#external`` atoms.
-STRUCTURAL = ("member", "list", "given")
+#: Predicates whose facts are fixed for a task's objects (which there are, whether a
+#: sequence is given): the program is grounded once for them; the others are
+#: ``#external`` atoms. A list of references (the sequence) is external over its
+#: positions (``_index_<part>``), so the order it gives is no part of the structure: with
+#: it, 300 random 4-ring states of ring_transfer grounded some 100 structures.
+STRUCTURAL = ("member", "given")
 
 
 def reads_measure(model: TaskModel, d) -> bool:
@@ -172,18 +175,85 @@ def _domain(model: TaskModel, pred: str, index: int, var: str) -> str:
         sort, part, values = p.sorts[index], p.parts[index], p.values[index]
         if values is not None:
             return f"{var} = ({'; '.join(values)})" if len(values) > 1 else f"{var} = {values[0]}"
-        item_key = (
-            index == 0
-            and p.origin in ("field", "measure")
-            and model.vocabulary.parts[p.part].kind == "list"
-        )
+        if p.origin == "list" and index == 0:
+            return f"{index_name(p.part)}({var})"
+        item_key = index == 0 and _item_key(model, p)
         if part is not None and item_key:
             return f"{key_name(part)}(_, {var})"
+        if part is not None:
+            return f"{ref_name(part)}({var})"
+        if sort == "id":
+            return f"{value_name(pred, index)}({var})"
         return f"_universe({var})"
     sort = model.defined[pred].sorts[index]
     if sort is not None and sort.part is not None:
         return f"{key_name(sort.part)}(_, {var})"
     return f"_universe({var})"
+
+
+def ref_name(part: str) -> str:
+    return f"_ref_{part}"
+
+
+def stray_name(part: str) -> str:
+    return f"_stray_{part}"
+
+
+def _item_key(model: TaskModel, p) -> bool:
+    """Whether argument 0 of vocabulary predicate ``p`` is the key of the item it is about."""
+    return p.origin in ("field", "measure") and model.vocabulary.parts[p.part].kind == "list"
+
+
+def references(model: TaskModel) -> dict[str, tuple[str | None, ...]]:
+    """Per external fact, the list part each argument references (None: no reference).
+
+    Such an argument's domain is ``_ref_<list>``: the list's keys and the observation's
+    *strays* (``_stray_<list>``), the identifiers it names there that are no key of the
+    list (each one a conflict). With the whole universe instead, 4 rings of ring_transfer
+    had 915 external atoms, most of which no observation of the structure can make true.
+    """
+    found = {}
+    for p in model.vocabulary.predicates.values():
+        if p.origin not in (*STRUCTURAL, "measure"):
+            found[p.name] = tuple(
+                None if i == 0 and _item_key(model, p) else part for i, part in enumerate(p.parts)
+            )
+    found.update(
+        (f.name, f.refs) for f in internal_facts(model) if not f.structural and f.source is None
+    )
+    return {name: refs for name, refs in found.items() if any(refs)}
+
+
+def value_name(pred: str, index: int) -> str:
+    return f"_value_{pred}_{index}"
+
+
+def valued(model: TaskModel) -> dict[str, tuple[int, ...]]:
+    """Per external fact of the vocabulary, its arguments that are identifiers naming no
+    list item (a peg's color).
+
+    Such an argument ranges over the values the observation gives it there
+    (``_value_<pred>_<i>``, structural facts), so a new value is a new structure: such
+    identifiers name what does not change within a task (a peg's color), where a new
+    identifier anywhere in the observation was a new structure before. Over the whole
+    universe, a peg's color gave 4 rings of ring_transfer 120 external atoms, 8 of them
+    ever true, and 392 ground rules of the conflict "two pegs of color K".
+    """
+    found = {}
+    for p in model.vocabulary.predicates.values():
+        if p.origin in (*STRUCTURAL, "measure"):
+            continue
+        found[p.name] = tuple(
+            i
+            for i, (sort, part, values) in enumerate(zip(p.sorts, p.parts, p.values, strict=True))
+            if sort == "id" and part is None and values is None
+        )
+    return {name: found[name] for name in found if found[name]}
+
+
+def referenced(model: TaskModel) -> list[str]:
+    """The list parts an external fact references: the ones with ``_ref_<list>``."""
+    return sorted({part for refs in references(model).values() for part in refs if part})
 
 
 def dynamic(model: TaskModel) -> list[tuple[str, list[str]]]:
@@ -194,7 +264,7 @@ def dynamic(model: TaskModel) -> list[tuple[str, list[str]]]:
         if p.origin not in (*STRUCTURAL, "measure"):
             found.append((p.name, [_domain(model, p.name, i, f"X{i}") for i in range(p.arity)]))
     for fact in internal_facts(model):
-        if not fact.structural:
+        if not fact.structural and fact.source is None:
             found.append((fact.name, fact.domains))
     return found
 
@@ -214,10 +284,22 @@ def program(model: TaskModel) -> str:
     structural.append(("_universe", 1))
     out.append(
         "% Grounded once per task's objects: the facts of its structure (which objects there\n"
-        "% are, the sequence, every identifier the observation names: _universe/1); each\n"
-        "% observation then assigns the external atoms below, and part `measure` first.\n"
+        "% are, the positions of a list of references such as the sequence, every identifier\n"
+        "% the observation names: _universe/1, and those it names as references that are no\n"
+        "% key of their list: _stray_<list>/1, and the values of identifiers that name no\n"
+        "% object: _value_<fact>_<argument>/1); each observation then assigns the external\n"
+        "% atoms below, and part `measure` first.\n"
     )
     out += [f"#defined {name}/{arity}.\n" for name, arity in structural]
+    out += [f"#defined {stray_name(part)}/1.\n" for part in referenced(model)]
+    out += [
+        f"#defined {value_name(pred, i)}/1.\n"
+        for pred, positions in valued(model).items()
+        for i in positions
+    ]
+    for part in referenced(model):
+        out.append(f"{ref_name(part)}(X) :- {key_name(part)}(_, X).\n")
+        out.append(f"{ref_name(part)}(X) :- {stray_name(part)}(X).\n")
     out += [_external(name, domains) for name, domains in dynamic(model)]
     by_measure = measured(model)
     for name in by_measure:
@@ -248,6 +330,9 @@ def program(model: TaskModel) -> str:
         for n, p in v.parts.items()
         if p.kind == "list"
     ]
+    for fact in derived_facts(model):  # the values a field names, for its constraints
+        args = [f"X{i}" for i in range(len(fact.domains))]
+        out.append(rule_text(atom(fact.name, args), [atom(fact.source, args)]) + "\n")
     for plan in model.conflicts:
         out += [text + "\n" for text in _conflict_rules(plan)]
     out += [
@@ -389,6 +474,10 @@ def given_name(part: str) -> str:
     return f"_given_{part}"
 
 
+def index_name(part: str) -> str:
+    return f"_index_{part}"
+
+
 @dataclass(frozen=True)
 class InternalFact:
     """A fact of the observation's structure that the vocabulary's constraints read."""
@@ -396,6 +485,11 @@ class InternalFact:
     name: str
     structural: bool
     domains: list[str]  # per argument, a condition listing its values (for an external)
+    #: per argument, the list part whose keys it references (None: no reference)
+    refs: tuple[str | None, ...] = ()
+    #: the vocabulary predicate with exactly these facts (a field's own fact): then a rule
+    #: derives this one from it, and it is no external atom
+    source: str | None = None
 
 
 def internal_facts(model: TaskModel) -> list[InternalFact]:
@@ -405,25 +499,50 @@ def internal_facts(model: TaskModel) -> list[InternalFact]:
         for n, p in v.parts.items()
         if p.kind == "list"
     }
+    found.update(
+        (index_name(n), InternalFact(index_name(n), True, ["I"]))
+        for n, p in v.parts.items()
+        if p.kind == "refs"
+    )
     for plan in model.conflicts:
         c = plan.constraint
         if c is None or c.kind in ("duplicate", "exact"):
             continue
         part = v.parts[c.part]
+        to = part.field(c.field).to if c.field else part.to
+        value = "_universe(X{})" if to is None else f"{ref_name(to)}(X{{}})"
         if c.kind == "repeated_item":
             name = again_name(c)
-            found[name] = InternalFact(name, False, [f"{key_name(c.part)}(_, X0)", "_universe(X1)"])
+            domains = [f"{key_name(c.part)}(_, X0)", value.format(1)]
+            found[name] = InternalFact(name, False, domains, (None, to))
             continue
         name = val_name(c)
+        source = _own_fact(model, c.part, c.field)
         if part.kind == "record":
-            found[name] = InternalFact(name, False, ["_universe(X0)"])
+            found[name] = InternalFact(name, False, [value.format(0)], (to,), source)
         elif part.kind == "refs":
-            found[name] = InternalFact(name, True, ["I", "V"])
+            domains = [f"{index_name(c.part)}(X0)", value.format(1)]
+            found[name] = InternalFact(name, False, domains, (None, to), source)
             if c.kind == "omitted":
                 found[given_name(c.part)] = InternalFact(given_name(c.part), True, [])
         else:
-            found[name] = InternalFact(name, False, [f"{key_name(c.part)}(_, X0)", "_universe(X1)"])
+            domains = [f"{key_name(c.part)}(_, X0)", value.format(1)]
+            found[name] = InternalFact(name, False, domains, (None, to), source)
     return sorted(found.values(), key=lambda f: f.name)
+
+
+def _own_fact(model: TaskModel, part: str, field: str | None) -> str | None:
+    """The vocabulary's predicate of a field (or of a list of references): its facts are
+    the field's ``_val_`` facts, the key (if any) and each value it names."""
+    for p in model.vocabulary.predicates.values():
+        if p.part == part and p.field == field and p.origin in ("field", "list"):
+            return p.name
+    return None
+
+
+def derived_facts(model: TaskModel) -> list[InternalFact]:
+    """The internal facts a rule derives from the vocabulary's own (see ``source``)."""
+    return [f for f in internal_facts(model) if f.source is not None]
 
 
 def member_name(part: str) -> str:

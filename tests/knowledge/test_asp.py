@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 
@@ -125,6 +126,46 @@ def test_a_grounded_structure_answers_each_observation_alone_in_any_order():
     for order in (range(len(states)), reversed(range(len(states)))):
         assert [i for i in order if harness.outcome(warm, states[i]) != alone[i]] == []
     assert len(warm._grounded) < len(states)  # the same structures served several states
+
+
+def test_every_order_shares_one_grounded_structure_and_strays_extend_it():
+    """The sequence is external over its positions, so observations that differ in their
+    order share one grounded program and still decide each alone; a reference that names
+    no key of its list (a stray) is part of the structure, and its conflict is found."""
+    states = consistent_sample(get_task("ring_transfer"), 3, 60, 5151)
+    given = [obs for obs in states if obs.sequence is not None]
+    assert len({tuple(obs.sequence) for obs in given}) == 6  # every order of 3 rings
+    warm, cold = AspBackend("warm"), AspBackend("cold")
+    for obs in given:
+        assert harness.outcome(warm, obs) == harness.outcome(cold, obs)
+    assert len(warm._grounded) == 1
+    pegs = ("nowhere", "left", "red", "nowhere", "elsewhere", "red")
+    for obs, peg in zip(given[:6], pegs, strict=True):
+        rings = obs.to_json()["rings"]
+        rings[0]["on_peg"] = peg
+        stray = obs.updated(rings=rings)
+        assert harness.outcome(warm, stray) == harness.outcome(cold, stray)
+        assert f"ring {rings[0]['color']} is on unknown peg {peg}" in warm.check(stray)
+        assert harness.outcome(warm, obs) == harness.outcome(cold, obs)
+    # a peg's color is a value of the structure: another one grounds another structure
+    pegs = given[0].to_json()["pegs"]
+    pegs[0]["color"] = "red"
+    recolored = given[0].updated(pegs=pegs)
+    assert harness.outcome(warm, recolored) == harness.outcome(cold, recolored)
+    assert "two pegs of color red" in warm.check(recolored)
+
+
+def test_facts_kept_per_part_are_those_of_its_value():
+    """The backend keeps each part's last values with their facts: an observation that
+    repeats some parts of earlier ones (the pegs, the arms) decides as a cold backend."""
+    states = consistent_sample(get_task("ring_transfer"), 3, 30, 6262)
+    warm, cold = AspBackend("warm"), AspBackend("cold")
+    for obs, other in itertools.pairwise(states):
+        mixed = obs.updated(
+            arms=other.to_json()["arms"], last_action=other.to_json()["last_action"]
+        )
+        for o in (obs, mixed, other):
+            assert harness.outcome(warm, o) == harness.outcome(cold, o)
 
 
 def test_concurrent_decisions_from_threads(asp_backend):
