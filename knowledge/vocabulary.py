@@ -357,8 +357,7 @@ class Vocabulary:
             for name, p in self.predicates.items()
         }
         for pred, args in self.facts(observation) if facts is None else facts:
-            for i in ids[pred]:
-                found.add(args[i])
+            found.update(args[i] for i in ids[pred])
         if structure_facts is None:
             structure_facts = self.structure_facts(observation)
         for _, args in structure_facts:

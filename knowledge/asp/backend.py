@@ -110,8 +110,6 @@ class _Program:
     indexed: dict[str, str]
     #: the ``_key_<list>`` facts' names
     keys: frozenset[str]
-    #: per vocabulary predicate, the arguments that are identifiers (the universe's)
-    ids: dict[str, tuple[int, ...]]
     #: whether part ``base`` reads ``_universe/1`` (a hand-written program may)
     reads_universe: bool
     #: the vocabulary's internal facts that the program derives (``asp.derived_facts``)
@@ -159,20 +157,20 @@ class _Program:
             readers[model.order] = ("order", None)
         readers["_hold"] = ("hold", None)
         return cls(
-            model,
-            base,
-            measure,
-            frozenset(structural),
-            frozenset(
+            model=model,
+            base=base,
+            measure=measure,
+            structural=frozenset(structural),
+            measures=frozenset(
                 p.name for p in model.vocabulary.predicates.values() if p.origin == "measure"
             ),
-            asp.measure_reads(model),
-            tuple(
+            measure_reads=asp.measure_reads(model),
+            measured=tuple(
                 (asp.measured_name(name), model.defined[name].arity) for name in asp.measured(model)
             ),
-            readers,
-            asp.measure_guards(model),
-            {
+            readers=readers,
+            guards=asp.measure_guards(model),
+            references={
                 name: tuple(
                     (i, asp.key_name(part), asp.stray_name(part))
                     for i, part in enumerate(refs)
@@ -180,31 +178,27 @@ class _Program:
                 )
                 for name, refs in asp.references(model).items()
             },
-            {
+            values={
                 pred: tuple((i, asp.value_name(pred, i)) for i in args)
                 for pred, args in valued.items()
             },
-            {
+            indexed={
                 name: asp.index_name(name)
                 for name, part in model.vocabulary.parts.items()
                 if part.kind == "refs"
             },
-            frozenset(
+            keys=frozenset(
                 asp.key_name(name)
                 for name, part in model.vocabulary.parts.items()
                 if part.kind == "list"
             ),
-            {
-                p.name: tuple(i for i, sort in enumerate(p.sorts) if sort == "id")
-                for p in model.vocabulary.predicates.values()
-            },
-            any(
+            reads_universe=any(
                 "_universe" in str(statement)
                 for statement in base
                 if statement.ast_type != clingo_ast.ASTType.Defined
             ),
-            frozenset(f.name for f in asp.derived_facts(model)),
-            tuple(
+            by_rule=frozenset(f.name for f in asp.derived_facts(model)),
+            parts=tuple(
                 (
                     name,
                     frozenset(
@@ -272,9 +266,8 @@ class _Program:
         true += [f for f in structure_facts if f[0] not in self.structural | self.by_rule]
         measure = [f for f in facts if f[0] in self.measure_reads]
         if self.reads_universe:
-            names = {args[i] for pred, args in facts for i in self.ids[pred]}
-            names.update(a for _, args in structure_facts for a in args if isinstance(a, str))
-            structure += [("_universe", (name,)) for name in sorted(names)]
+            names = v.universe(observation, facts, structure_facts)
+            structure += [("_universe", (name,)) for name in names]
         index = self.indexed.get(part)
         value = getattr(observation, part)
         if index is not None and value is not None:

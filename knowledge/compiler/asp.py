@@ -191,6 +191,14 @@ def _domain(model: TaskModel, pred: str, index: int, var: str) -> str:
     return f"_universe({var})"
 
 
+def _external_predicates(model: TaskModel) -> list:
+    """The vocabulary's predicates whose facts are ``#external`` atoms of part ``base``:
+    neither structural nor measures."""
+    return [
+        p for p in model.vocabulary.predicates.values() if p.origin not in (*STRUCTURAL, "measure")
+    ]
+
+
 def ref_name(part: str) -> str:
     return f"_ref_{part}"
 
@@ -212,12 +220,12 @@ def references(model: TaskModel) -> dict[str, tuple[str | None, ...]]:
     list (each one a conflict). With the whole universe instead, 4 rings of ring_transfer
     had 915 external atoms, most of which no observation of the structure can make true.
     """
-    found = {}
-    for p in model.vocabulary.predicates.values():
-        if p.origin not in (*STRUCTURAL, "measure"):
-            found[p.name] = tuple(
-                None if i == 0 and _item_key(model, p) else part for i, part in enumerate(p.parts)
-            )
+    found = {
+        p.name: tuple(
+            None if i == 0 and _item_key(model, p) else part for i, part in enumerate(p.parts)
+        )
+        for p in _external_predicates(model)
+    }
     found.update(
         (f.name, f.refs) for f in internal_facts(model) if not f.structural and f.source is None
     )
@@ -240,9 +248,7 @@ def valued(model: TaskModel) -> dict[str, tuple[int, ...]]:
     ever true, and 392 ground rules of the conflict "two pegs of color K".
     """
     found = {}
-    for p in model.vocabulary.predicates.values():
-        if p.origin in (*STRUCTURAL, "measure"):
-            continue
+    for p in _external_predicates(model):
         found[p.name] = tuple(
             i
             for i, (sort, part, values) in enumerate(zip(p.sorts, p.parts, p.values, strict=True))
@@ -260,9 +266,8 @@ def dynamic(model: TaskModel) -> list[tuple[str, list[str]]]:
     """The facts that change from one observation to the next, as (name, a domain
     condition per argument): the ``#external`` atoms of part ``base``."""
     found = []
-    for p in model.vocabulary.predicates.values():
-        if p.origin not in (*STRUCTURAL, "measure"):
-            found.append((p.name, [_domain(model, p.name, i, f"X{i}") for i in range(p.arity)]))
+    for p in _external_predicates(model):
+        found.append((p.name, [_domain(model, p.name, i, f"X{i}") for i in range(p.arity)]))
     for fact in internal_facts(model):
         if not fact.structural and fact.source is None:
             found.append((fact.name, fact.domains))
