@@ -847,22 +847,51 @@ class TransferExecutor(DecisionExecutor):
         def rim() -> tuple[np.ndarray, np.ndarray] | None:
             return self._opposite_rim(run.ring, give.pose()[0], take_rotation)
 
-        def aim(seen: tuple[np.ndarray, np.ndarray] | None) -> None:
+        def aim(seen: tuple[np.ndarray, np.ndarray] | None, come: bool = False) -> bool:
+            """Take the ``seen`` rim as the grasp, and, to ``come`` from start, the
+            pre-grasp behind it as the way in, where the receiving hand has collision-free
+            poses (False if it has none; True, keeping the aim, if the ring is not seen).
+            A hand already at its pre-grasp backs off to it after a miss."""
             nonlocal take_grasp, take_rotation, take_pre
-            if seen is not None:
-                take_grasp, take_rotation = seen
-                take_pre = take_grasp - HANDOVER_BACKOFF * take_rotation[:, 2]
+            if seen is None:
+                return True
+            grasp, rotation = seen
+            pre = grasp - HANDOVER_BACKOFF * rotation[:, 2]
+            if not take.plan(grasp, rotation).success or (
+                come and not take.plan(pre, rotation).success
+            ):
+                return False
+            take_grasp, take_rotation = grasp, rotation
+            take_pre = pre if come else take_pre
+            return True
 
-        aim(rim())
+        def miss(why: str, reached: bool = True) -> ActionGenerator:
+            logger.info("handover(%s -> %s): %s", giver, receiver, why)
+            if reached:
+                hand.open_gripper()
+                yield from take.line(run, "back_off", take_pre, take_rotation, receiving)
+            yield from self._set_down(run, giver, point, trajectory)
+            trajectory.outcome = receiving.outcome = "failed"
+            return "failed"
+
         receiving = self._begin("handover", run.ring, arm=receiver)
         hand = self.scene.arm(receiver)
+        # A ring turned in the pinch can put the rim it offers right at the giver's hand
+        # (seed 1613: the receiving fingers reached in beside the giver's, and the giver's
+        # withdraw then drove its hand into them and threw the ring off the board), so a
+        # rim the receiving hand cannot take without touching the other arm is not taken.
+        if not aim(rim(), come=True):
+            return (yield from miss("no collision-free receiving pose at the rim it sees", False))
         open_hand(hand)
         yield from self._gesture(
             take, run, "move_and_grasp", "receive", lambda: (take_pre, take_rotation), receiving
         )
         # The pinch creeps on while the receiver comes (2.3 cm in 2 s, seed 301): the rim
         # is looked up again from the pre-grasp, before the last straight reach.
-        aim(rim())
+        if not aim(rim()):
+            return (
+                yield from miss("no collision-free grasp of the rim it sees from its pre-grasp")
+            )
         yield from take.line(run, "reach_in", take_grasp, take_rotation, receiving)
         # It creeps on during the reach too (seed 1602: the far rim swung 13 mm along the
         # receiver's approach in 1.5 s, and the fingers closed short of the tube): the hand
@@ -873,20 +902,14 @@ class TransferExecutor(DecisionExecutor):
             if seen is None:
                 break
             off = float(np.linalg.norm(take.pose()[0] - seen[0]))
-            if not RIM_FOLLOW_TOLERANCE < off < RIM_FOLLOW_REACH or not take.plan(*seen).success:
+            if not RIM_FOLLOW_TOLERANCE < off < RIM_FOLLOW_REACH or not aim(seen):
                 break
-            aim(seen)
             yield from take.line(run, None, take_grasp, take_rotation, receiving)
         run.phase = "close"
         hand.close_gripper()
         yield from take.wait(0.6, receiving)
         if not holds_something(hand):
-            logger.info("handover(%s -> %s): the receiving hand closed on nothing", giver, receiver)
-            hand.open_gripper()
-            yield from take.line(run, "back_off", take_pre, take_rotation, receiving)
-            yield from self._set_down(run, giver, point, trajectory)
-            trajectory.outcome = receiving.outcome = "failed"
-            return "failed"
+            return (yield from miss("the receiving hand closed on nothing"))
         position, rotation = give.pose()
         centre = position + rotation @ self._in_hand.get(giver, np.zeros(3))
         self._keep_in_hand(receiver, centre)
