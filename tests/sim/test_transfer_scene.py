@@ -465,7 +465,19 @@ def _receiver_aims_above_the_ring(h: Harness, receiver: str, monkeypatch) -> Non
     monkeypatch.setattr(h.executor, "_opposite_rim", above)
 
 
-@pytest.mark.parametrize("failure", [_no_receiving_pose, _receiver_aims_above_the_ring])
+def _rim_seen_at_the_giver_s_fingers(h: Harness, receiver: str, monkeypatch) -> None:
+    seen = h.executor._opposite_rim
+
+    def beside(color, held_at, planned):  # a ring turned in the pinch (seed 1613)
+        rim = seen(color, held_at, planned)
+        return None if rim is None else (np.asarray(held_at, dtype=float), rim[1])
+
+    monkeypatch.setattr(h.executor, "_opposite_rim", beside)
+
+
+@pytest.mark.parametrize(
+    "failure", [_no_receiving_pose, _receiver_aims_above_the_ring, _rim_seen_at_the_giver_s_fingers]
+)
 def test_a_hand_over_that_cannot_receive_sets_the_ring_down_where_both_arms_reach(
     harness, monkeypatch, failure
 ):
@@ -475,6 +487,8 @@ def test_a_hand_over_that_cannot_receive_sets_the_ring_down_where_both_arms_reac
     assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
     failure(h, _other(giver), monkeypatch)
     assert h.hand_over(giver, color) == "failed"
+    # the receiving hand never went where it touches the other arm
+    assert h.executor.predicted_contacts().get(f"{_other(giver)}:other_arm", 0) == 0
     h.scene.step(240)
     truth = _truth(h.scene, color)
     assert truth["in_gripper"] is None and truth["on_peg"] is None
