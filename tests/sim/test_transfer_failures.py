@@ -54,43 +54,6 @@ def test_rings_out_of_both_workspaces_end_the_episode_as_a_failure_with_its_reas
     assert result.failure.count("out of both arms' reach") == 2, result.failure
 
 
-@pytest.mark.parametrize(
-    ("seed", "color", "until"),
-    [
-        # The receiver closes on the ring, the giver opens and withdraws, and the ring comes
-        # along on the giver's open fingers; tracking is lost, Q6 drops. Drawn back in the
-        # air the hand swung it along, then carried it to start, and the re-grasps flung it
-        # off the board. The drop lays it on the board first (19 s; regrasped at 26 s).
-        (1402, "green", 21.0),
-        # The receiver misses; the ring, lost by the giver's fingers, stays jammed against
-        # the giver's hand, so the hand-over was retried three times without a receiving
-        # pose (`hold`). It is set down all the same (20 s), dropped, and falls free.
-        (1503, "blue", 25.0),
-    ],
-)
-def test_a_ring_left_hanging_from_a_hand_is_laid_on_the_board(
-    service, monkeypatch, seed, color, until
-):
-    # Both were traced before the receiving hand followed the creeping rim; following it,
-    # both hand-overs complete. Without, the episodes run as traced.
-    monkeypatch.setattr(transfer_executor, "RIM_FOLLOW_MOVES", 0)
-    config = EpisodeConfig(
-        backend="asp", seed=seed, inject="none", control_period=0.1, max_time=until
-    )
-    seen = {}
-
-    def watch(run, scene) -> None:
-        if run.name == "drop" and run.ring == color:
-            seen["drop"] = True
-        seen["ring"] = next(r for r in scene.ground_truth()["rings"] if r["color"] == color)
-
-    run_transfer_episode(config, service.url, keep_trajectories=False, on_tick=watch)
-    assert seen.get("drop"), f"the episode no longer drops the {color} ring: not the traced one"
-    ring = seen["ring"]
-    assert ring["in_gripper"] is None and ring["position"][2] < 2 * ts.RING_TUBE_RADIUS
-    assert shared_reach().point(np.array(ring["position"][:2]))  # where an arm grasps it
-
-
 @pytest.mark.parametrize("follow", [True, False])
 def test_the_receiving_hand_follows_a_rim_that_creeps_during_its_reach(
     service, monkeypatch, follow

@@ -21,6 +21,7 @@ from knowledge.backends import create_backend
 from knowledge.types import Decision, Observation
 from motion.kinematics import IKResult
 from perception.pipeline import Perceiver
+from sim import transfer_executor
 from sim import transfer_scene as ts
 from sim.transfer_episode import ReachModel, TransferFaults, TransferPlant
 from sim.transfer_executor import (
@@ -505,6 +506,62 @@ def test_a_hand_over_that_cannot_receive_sets_the_ring_down_where_both_arms_reac
         assert (decision.action, decision.rule) == ("drop", "Q6")
     finally:
         backend.close()
+
+
+def _hang_from_the_giver_s_open_hand(h: Harness) -> tuple[str, str]:
+    """Present a ring for its hand-over and open the giver's hand: the upright ring stays
+    hooked on the open inner finger, through its hole. Returns the ring and the giver."""
+    color = h.scene.layout.handovers_needed()[0]
+    giver = h.ring(color)["reach"][0]
+    assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
+    run = h.plant.execute(h.handover_decision(giver, color))
+    while run.status == "running" and run.phase != "look":
+        run.advance(CONTROL_STEPS)
+        h.observation = h.plant.observe(run.last_action())
+    h.scene.arm(giver).open_gripper()
+    h.scene.step(10 * CONTROL_STEPS)
+    h.observation = h.plant.observe(run.last_action())
+    truth = _truth(h.scene, color)
+    assert truth["in_gripper"] is None and truth["position"][2] > 0.1  # it hangs
+    return color, giver
+
+
+def _lies_where_an_arm_grasps_it(h: Harness, color: str) -> None:
+    h.scene.step(240)
+    truth = _truth(h.scene, color)
+    assert truth["in_gripper"] is None and truth["position"][2] < 2 * ts.RING_TUBE_RADIUS
+    assert h.reach.point(np.array(truth["position"][:2]))
+
+
+@pytest.mark.parametrize("unhook", [True, False])
+def test_a_drop_lays_a_ring_hanging_from_an_open_hand_on_the_board(harness, monkeypatch, unhook):
+    # Seed 1402 (traced at d6be2a4): the receiver missed, and the giver's withdraw took the
+    # ring along on its open fingers; carried to start after Q6's drop, it was flung off
+    # the board by the re-grasps. The drop finds it hanging and lays it on the board.
+    h = harness(0)
+    color, giver = _hang_from_the_giver_s_open_hand(h)
+    if not unhook:
+        monkeypatch.setattr(h.executor, "_hooked_on", lambda color: None)
+    assert h.drive(transfer_decision("drop", arm=giver, ring=color, rule="Q6")) == "done"
+    if unhook:
+        _lies_where_an_arm_grasps_it(h, color)
+    else:
+        h.scene.step(240)
+        assert _truth(h.scene, color)["position"][2] > 0.1  # still hanging
+
+
+def test_a_hand_over_sets_down_a_ring_hanging_from_the_giver_s_open_hand(harness, monkeypatch):
+    # Seed 1503 (traced at 2ed98be): the receiver missed, the giver's fingers lost the
+    # ring, and it stayed jammed against the giver's hand body, where the fingers' contact
+    # check does not see it; the set-down saw an empty hand and skipped, and three retries
+    # found no receiving pose (`hold`). A hand-over with no receiving pose sets down a ring
+    # the camera sees hanging from the giver as one it holds.
+    h = harness(0)
+    color, giver = _hang_from_the_giver_s_open_hand(h)
+    monkeypatch.setattr(transfer_executor, "holds_something", lambda hand: False)
+    _no_receiving_pose(h, _other(giver), monkeypatch)
+    assert h.hand_over(giver, color) == "failed"
+    _lies_where_an_arm_grasps_it(h, color)
 
 
 # -- faults ---------------------------------------------------------------------------------
