@@ -880,7 +880,7 @@ class TransferExecutor(DecisionExecutor):
         yield from self._gesture(
             take, run, "move_and_grasp", "receive", lambda: (take_pre, take_rotation), receiving
         )
-        # The pinch creeps on while the receiver comes (2.3 cm in 2 s, seed 301; 19 degrees
+        # The pinch creeps on while the receiver comes (2.3 cm in 2 s, seed 301; 20 degrees
         # in 1.5 s, seed 1600): the giver turns it back again, and the rim is looked up
         # again from the pre-grasp, before the last straight reach.
         yield from self._straighten(give, run, trajectory)
