@@ -110,8 +110,7 @@ PRESENT_SETTLE = 0.3
 least two camera frames of it at rest."""
 
 MAX_PRESENT_TURN = math.radians(2.0)
-"""A presented ring seen turned by more than this (radians, its face from the hand-over's x
-axis) is turned back first."""
+"""A presented ring seen turned by more than this about the vertical is turned back first."""
 
 STAGING_HEIGHT = 0.06
 """The giver's DMP brings the flat ring's centre this far above the hand-over point; a
@@ -835,8 +834,15 @@ class TransferExecutor(DecisionExecutor):
         yield from give.wait(PRESENT_SETTLE, trajectory)
         # The pinch creeps: the ring turns slowly about the tube the giver holds, upright
         # now, so its far rim swings towards the giver's hand. The giver turns it back about
-        # its pinch, by the rotation the camera sees, before the receiver comes.
-        yield from self._straighten(give, run, trajectory)
+        # that tube, by the angle the camera sees, before the receiver comes.
+        turn = self._upright_error(run.ring)
+        if turn is not None and abs(turn) > MAX_PRESENT_TURN:
+            run.phase = "straighten"
+            position, rotation = give.pose()
+            straight = _about_z(-turn) @ rotation
+            yield from give.line(run, None, position, straight, trajectory)
+            run.phase = "look"
+            yield from give.wait(PRESENT_SETTLE, trajectory)
 
         def rim() -> tuple[np.ndarray, np.ndarray] | None:
             return self._opposite_rim(run.ring, give.pose()[0], take_rotation)
@@ -880,10 +886,8 @@ class TransferExecutor(DecisionExecutor):
         yield from self._gesture(
             take, run, "move_and_grasp", "receive", lambda: (take_pre, take_rotation), receiving
         )
-        # The pinch creeps on while the receiver comes (2.3 cm in 2 s, seed 301; 20 degrees
-        # in 1.5 s, seed 1600): the giver turns it back again, and the rim is looked up
-        # again from the pre-grasp, before the last straight reach.
-        yield from self._straighten(give, run, trajectory)
+        # The pinch creeps on while the receiver comes (2.3 cm in 2 s, seed 301): the rim
+        # is looked up again from the pre-grasp, before the last straight reach.
         if not aim(rim()):
             return (
                 yield from miss("no collision-free grasp of the rim it sees from its pre-grasp")
@@ -1003,27 +1007,15 @@ class TransferExecutor(DecisionExecutor):
         finger = diameter if diameter @ planned[:, 1] >= 0.0 else -diameter
         return centre + ts.RING_RADIUS * diameter, facing_rotation(approach, finger)
 
-    def _straighten(
-        self, give: ArmMotion, run: TransferRun, trajectory: Trajectory
-    ) -> ActionGenerator:
-        """The giving hand turns the ring it presents about its pinch until the camera sees
-        the ring's face square to the hand-over's x axis again, if it has turned by more
-        than ``MAX_PRESENT_TURN``, and holds it still for the next look."""
-        ring = self._perceived(run.ring)
+    def _upright_error(self, color: str) -> float | None:
+        """How far (radians, about the vertical) the perceived upright ring's normal has
+        turned from the hand-over's x axis, or None if the ring is not seen."""
+        ring = self._perceived(color)
         if ring is None:
-            return
+            return None
         normal = np.asarray(ring.pose.axis, dtype=float)
         normal = normal if normal[0] >= 0.0 else -normal
-        axis = np.cross(normal, [1.0, 0.0, 0.0])
-        angle = math.atan2(float(np.linalg.norm(axis)), float(normal[0]))
-        if angle <= MAX_PRESENT_TURN:
-            return
-        run.phase = "straighten"
-        position, rotation = give.pose()
-        turn = Rotation.from_rotvec(angle * axis / np.linalg.norm(axis)).as_matrix()
-        yield from give.line(run, None, position, turn @ rotation, trajectory)
-        run.phase = "look"
-        yield from give.wait(PRESENT_SETTLE, trajectory)
+        return math.atan2(normal[1], normal[0])
 
     def _perceived(self, color: str | None) -> object | None:
         """Perception's detection of ring ``color`` in the last frame (seen, not kept)."""
@@ -1146,6 +1138,11 @@ class TransferExecutor(DecisionExecutor):
             motion.hold()
         yield
         return "done"
+
+
+def _about_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def yaw_of_finger_axis(axis: np.ndarray) -> float:
