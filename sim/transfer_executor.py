@@ -45,7 +45,7 @@ import dataclasses
 import logging
 import math
 from collections import Counter
-from collections.abc import Callable, Generator, Sequence
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,13 +122,6 @@ RIM_FOLLOW_MOVES = 3
 """Once reached in, the receiving hand moves again to the rim it sees, at most
 ``RIM_FOLLOW_MOVES`` times, while that rim is between ``RIM_FOLLOW_TOLERANCE`` and
 ``RIM_FOLLOW_REACH`` (metres) from its grasp point."""
-
-RIM_TURNS = tuple(math.radians(angle) for angle in (0.0, 15.0, -15.0, 30.0, -30.0))
-"""Where the rim opposite the giver's fingers has no collision-free receiving pose, the
-receiving hand takes the rim this far round the ring from it (radians), nearest first: the
-giver's hand body reaches to within a few centimetres of the opposite rim, and a ring turned
-in the pinch brings it closer (seed 1600: the opposite rim put a receiving finger against
-the giver's hand, 15 degrees round it did not)."""
 
 HANDOVER_BACKOFF = 0.10
 """The receiving hand's DMP ends this far behind the rim, along its approach axis."""
@@ -851,31 +844,26 @@ class TransferExecutor(DecisionExecutor):
             run.phase = "look"
             yield from give.wait(PRESENT_SETTLE, trajectory)
 
-        take_turn = 0.0
+        def rim() -> tuple[np.ndarray, np.ndarray] | None:
+            return self._opposite_rim(run.ring, give.pose()[0], take_rotation)
 
-        def rim(turn: float) -> tuple[np.ndarray, np.ndarray] | None:
-            return self._opposite_rim(run.ring, give.pose()[0], take_rotation, turn)
-
-        def aim(turns: Sequence[float] = RIM_TURNS, come: bool = False) -> bool:
-            """Aim at the first rim the camera shows ``turns`` round the ring from the one
-            opposite the giver's fingers where the receiving hand has collision-free poses:
-            at the rim, and, to ``come`` from start, at the pre-grasp behind it (a hand
-            already at its pre-grasp backs off to it after a miss). False if there is none;
-            True, keeping the aim, if the ring is not seen."""
-            nonlocal take_grasp, take_rotation, take_pre, take_turn
-            for turn in turns:
-                seen = rim(turn)
-                if seen is None:
-                    return True
-                grasp, rotation = seen
-                pre = grasp - HANDOVER_BACKOFF * rotation[:, 2]
-                if take.plan(grasp, rotation).success and (
-                    not come or take.plan(pre, rotation).success
-                ):
-                    take_grasp, take_rotation, take_turn = grasp, rotation, turn
-                    take_pre = pre if come else take_pre
-                    return True
-            return False
+        def aim(seen: tuple[np.ndarray, np.ndarray] | None, come: bool = False) -> bool:
+            """Take the ``seen`` rim as the grasp, and, to ``come`` from start, the
+            pre-grasp behind it as the way in, where the receiving hand has collision-free
+            poses (False if it has none; True, keeping the aim, if the ring is not seen).
+            A hand already at its pre-grasp backs off to it after a miss."""
+            nonlocal take_grasp, take_rotation, take_pre
+            if seen is None:
+                return True
+            grasp, rotation = seen
+            pre = grasp - HANDOVER_BACKOFF * rotation[:, 2]
+            if not take.plan(grasp, rotation).success or (
+                come and not take.plan(pre, rotation).success
+            ):
+                return False
+            take_grasp, take_rotation = grasp, rotation
+            take_pre = pre if come else take_pre
+            return True
 
         def miss(why: str, reached: bool = True) -> ActionGenerator:
             logger.info("handover(%s -> %s): %s", giver, receiver, why)
@@ -892,7 +880,7 @@ class TransferExecutor(DecisionExecutor):
         # (seed 1613: the receiving fingers reached in beside the giver's, and the giver's
         # withdraw then drove its hand into them and threw the ring off the board), so a
         # rim the receiving hand cannot take without touching the other arm is not taken.
-        if not aim(come=True):
+        if not aim(rim(), come=True):
             return (yield from miss("no collision-free receiving pose at the rim it sees", False))
         open_hand(hand)
         yield from self._gesture(
@@ -900,7 +888,7 @@ class TransferExecutor(DecisionExecutor):
         )
         # The pinch creeps on while the receiver comes (2.3 cm in 2 s, seed 301): the rim
         # is looked up again from the pre-grasp, before the last straight reach.
-        if not aim():
+        if not aim(rim()):
             return (
                 yield from miss("no collision-free grasp of the rim it sees from its pre-grasp")
             )
@@ -910,11 +898,11 @@ class TransferExecutor(DecisionExecutor):
         # follows the rim the camera sees, where it has a collision-free pose. A rim further
         # off than creep takes it there was knocked, and is not chased.
         for _ in range(RIM_FOLLOW_MOVES):
-            seen = rim(take_turn)
+            seen = rim()
             if seen is None:
                 break
             off = float(np.linalg.norm(take.pose()[0] - seen[0]))
-            if not RIM_FOLLOW_TOLERANCE < off < RIM_FOLLOW_REACH or not aim((take_turn,)):
+            if not RIM_FOLLOW_TOLERANCE < off < RIM_FOLLOW_REACH or not aim(seen):
                 break
             yield from take.line(run, None, take_grasp, take_rotation, receiving)
         run.phase = "close"
@@ -997,14 +985,13 @@ class TransferExecutor(DecisionExecutor):
             yield from self._unhook(giver, run)
 
     def _opposite_rim(
-        self, color: str, held_at: np.ndarray, planned: np.ndarray, turn: float = 0.0
+        self, color: str, held_at: np.ndarray, planned: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray] | None:
         """The receiver's grasp position (3,) and rotation (3, 3) from the ring perceived in
-        the giver's hand at ``held_at`` (3,): the rim opposite the giver's fingers, or
-        ``turn`` radians round the ring's axis from it, the fingers closing along the
-        diameter there and the hand approaching the ring's face, each the way nearer the
-        ``planned`` grasp rotation (3, 3). None if the ring is not seen, or not where a
-        held ring can be."""
+        the giver's hand at ``held_at`` (3,): the rim opposite the giver's fingers, the
+        fingers closing along that diameter and the hand approaching the ring's face, each
+        the way nearer the ``planned`` grasp rotation (3, 3). None if the ring is not seen,
+        or not where a held ring can be."""
         ring = self._perceived(color)
         if ring is None:
             return None
@@ -1016,8 +1003,6 @@ class TransferExecutor(DecisionExecutor):
             logger.info("%s ring seen %.3f m from the giver's fingers; not used", color, length)
             return None
         diameter /= length
-        normal = normal / np.linalg.norm(normal)
-        diameter = Rotation.from_rotvec(turn * normal).apply(diameter)
         approach = normal if normal @ planned[:, 2] >= 0.0 else -normal
         finger = diameter if diameter @ planned[:, 1] >= 0.0 else -diameter
         return centre + ts.RING_RADIUS * diameter, facing_rotation(approach, finger)

@@ -469,8 +469,8 @@ def _receiver_aims_above_the_ring(h: Harness, receiver: str, monkeypatch) -> Non
 def _rim_seen_at_the_giver_s_fingers(h: Harness, receiver: str, monkeypatch) -> None:
     seen = h.executor._opposite_rim
 
-    def beside(color, held_at, planned, turn=0.0):  # a ring turned in the pinch (seed 1613)
-        rim = seen(color, held_at, planned, turn)
+    def beside(color, held_at, planned):  # a ring turned in the pinch (seed 1613)
+        rim = seen(color, held_at, planned)
         return None if rim is None else (np.asarray(held_at, dtype=float), rim[1])
 
     monkeypatch.setattr(h.executor, "_opposite_rim", beside)
