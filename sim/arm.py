@@ -43,6 +43,11 @@ _FINGER_SPEED = 0.1  # m/s per finger: the hand closes in about a third of a sec
 FINGER_FORCE = 40.0
 """Newtons per finger: the Panda hand's continuous grasp force is 70 N in total."""
 FINGER_FRICTION = {"lateralFriction": 1.5, "spinningFriction": 1.0, "rollingFriction": 1.0}
+FINGER_LIMIT = 0.04
+"""Finger joint upper limit (each finger), metres: the Panda hand opens to 8 cm."""
+RELEASE_MARGIN = 0.005
+"""A hand letting go of something that holds its fingers wider apart than its opening opens
+each finger this much (metres) beyond where it is."""
 
 
 @functools.cache
@@ -121,6 +126,7 @@ class PandaArm:
         self._gripper_command = "open"
         self._finger_target = self.finger_open
         self._slipping: int | None = None  # the body whose grasp inject_slip made fail
+        self._releasing = False  # opened wider than finger_open, until the fingers touch nothing
 
     # -- arm -----------------------------------------------------------------------------
 
@@ -161,13 +167,22 @@ class PandaArm:
     # -- gripper -------------------------------------------------------------------------
 
     def open_gripper(self) -> None:
-        """Command the fingers open (``2 * finger_open``)."""
+        """Command the fingers open (``2 * finger_open``), or, letting go of something that
+        holds them wider apart than that, ``RELEASE_MARGIN`` beyond where they are: opening
+        never squeezes. (ring_transfer seed 1723, move: a ring wedged 3.8 cm across a closed
+        hand that opens to 3.2 cm was pinched again by "open" and lifted off its peg.) The
+        fingers return to ``finger_open`` once they touch nothing (:meth:`after_step`)."""
+        target = self.finger_open
+        if self._gripper_command == "closed":
+            target = max(target, min(FINGER_LIMIT, self.gripper_width() / 2 + RELEASE_MARGIN))
         self._gripper_command = "open"
-        self._command_fingers(self.finger_open)
+        self._releasing = target > self.finger_open
+        self._command_fingers(target)
 
     def close_gripper(self) -> None:
         """Command the fingers shut; they stop on what is between them, squeezing it."""
         self._gripper_command = "closed"
+        self._releasing = False
         self._command_fingers(0.0)
 
     def gripper_state(self) -> str:
@@ -198,6 +213,11 @@ class PandaArm:
                 maxVelocity=_FINGER_SPEED,
             )
 
+    def _fingers_touch_anything(self) -> bool:
+        return any(
+            self._client.getContactPoints(bodyA=self.body, linkIndexA=link) for link in FINGER_LINKS
+        )
+
     def pinches(self, body: int) -> bool:
         """Whether ``body`` touches both fingers."""
         return all(self._client.getContactPoints(self.body, body, link) for link in FINGER_LINKS)
@@ -217,7 +237,11 @@ class PandaArm:
 
     def after_step(self) -> None:
         """Called by the scene after every physics step: restore the grip once the slipping
-        body is out of the fingers (they then close on nothing)."""
+        body is out of the fingers (they then close on nothing), and bring fingers opened
+        wide for a release back to ``finger_open`` once they touch nothing."""
+        if self._releasing and not self._fingers_touch_anything():
+            self._releasing = False
+            self._command_fingers(self.finger_open)
         if self._slipping is None:
             return
         touching = any(

@@ -499,7 +499,9 @@ class GraspFrameMotion:
     ) -> ActionGenerator:
         """Follow a gesture's DMP to the goal position (3,) of ``pose_of()``, re-read every
         step (online re-planning), the wrist turning to its orientation with a minimum-jerk
-        profile over the DMP's time (planned again when that is a new object)."""
+        profile over the DMP's time. A new orientation object is turned to from the one
+        commanded at that step, over the DMP's remaining time (or the wrist's least turning
+        time, if longer): the wrist never jumps."""
         run.phase, run.progress = phase, 0.0
         start, start_orientation = self.pose()
         goal, orientation = pose_of()
@@ -510,6 +512,11 @@ class GraspFrameMotion:
             {"center": o.center.tolist(), "axes": o.axes.tolist()} for o in obstacles
         ]
         turn = self.turn(start_orientation, orientation)
+        turn_start, turn_time = 0.0, dmp_run.tau
+
+        def turned() -> object:
+            return turn(minimum_jerk(min(1.0, (dmp_run.state.t - turn_start) / turn_time)))
+
         while not dmp_run.done:
             new_goal, new_orientation = pose_of()
             if np.linalg.norm(new_goal - goal) > 1e-6:
@@ -518,12 +525,16 @@ class GraspFrameMotion:
                 logger.info(
                     "%s %s: DMP goal changed online to %s", self.name, phase, np.round(goal, 4)
                 )
-            x = dmp_run.step(goal=goal)
-            fraction = min(1.0, dmp_run.state.t / dmp_run.tau)
             if new_orientation is not orientation:
-                orientation = new_orientation
-                turn = self.turn(start_orientation, orientation)
-            self.command(x, turn(minimum_jerk(fraction)))
+                commanded, orientation = turned(), new_orientation
+                turn, turn_start = self.turn(commanded, orientation), dmp_run.state.t
+                turn_time = max(
+                    dmp_run.tau - turn_start,
+                    self.turn_seconds(commanded, orientation),
+                    scene_module.DT,
+                )
+            x = dmp_run.step(goal=goal)
+            self.command(x, turned())
             # Progress is the share of the way covered (the DMP reaches most of its
             # goal early and then converges slowly), so "mid-carry" is mid-way.
             covered = 1.0 - np.linalg.norm(goal - x) / max(np.linalg.norm(goal - start), 1e-6)

@@ -667,13 +667,9 @@ class TransferExecutor(DecisionExecutor):
             if not motion.plan(*goal.pose).success:
                 trajectory.outcome = "failed"
                 return "failed"
-        first_rotation = goal.pose[1]
-
-        def pregrasp() -> tuple[np.ndarray, np.ndarray]:
-            # the wrist turns to the first grasp rotation, a moved ring's only on the descent
-            return goal.pregrasp(), first_rotation
-
-        yield from self._approach(run, motion, pregrasp, trajectory)
+        # a moved ring's grasp rotation at once: its hand may not clear the pegs at the first
+        # one (seed 1731, move: the hand's side pressed on a tall peg until the descent turned)
+        yield from self._approach(run, motion, lambda: (goal.pregrasp(), goal.pose[1]), trajectory)
         grasp, grasp_rotation = goal.pose
         if not (yield from self._close_on(run, motion, hand, grasp, grasp_rotation, trajectory)):
             logger.info("move_and_grasp(%s, %s): the hand closed on nothing", arm, run.ring)

@@ -11,6 +11,7 @@ while the action is in its committed part.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -199,6 +200,25 @@ def test_rings_start_threaded_on_their_grey_pegs():
             assert not ring["on_target"] and ring["in_gripper"] is None
         grey = [p for p in truth["pegs"] if p["color"] == ts.START_COLOR]
         assert len(grey) == len(truth["rings"]) and all(p["height"] < 0.045 for p in grey)
+
+
+def test_opening_lets_go_of_what_holds_the_fingers_wider_than_the_opening():
+    # Seed 1723, move (traced at 2c8cc8a): a ring wedged 3.8 cm across a closed hand that
+    # opens to 3.2 cm; "open" squeezed it again, and the retreat lifted it off its peg.
+    with ts.RingTransferScene(0) as scene:
+        arm, client = scene.arm("left"), scene.client
+        arm.reset_fingers(0.0195)  # the pads 0.5 mm off the ball: it cannot fall first
+        position, quaternion = arm.ee_pose()
+        sphere = client.createCollisionShape(pybullet.GEOM_SPHERE, radius=0.019)
+        ball = client.createMultiBody(ts.RING_MASS, sphere, -1, position, quaternion)
+        arm.close_gripper()
+        scene.step(120)
+        assert arm.pinches(ball) and arm.gripper_width() == pytest.approx(0.038, abs=0.002)
+        arm.open_gripper()
+        scene.step(120)
+        assert not arm.pinches(ball)
+        assert client.getBasePositionAndOrientation(ball)[0][2] < position[2] - 0.1  # it fell
+        assert arm.gripper_width() == pytest.approx(2 * ts.FINGER_OPEN, abs=1e-3)  # and back
 
 
 def _trace(scene: ts.RingTransferScene) -> np.ndarray:
@@ -620,6 +640,45 @@ def test_a_ring_moved_during_its_approach_is_grasped_where_it_lies_now(harness):
     assert truth["in_gripper"] == arm
     assert np.linalg.norm(np.subtract(truth["position"][:2], moved["to"])) < 0.02
     assert h.ring(color)["on_peg"] is None  # it lies free now: no extraction needed
+
+
+def test_a_ring_moved_beside_a_tall_peg_is_approached_with_the_hand_clear_of_it(harness):
+    # Seed 1731, move (traced at 2c8cc8a): the red ring was moved beside the tall yellow
+    # peg; the hand kept its first grasp rotation until the descent, its side on the peg
+    # (22 commanded configurations touching it), and pybullet threw the ring off the board.
+    h = harness(1731, fault="move")
+    assert h.grasp("right", "red") == "done"
+    assert h.faults.injected["ring"] == "red"
+    assert h.executor.predicted_contacts() == {}
+    assert _truth(h.scene, "red")["in_gripper"] == "right"
+
+
+def test_a_new_wrist_orientation_is_turned_to_from_where_the_wrist_is(harness, monkeypatch):
+    # a moved ring's grasp rotation arrives mid-approach: the wrist turns on, never jumps
+    h = harness(0)
+    motion = h.executor.motion["left"]
+    start, rotation = motion.pose()
+    goal = start + np.array([0.0, -0.15, -0.15])
+    cos, sin = math.cos(0.5), math.sin(0.5)  # 0.5 rad of yaw
+    turned = rotation @ np.array([[cos, -sin, 0.0], [sin, cos, 0.0], [0.0, 0.0, 1.0]])
+    halfway = [None]
+
+    def pose_of():
+        return goal, rotation if halfway[0] is None else turned
+
+    commanded = []
+    command = motion.command
+    monkeypatch.setattr(motion, "command", lambda p, r: (commanded.append(r), command(p, r)))
+    run = dataclasses.make_dataclass("Run", [("phase", str, ""), ("progress", float, 0.0)])()
+    trajectory = transfer_executor.ArmTrajectory("move_and_grasp", None, 0.0, arm="left")
+    gesture = h.executor.gestures["move_and_grasp"]
+    for _ in motion.dmp(run, gesture, "approach", pose_of, [], trajectory):
+        h.scene.step()
+        if halfway[0] is None and run.progress > 0.5:
+            halfway[0] = len(commanded)
+    steps = [transfer_executor.rotation_angle(a, b) for a, b in itertools.pairwise(commanded)]
+    assert halfway[0] is not None and max(steps) < 0.02
+    assert transfer_executor.rotation_angle(commanded[-1], turned) < 1e-3
 
 
 def test_clearing_the_view_takes_both_arms_back_to_start(harness):
