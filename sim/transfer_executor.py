@@ -303,6 +303,14 @@ def rim_direction(
     return nearest_clear_direction(preferred, clearance, 0.0, step_deg)
 
 
+def lowest_point(ring: object) -> float:
+    """Height (metres) of the lowest point of a perceived ring (its fitted centre and
+    plane normal, ``ring.pose``)."""
+    tilt = abs(float(np.asarray(ring.pose.axis)[2]))
+    lowest = ring.pose.center[2] - ts.RING_OUTER_RADIUS * math.sqrt(max(0.0, 1.0 - tilt**2))
+    return float(lowest - ts.RING_TUBE_RADIUS * tilt)
+
+
 def rim_rise(radial: np.ndarray, axis: np.ndarray) -> float:
     """Height of the rim point in horizontal direction ``radial`` (2,, unit) above the
     ring's centre, per metre of radius, for a ring whose plane has unit normal ``axis`` (3,):
@@ -969,6 +977,14 @@ class TransferExecutor(DecisionExecutor):
             trajectory,
         )
         laid = centre - self._centre_offset(giver, flat)
+        ring = self._perceived(run.ring)
+        if ring is not None:
+            # A ring turned in the pinch hangs tilted below the hand: lowered as if flat, its
+            # low rim is pressed into the board and out of the fingers, and the hand slides
+            # into its hole (seed 1804, move: it then rode on the hand like a bracelet).
+            # The hand stops where the ring the camera sees has its underside that high.
+            hand_height = give.pose()[0][2]
+            laid[2] = max(laid[2], hand_height - (lowest_point(ring) - SET_DOWN_CLEARANCE))
         yield from give.line(run, "set_down", laid, flat, trajectory)
         run.phase = "release"
         self.scene.arm(giver).open_gripper()
@@ -1105,11 +1121,8 @@ class TransferExecutor(DecisionExecutor):
         the board, not the hand, bears the ring. Drawn back in the air, the hand swings the
         hanging ring along. The hand goes as low as it has collision-free IK for."""
         motion = self.motion[arm]
-        ring = self._perceived(run.ring)
+        lowest = lowest_point(self._perceived(run.ring))
         position, rotation = motion.pose()
-        tilt = abs(float(np.asarray(ring.pose.axis)[2]))
-        lowest = ring.pose.center[2] - ts.RING_OUTER_RADIUS * math.sqrt(max(0.0, 1.0 - tilt**2))
-        lowest -= ts.RING_TUBE_RADIUS * tilt
         logger.info(
             "%s: the %s ring hangs from the %s hand; laid on the board", run.name, run.ring, arm
         )

@@ -17,6 +17,7 @@ import math
 import numpy as np
 import pybullet
 import pytest
+from scipy.spatial.transform import Rotation
 
 from knowledge.backends import create_backend
 from knowledge.types import Decision, Observation
@@ -526,6 +527,52 @@ def test_a_hand_over_that_cannot_receive_sets_the_ring_down_where_both_arms_reac
         assert (decision.action, decision.rule) == ("drop", "Q6")
     finally:
         backend.close()
+
+
+def _turn_in_the_pinch(h: Harness, arm: str, color: str, angle: float) -> None:
+    """Turn the ring held by ``arm`` by ``angle`` (radians) about the pinched tube, as a
+    rim pinch lets it turn now and then, and let the pinch settle."""
+    client, ring = h.scene.client, h.scene.rings[color]
+    centre, quaternion = (np.asarray(v) for v in client.getBasePositionAndOrientation(ring))
+    normal = quaternion_to_matrix(quaternion)[:, 2]
+    radial = np.asarray(h.scene.arm(arm).ee_pose()[0]) - centre
+    radial -= (radial @ normal) * normal
+    radial /= np.linalg.norm(radial)
+    tube = centre + ts.RING_RADIUS * radial  # the pinched point of the centreline
+    turn = Rotation.from_rotvec(angle * np.cross(normal, radial))
+    client.resetBasePositionAndOrientation(
+        ring, tube + turn.apply(centre - tube), (turn * Rotation.from_quat(quaternion)).as_quat()
+    )
+    h.scene.step(CONTROL_STEPS)
+    h.observation = h.plant.observe(None)
+    assert _truth(h.scene, color)["in_gripper"] == arm
+
+
+def test_a_ring_turned_in_the_giver_s_pinch_is_set_down_off_the_hand(harness, monkeypatch):
+    # Seed 1804, move (traced at 3175590): after a missed hand-over the giver set the yellow
+    # ring down turned 70 degrees in its pinch. Lowered as if it lay flat, its low rim was
+    # pressed into the board and out of the fingers, the hand slid into its hole, and the
+    # ring rode up on the hand like a bracelet until the re-grasps threw it off the board.
+    h = harness(0)
+    color = h.scene.layout.handovers_needed()[0]
+    giver = h.ring(color)["reach"][0]
+    assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
+    _no_receiving_pose(h, _other(giver), monkeypatch)
+    # brought higher than usual over the hand-over point, where it has room to turn
+    monkeypatch.setattr(transfer_executor, "STAGING_HEIGHT", 0.13)
+    run = h.plant.execute(h.handover_decision(giver, color))
+    while not (run.phase == "bring" and run.progress > 0.95):
+        run.advance(CONTROL_STEPS)
+        h.observation = h.plant.observe(run.last_action())
+    _turn_in_the_pinch(h, giver, color, math.radians(-65))  # its far side down
+    while run.status == "running":
+        run.advance(CONTROL_STEPS)
+        h.observation = h.plant.observe(run.last_action())
+    assert run.status == "failed"
+    h.scene.step(240)
+    truth = _truth(h.scene, color)
+    assert truth["in_gripper"] is None and truth["position"][2] < 2 * ts.RING_TUBE_RADIUS
+    assert not h.scene.client.getContactPoints(h.scene.rings[color], h.scene.arm(giver).body)
 
 
 def _hang_from_the_giver_s_open_hand(h: Harness) -> tuple[str, str]:
