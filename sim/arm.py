@@ -126,7 +126,6 @@ class PandaArm:
         self._gripper_command = "open"
         self._finger_target = self.finger_open
         self._slipping: int | None = None  # the body whose grasp inject_slip made fail
-        self._releasing = False  # opened wider than finger_open, until the fingers touch nothing
 
     # -- arm -----------------------------------------------------------------------------
 
@@ -176,13 +175,11 @@ class PandaArm:
         if self._gripper_command == "closed":
             target = max(target, min(FINGER_LIMIT, self.gripper_width() / 2 + RELEASE_MARGIN))
         self._gripper_command = "open"
-        self._releasing = target > self.finger_open
         self._command_fingers(target)
 
     def close_gripper(self) -> None:
         """Command the fingers shut; they stop on what is between them, squeezing it."""
         self._gripper_command = "closed"
-        self._releasing = False
         self._command_fingers(0.0)
 
     def gripper_state(self) -> str:
@@ -239,8 +236,7 @@ class PandaArm:
         """Called by the scene after every physics step: restore the grip once the slipping
         body is out of the fingers (they then close on nothing), and bring fingers opened
         wide for a release back to ``finger_open`` once they touch nothing."""
-        if self._releasing and not self._fingers_touch_anything():
-            self._releasing = False
+        if self._finger_target > self.finger_open and not self._fingers_touch_anything():
             self._command_fingers(self.finger_open)
         if self._slipping is None:
             return

@@ -706,8 +706,7 @@ def test_a_new_wrist_orientation_is_turned_to_from_where_the_wrist_is(harness, m
     motion = h.executor.motion["left"]
     start, rotation = motion.pose()
     goal = start + np.array([0.0, -0.15, -0.15])
-    cos, sin = math.cos(0.5), math.sin(0.5)  # 0.5 rad of yaw
-    turned = rotation @ np.array([[cos, -sin, 0.0], [sin, cos, 0.0], [0.0, 0.0, 1.0]])
+    turned = rotation @ Rotation.from_euler("z", 0.5).as_matrix()  # 0.5 rad of yaw
     halfway = [None]
 
     def pose_of():
