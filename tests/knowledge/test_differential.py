@@ -1,7 +1,8 @@
 """The exhaustive differential on the widened 3-ring space (every state, each of 12 ring
 orders): asp decides exactly as the backends of the first wave did (de6ed05: decisions,
-rules, ``because`` sentences, conflicts) and the independent checker accepts every
-decision; warm == cold and owl == asp on seeded samples (a cold decision grounds anew, about
+rules, ``because`` sentences, conflicts) except in the states where R2's added alternative
+(the README's reading: a move_and_grasp of a ring already on its peg goes on with the next
+ring) replaces the first wave's hold, and the independent checker accepts every decision; warm == cold and owl == asp on seeded samples (a cold decision grounds anew, about
 13 ms each: the whole space is 8 minutes; owl's whole space runs in
 ``surgkb task check knowledge/tasks/peg_and_ring``)."""
 
@@ -13,13 +14,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pegring import TASK, space
+from pegring import TASK, checker, space
 
 from knowledge import harness
 from knowledge.asp.backend import AspBackend
 
 REFERENCE = Path(__file__).parent / "data" / "peg_and_ring_de6ed05.sha256"
 CHUNK = 256
+#: the states of the space where R2's added alternative applies (de6ed05 held in all)
+READING_COVERS = 864
 OWL_SAMPLE = 300
 COLD_SAMPLE = 1000
 
@@ -44,11 +47,40 @@ def digests(outcomes: list[dict]) -> list[str]:
     ]
 
 
-def test_asp_decides_exactly_as_the_first_wave(asp_outcomes):
+def covered_by_the_reading(state) -> bool:
+    """A move_and_grasp running or failed of a ring that is on its peg, the gripper open and
+    a next ring left, in a consistent observation: where R2's added alternative fires."""
+    last = state.last_action
+    return (
+        last is not None
+        and last.name == "move_and_grasp"
+        and last.status in ("running", "failed")
+        and any(r.color == last.ring and r.on_peg for r in state.rings)
+        and state.robot.gripper == "open"
+        and not checker.conflicts(state)
+        and checker.next_ring(state) is not None
+    )
+
+
+def test_asp_decides_exactly_as_the_first_wave_outside_the_reading_of_r2(states, asp_outcomes):
+    covered = [covered_by_the_reading(s) for s in states]
+    assert sum(covered) == READING_COVERS
     expected = [line for line in REFERENCE.read_text().splitlines() if not line.startswith("#")]
-    got = digests(asp_outcomes)
+    got = digests([o for o, c in zip(asp_outcomes, covered, strict=True) if not c])
     differing = [i * CHUNK for i, (a, b) in enumerate(zip(got, expected, strict=True)) if a != b]
-    assert differing == [], f"outcomes differ in the states starting at {differing[:5]}"
+    assert differing == [], f"outcomes differ in the uncovered states from {differing[:5]}"
+
+
+def test_where_the_reading_of_r2_applies_the_next_ring_is_grasped(states, asp_outcomes):
+    for state, got in zip(states, asp_outcomes, strict=True):
+        if covered_by_the_reading(state):
+            ring = state.last_action.ring
+            assert (got["action"], got["rule"], got["ring"]) == (
+                "move_and_grasp",
+                "R2",
+                checker.next_ring(state),
+            ), state.to_json()
+            assert f"ring {ring} is on its peg already" in got["because"]
 
 
 def test_asp_decisions_pass_the_independent_checker(states, asp_outcomes, capsys):

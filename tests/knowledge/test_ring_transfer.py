@@ -84,6 +84,24 @@ def test_a_ring_dropped_during_a_hand_over_is_grasped_again_by_an_arm_that_reach
     assert regrasp.ring == trace[at].ring and regrasp.arm in fallen.reach
 
 
+def test_a_ring_that_falls_onto_its_target_peg_while_approached_again_is_left_there(backend):
+    episode = EPISODES["a dropped ring falls onto its target peg while re-grasped"]
+    trace = decisions(backend, episode)
+    fell = next(
+        i
+        for i, (step, d) in enumerate(zip(episode.steps, trace, strict=True))
+        if step.observation.last_action is not None
+        and step.observation.last_action.name == "move_and_grasp"
+        and d.ring != step.observation.last_action.ring
+    )
+    assert [(d.action, d.ring) for d in trace[fell - 1 : fell + 1]] == [
+        ("move_and_grasp", "blue"),
+        ("move_and_grasp", "green"),
+    ]
+    assert trace[fell].rule == "Q2" and "ring blue is placed already" in trace[fell].because
+    assert trace[-1].action == "end"
+
+
 def test_the_space_sizes_are_what_the_axes_multiply_to():
     for size, documented in ((2, 160_800), (3, 1_164_000)):
         # none; move_to_start and end x status; 4 ring actions x arm x ring x status; hand-overs

@@ -41,6 +41,23 @@ def test_missed_grasp_is_retried(backend):
     assert trace[3:5] == [("move_and_grasp", "red"), ("move_and_grasp", "red")]
 
 
+def test_a_ring_that_falls_onto_its_peg_while_approached_again_is_left_there(backend):
+    episode = scenarios.fell_onto_its_peg()
+    trace = run(backend, episode)
+    assert trace == expected(episode)
+    fell = next(
+        i
+        for i, s in enumerate(episode.steps)
+        if s.observation.last_action is not None
+        and s.observation.last_action.name == "move_and_grasp"
+        and s.expect["ring"] != s.observation.last_action.ring
+    )
+    assert trace[fell - 1 : fell + 1] == [("move_and_grasp", "red"), ("move_and_grasp", "green")]
+    decision = backend.decide(episode.steps[fell].observation)
+    assert decision.rule == "R2" and "ring red is on its peg already" in decision.because
+    assert trace[-1] == ("end", None)
+
+
 def test_every_episode_step_passes_the_checker(backend):
     for episode in scenarios.episodes():
         for step in episode.steps:

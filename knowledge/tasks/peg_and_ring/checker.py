@@ -87,12 +87,17 @@ def rule_preconditions(observation: Observation) -> dict[str, list[tuple[str, bo
     obs, last = observation, observation.last_action
     ee, gripper, tracking = obs.robot.ee_at_start, obs.robot.gripper, obs.tracking
     upcoming = next_ring(obs)
+    on_peg = {r.color for r in obs.rings if r.on_peg}
     no_ring_action = last is None or last.name == "move_to_start"
     grasp_trigger = (
         (ee and no_ring_action)
         or _is(last, "carry_and_leave", ("done",))
         or _is(last, "drop", ("done",))
-        or (_is(last, "move_and_grasp", ("running", "failed")) and last.ring == upcoming)
+        or (
+            _is(last, "move_and_grasp", ("running", "failed"))
+            # or of a ring that fell onto its peg meanwhile (the README's reading)
+            and (last.ring == upcoming or last.ring in on_peg)
+        )
     )
     carry_trigger = _is(last, "move_and_grasp", ("done",)) or (
         _is(last, "carry_and_leave", ("running", "failed")) and tracking is True
@@ -111,7 +116,7 @@ def rule_preconditions(observation: Observation) -> dict[str, list[tuple[str, bo
             ("a next ring exists", upcoming is not None),
             (
                 "at start with no ring action yet, carry_and_leave/drop done, or "
-                "move_and_grasp of the next ring running or failed",
+                "move_and_grasp of the next ring or of a ring on its peg running or failed",
                 bool(grasp_trigger),
             ),
         ],

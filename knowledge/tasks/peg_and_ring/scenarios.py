@@ -186,8 +186,11 @@ def _started(sequence: Sequence[str]) -> tuple[_Script, str]:
     return script, script.sequence[0]
 
 
-def drop_and_regrasp(sequence: Sequence[str] = COLORS) -> Episode:
-    """The first ring falls during the carry: drop, re-grasp the same ring, finish the task."""
+def _first_dropped_in_its_carry(
+    sequence: Sequence[str], fell_at: Sequence[float]
+) -> tuple[_Script, str]:
+    """The first ring grasped and carried until it falls at ``fell_at``; the drop done, the
+    robot is sent to grasp it again."""
     script, first = _started(sequence)
     script.grasp(first)
     script.rings[first] = _in_gripper(first, 0.4)
@@ -197,7 +200,7 @@ def drop_and_regrasp(sequence: Sequence[str] = COLORS) -> Episode:
         tracking=True,
         last=("carry_and_leave", first, "running"),
     )
-    script.rings[first] = board_ring(first, (0.52, -0.05, BOARD_Z))  # where it fell
+    script.rings[first] = board_ring(first, fell_at)
     script.observe(
         ("drop", first),
         gripper="closed",
@@ -206,8 +209,27 @@ def drop_and_regrasp(sequence: Sequence[str] = COLORS) -> Episode:
     )
     script.observe(("drop", first), gripper="closed", last=("drop", first, "running"))
     script.observe(("move_and_grasp", first), last=("drop", first, "done"))
+    return script, first
+
+
+def drop_and_regrasp(sequence: Sequence[str] = COLORS) -> Episode:
+    """The first ring falls during the carry: drop, re-grasp the same ring, finish the task."""
+    script, _ = _first_dropped_in_its_carry(sequence, (0.52, -0.05, BOARD_Z))
     script.place_all(script.sequence)
     return Episode("drop during carry and re-grasp", tuple(script.steps))
+
+
+def fell_onto_its_peg(sequence: Sequence[str] = COLORS) -> Episode:
+    """The first ring, dropped beside its peg, falls around it while it is approached again:
+    it is on its peg, so the next ring is grasped (the README's reading of R2)."""
+    x, y, _ = PEG_POSITIONS[sequence[0]]
+    script, first = _first_dropped_in_its_carry(sequence, (x + 0.03, y, BOARD_Z + 0.02))
+    script.observe(("move_and_grasp", first), last=("move_and_grasp", first, "running"))
+    script.rings[first] = on_peg(first)
+    rest = script.sequence[1:]
+    script.observe(("move_and_grasp", rest[0]), last=("move_and_grasp", first, "running"))
+    script.place_all(rest)
+    return Episode("a dropped ring falls onto its peg while re-grasped", tuple(script.steps))
 
 
 def missed_grasp(sequence: Sequence[str] = COLORS) -> Episode:
@@ -232,4 +254,11 @@ def moved_ring(sequence: Sequence[str] = COLORS) -> Episode:
 def episodes() -> list[Episode]:
     """Every scripted episode: the task in all 6 orders and without a sequence, and the faults."""
     tasks = [full_task(order) for order in itertools.permutations(COLORS)]
-    return [*tasks, full_task(None), drop_and_regrasp(), missed_grasp(), moved_ring()]
+    return [
+        *tasks,
+        full_task(None),
+        drop_and_regrasp(),
+        fell_onto_its_peg(),
+        missed_grasp(),
+        moved_ring(),
+    ]

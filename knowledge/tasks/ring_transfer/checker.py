@@ -188,7 +188,8 @@ def _rows(obs: Observation) -> dict[str, dict | None]:
             and last.name == "move_and_grasp"
             and last.status in ("running", "failed")
             and nxt is not None
-            and last.ring == nxt.color
+            # or of a ring that fell onto its target peg meanwhile (the README's reading)
+            and (last.ring == nxt.color or (ring is not None and placed(obs, ring)))
         )
     )
     rows["Q2"] = None

@@ -237,9 +237,9 @@ def full_task(colors: Sequence[str], sequence: Sequence[str] | None = None) -> E
     return Episode(name, tuple(script.steps))
 
 
-def drop_during_carry() -> Episode:
-    """Blue (no hand-over) falls during its carry near the centre; drop; the arms that reach
-    where it fell: both, and the one that also reaches blue's target grasps it again."""
+def _blue_dropped_in_its_carry(fell_at: Sequence[float]) -> _Script:
+    """Blue (right arm, no hand-over) extracted and carried until it falls at ``fell_at``;
+    the drop done, the right arm is sent to grasp it again."""
     script = _Script(("blue", "green"), ("blue", "green"))
     script.start("blue", "right")
     script.grasp("blue", "right")
@@ -256,7 +256,7 @@ def drop_during_carry() -> Episode:
         last=("carry_and_leave", "right", "blue", None, "running"),
     )
     script.arms["right"]["gripper"] = "open"
-    script.rings["blue"]["position"] = [0.52, 0.02, BOARD_Z]  # fell near the centre: both reach it
+    script.rings["blue"]["position"] = list(fell_at)
     script.observe(
         "drop", {"arm": "right", "ring": "blue"}, last=("drop", "right", "blue", None, "running")
     )
@@ -265,11 +265,38 @@ def drop_during_carry() -> Episode:
         {"arm": "right", "ring": "blue"},
         last=("drop", "right", "blue", None, "done"),
     )
+    return script
+
+
+def drop_during_carry() -> Episode:
+    """Blue (no hand-over) falls during its carry near the centre; drop; the arms that reach
+    where it fell: both, and the one that also reaches blue's target grasps it again."""
+    script = _blue_dropped_in_its_carry((0.52, 0.02, BOARD_Z))  # near the centre: both reach it
     script.grasp("blue", "right")
     script.carry(
         "blue", "right", ("move_and_grasp", "right", "blue", None, "done"), ("green", "right")
     )
     return Episode("drop during carry, re-grasped where it fell", tuple(script.steps))
+
+
+def fell_onto_its_target_peg() -> Episode:
+    """Blue, dropped beside its target peg, falls around it while the right arm comes to
+    grasp it again: it is placed, so the next ring is grasped (the README's reading of Q2)."""
+    x, y, _ = TARGETS["blue"]
+    script = _blue_dropped_in_its_carry((x + 0.03, y, BOARD_Z + 0.02))  # leant on the peg
+    script.observe(
+        "move_and_grasp",
+        {"arm": "right", "ring": "blue"},
+        last=("move_and_grasp", "right", "blue", None, "running"),
+    )
+    script.rings["blue"]["position"], script.rings["blue"]["on_peg"] = [x, y, BOARD_Z], "blue_peg"
+    script.observe(
+        "move_and_grasp",
+        {"arm": grasping_arm("green"), "ring": "green"},
+        last=("move_and_grasp", "right", "blue", None, "running"),
+    )
+    script.place("green", grasping_arm("green"), None)
+    return Episode("a dropped ring falls onto its target peg while re-grasped", tuple(script.steps))
 
 
 def drop_during_handover() -> Episode:
@@ -361,6 +388,7 @@ def episodes() -> list[Episode]:
         full_task(COLORS),
         full_task(COLORS, ("yellow", "green", "red", "blue")),
         drop_during_carry(),
+        fell_onto_its_target_peg(),
         drop_during_handover(),
         missed_grasp(),
         running_extraction(),
