@@ -127,6 +127,11 @@ class PerceptionConfig:
     """A ring not seen is hidden where the depth image holds a surface this much nearer."""
     settled_tolerance: float = 0.005
     """A ring settled on its peg and seen farther than this from there is a mis-fit."""
+    settled_height: float = 0.02
+    """A ring on its peg has settled once its centre is this close to the board: higher, it
+    may still hang from the hand that let it go (ring_transfer seed 1884, move: wedged
+    between the fingers and the hand at the peg's top, it went up with the retreat while
+    it was kept on its peg)."""
 
     def __post_init__(self) -> None:
         positive = (
@@ -143,6 +148,7 @@ class PerceptionConfig:
             "tracking_gate",
             "occlusion_margin",
             "settled_tolerance",
+            "settled_height",
         )
         for name in positive:
             if not getattr(self, name) > 0:
@@ -418,7 +424,7 @@ class Perceiver:
 
         rings, others = self._rings(clusters, plane, ee_position, diagnostics)
         rings = self._with_hidden(rings, (depth, K, T), carried, diagnostics)
-        result.rings, result.overridden = self._with_settled(rings, carried, diagnostics)
+        result.rings, result.overridden = self._with_settled(rings, carried, plane, diagnostics)
         result.clusters += others + tuple(r.cluster for r in rings if not r.hidden)
         watch.lap("rings")
 
@@ -704,14 +710,20 @@ class Perceiver:
         return tuple(rings)
 
     def _with_settled(
-        self, rings: tuple[RingDetection, ...], carried: str | None, diagnostics: list[str]
+        self,
+        rings: tuple[RingDetection, ...],
+        carried: str | None,
+        plane: np.ndarray,
+        diagnostics: list[str],
     ) -> tuple[tuple[RingDetection, ...], tuple[RingDetection, ...]]:
-        """The rings, except that a ring once seen on its own peg stays there until carried.
+        """The rings, except that a ring once seen settled on its own peg stays there until
+        carried.
 
-        A ring threaded on its peg cannot leave it unless the robot lifts it (a ring moved
-        by someone else lies on the board), but a frame in which the arm hides part of it can
-        mis-fit it: off the peg, or below the board. Such a ring is reported at the pose it
-        had when first seen on its peg; the mis-fit detections are returned apart.
+        A ring threaded on its peg down to the board cannot leave it unless the robot lifts
+        it (a ring moved by someone else lies on the board), but a frame in which the arm
+        hides part of it can mis-fit it: off the peg, or below the board. Such a ring is
+        reported at the pose it had when first seen settled; the mis-fit detections are
+        returned apart.
         """
         if carried is not None:
             self._settled.pop(carried, None)
@@ -720,7 +732,7 @@ class Perceiver:
         for color in self.config.ring_colors:
             seen, settled = by_color.get(color), self._settled.get(color)
             if settled is None:
-                if seen is not None and seen.on_peg and color != carried:
+                if seen is not None and self._settles(seen, plane) and color != carried:
                     self._settled[color] = seen
                 if seen is not None:
                     kept.append(seen)
@@ -733,6 +745,10 @@ class Perceiver:
                 )
             kept.append(settled)
         return tuple(kept), tuple(overridden)
+
+    def _settles(self, seen: RingDetection, plane: np.ndarray) -> bool:
+        height = float(plane_distances(seen.pose.center, plane))
+        return seen.on_peg and height < self.config.settled_height
 
     def _moved(self, seen: RingDetection, settled: RingDetection) -> bool:
         offset = float(np.linalg.norm(seen.pose.center - settled.pose.center))
