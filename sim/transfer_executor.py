@@ -148,6 +148,14 @@ board's top, or by the largest of ``UNHOOK_STEPS`` fractions of that with collis
 SET_DOWN_CLEARANCE = 0.005
 """A ring set down on the board is let go with its underside this high above it."""
 
+IK_JUMP = 0.1
+"""Largest change (radians) of any joint from one command to the next that an arm follows.
+Stretched at the edge of its workspace, an arm's IK can jump between solutions from one
+physics step to the next (ring_transfer seed 1996: up to 0.9 rad, 40 times in 0.1 s, while
+the right hand drew back from a hand-over), and the shaking hand threw the ring hooked on
+it off the board. Such a solution is not followed: the arm holds its last command. Paths
+move a joint by at most 0.07 rad a step (seed 1900, every command of the episode)."""
+
 TURN_DRAW_BACK = 0.08
 """While it turns the ring flat, the receiving hand draws it this far back towards its own
 side, clear of the hand-over point."""
@@ -407,6 +415,11 @@ class ArmMotion(GraspFrameMotion):
             logger.debug(
                 "%s IK inexact at %s (error %.4f)", self.name, np.round(position, 4), result.error
             )
+        jump = float(np.abs(result.q - self.q).max())
+        if jump > IK_JUMP:
+            logger.debug("%s IK jumps %.2f rad at %s: held", self.name, jump, np.round(position, 4))
+            self.command_joints(self.q)
+            return
         self.command_joints(result.q)
 
     def command_joints(self, q: np.ndarray) -> None:

@@ -727,6 +727,29 @@ def test_a_new_wrist_orientation_is_turned_to_from_where_the_wrist_is(harness, m
     assert transfer_executor.rotation_angle(commanded[-1], turned) < 1e-3
 
 
+def test_an_ik_solution_that_jumps_is_not_followed(harness, monkeypatch):
+    # stretched at its workspace's edge, an arm's IK can flip between solutions (seed 1996)
+    h = harness(0)
+    motion = h.executor.motion["right"]
+    position, rotation = motion.pose()
+    before = motion.q.copy()
+    solve = motion.kinematics.ik
+
+    def solution_moved_by(step):
+        def ik(target, orientation, q0):
+            found = solve(target, orientation, q0=q0)
+            return dataclasses.replace(found, q=found.q + np.array([0, 0, step, 0, 0, 0, 0]))
+
+        return ik
+
+    monkeypatch.setattr(motion.kinematics, "ik", solution_moved_by(0.5))
+    motion.command(position, rotation)
+    assert np.array_equal(motion.q, before)
+    monkeypatch.setattr(motion.kinematics, "ik", solution_moved_by(0.5 * transfer_executor.IK_JUMP))
+    motion.command(position, rotation)
+    assert abs(motion.q[2] - before[2] - 0.5 * transfer_executor.IK_JUMP) < 5e-3
+
+
 def test_clearing_the_view_takes_both_arms_back_to_start(harness):
     h = harness(3)
     for name, xy in (("left", (0.45, 0.2)), ("right", (0.55, -0.2))):
