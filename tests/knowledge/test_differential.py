@@ -2,8 +2,9 @@
 orders): asp decides exactly as the backends of the first wave did (de6ed05: decisions,
 rules, ``because`` sentences, conflicts) except in the states where R2's added alternative
 (the README's reading: a move_and_grasp of a ring already on its peg goes on with the next
-ring) replaces the first wave's hold, and the independent checker accepts every decision; warm == cold and owl == asp on seeded samples (a cold decision grounds anew, about
-13 ms each: the whole space is 8 minutes; owl's whole space runs in
+ring) replaces the first wave's hold, and the independent checker accepts every decision;
+warm == cold and owl == asp on seeded samples (a cold decision grounds anew, about 13 ms
+each: the whole space is 8 minutes; owl's whole space runs in
 ``surgkb task check knowledge/tasks/peg_and_ring``)."""
 
 from __future__ import annotations
@@ -39,6 +40,12 @@ def asp_outcomes(asp_backend, states):
     return [harness.outcome(asp_backend, s) for s in states]
 
 
+@pytest.fixture(scope="module")
+def covered(states):
+    """Per state, whether R2's added alternative applies there."""
+    return [covered_by_the_reading(s) for s in states]
+
+
 def digests(outcomes: list[dict]) -> list[str]:
     lines = [json.dumps(o, sort_keys=True) for o in outcomes]
     return [
@@ -62,8 +69,7 @@ def covered_by_the_reading(state) -> bool:
     )
 
 
-def test_asp_decides_exactly_as_the_first_wave_outside_the_reading_of_r2(states, asp_outcomes):
-    covered = [covered_by_the_reading(s) for s in states]
+def test_asp_decides_exactly_as_the_first_wave_outside_the_reading_of_r2(asp_outcomes, covered):
     assert sum(covered) == READING_COVERS
     expected = [line for line in REFERENCE.read_text().splitlines() if not line.startswith("#")]
     got = digests([o for o, c in zip(asp_outcomes, covered, strict=True) if not c])
@@ -71,9 +77,9 @@ def test_asp_decides_exactly_as_the_first_wave_outside_the_reading_of_r2(states,
     assert differing == [], f"outcomes differ in the uncovered states from {differing[:5]}"
 
 
-def test_where_the_reading_of_r2_applies_the_next_ring_is_grasped(states, asp_outcomes):
-    for state, got in zip(states, asp_outcomes, strict=True):
-        if covered_by_the_reading(state):
+def test_where_the_reading_of_r2_applies_the_next_ring_is_grasped(states, asp_outcomes, covered):
+    for state, got, applies in zip(states, asp_outcomes, covered, strict=True):
+        if applies:
             ring = state.last_action.ring
             assert (got["action"], got["rule"], got["ring"]) == (
                 "move_and_grasp",
