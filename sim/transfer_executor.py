@@ -156,6 +156,13 @@ the right hand drew back from a hand-over), and the shaking hand threw the ring 
 it off the board. Such a solution is not followed: the arm holds its last command. Paths
 move a joint by at most 0.07 rad a step (seed 1900, every command of the episode)."""
 
+IK_MISS = 0.01
+"""Largest position error (metres) of an IK solution that an arm follows. At a joint limit
+the damped least squares trade position for orientation (seed 1902, move: a wrist turning
+the received ring flat met its limit, and the solutions that followed took the hand 23 cm
+down to the board in 0.2 s). Such a solution is not followed either. Of the 23,368 commands
+of seeds 1900 (none), 1901 (drop) and 1903 (move) 23 were inexact, all by less than 1 mm."""
+
 TURN_DRAW_BACK = 0.08
 """While it turns the ring flat, the receiving hand draws it this far back towards its own
 side, clear of the hand-over point."""
@@ -416,8 +423,14 @@ class ArmMotion(GraspFrameMotion):
                 "%s IK inexact at %s (error %.4f)", self.name, np.round(position, 4), result.error
             )
         jump = float(np.abs(result.q - self.q).max())
-        if jump > IK_JUMP:
-            logger.debug("%s IK jumps %.2f rad at %s: held", self.name, jump, np.round(position, 4))
+        if jump > IK_JUMP or result.error > IK_MISS:
+            logger.debug(
+                "%s IK jumps %.2f rad or misses by %.3f m at %s: held",
+                self.name,
+                jump,
+                result.error,
+                np.round(position, 4),
+            )
             self.command_joints(self.q)
             return
         self.command_joints(result.q)
@@ -448,6 +461,22 @@ class ArmMotion(GraspFrameMotion):
                 np.round(self.kinematics.fk(self.q)[:3, 3], 3).tolist(),
                 *touching[0],
             )
+
+    def line_reaches(self, goal: np.ndarray, rotation: np.ndarray, samples: int = 12) -> bool:
+        """Whether :meth:`line` from the measured pose to ``goal`` (3,) and ``rotation``
+        (3, 3) has an exact IK solution at ``samples`` points along it, each solved from the
+        last (the wrist's joint limits, which a goal's sampled IK does not see on the way)."""
+        start, start_rotation = self.pose()
+        turn = self.turn(start_rotation, rotation)
+        q = self.q
+        for k in range(1, samples + 1):
+            s = k / samples
+            with self.times.measure("ik"):
+                result = self.kinematics.ik(start + s * (goal - start), turn(s), q0=q)
+            if not result.success:
+                return False
+            q = result.q
+        return True
 
     def plan(self, position: np.ndarray, rotation: np.ndarray) -> IKResult:
         """Sampled IK of a pose, collision-free against the board, the pegs and the other
@@ -750,6 +779,10 @@ class TransferExecutor(DecisionExecutor):
         lower[2] = max(top - THREAD_DEPTH - offset[2], top + HAND_TOP_CLEARANCE - HAND_UNDERSIDE)
         shift = self._thread_shift(motion, lower, rotation, offset)
         if shift is None or not motion.plan(above + shift, rotation).success:
+            # A ring hanging far off level in the pinch (seed 1902, move: after its hand-over)
+            # leaves the hand no collision-free pose over the peg, and every retry holds it
+            # the same way: it is set down where both arms reach and grasped afresh.
+            yield from self._set_down(run, arm, np.asarray(ts.HANDOVER_POINT), trajectory)
             trajectory.outcome = "failed"
             return "failed"
         above, lower = above + shift, lower + shift
@@ -937,7 +970,6 @@ class TransferExecutor(DecisionExecutor):
         run.holder = receiver
         yield from give.wait(0.4, trajectory)
         withdrawn = position - WITHDRAW_DISTANCE * rotation[:, 2]
-        flat = down_rotation(yaw_of_finger_axis(take_rotation[:, 1]))
         # The receiver draws the ring back towards its own side while it turns, clear of
         # the hand-over point.
         laid = take_grasp - TURN_DRAW_BACK * take_rotation[:, 2]
@@ -952,6 +984,15 @@ class TransferExecutor(DecisionExecutor):
         # ring and jammed it in the receiver's hand).
         yield from give.to_start()
         run.phase = "turn"
+        # Half a turn about the vertical gives the symmetric fingers the same grip, and one
+        # way round the wrist can meet its joint limit (seed 1902, move).
+        yaw = yaw_of_finger_axis(take_rotation[:, 1])
+        flats = [down_rotation(yaw + half) for half in (0.0, math.pi)]
+        flat = next((f for f in flats if take.line_reaches(laid, f)), flats[0])
+        if flat is not flats[0]:
+            logger.info(
+                "handover(%s -> %s): the ring is turned flat the other way round", giver, receiver
+            )
         yield from take.line(run, None, laid, flat, receiving)
         trajectory.outcome = receiving.outcome = "done"
         return "done"
@@ -959,15 +1000,16 @@ class TransferExecutor(DecisionExecutor):
     def _set_down(
         self, run: TransferRun, giver: str, point: np.ndarray, trajectory: Trajectory
     ) -> ActionGenerator:
-        """The hand-over has no receiving pose, or the receiving hand missed: the giver lays
-        the ring flat on the board at the hand-over ``point`` (3,), where both arms reach,
-        opens and rises. The failed hand-over then tracks no ring: Q6 opens every hand and
-        Q2 grasps the ring afresh, with the arm that also reaches its target peg. Presenting
-        the same ring again fails the same way: a receiving finger that struck the rim
-        pushed the ring 3.4 cm deeper into the giver's pinch, past the ring's face where the
-        receiving hand has to be (seeds 301 and 603: no receiving pose on any retry), or
-        the ring kept turning in the pinch (seed 804: three misses in a row). The receiver
-        goes back to start first; a giver that holds nothing only does that. A ring the
+        """The hand-over has no receiving pose, the receiving hand missed, or the carry has
+        no threading pose: the arm holding the ring (``giver``) lays it flat on the board at
+        the hand-over ``point`` (3,), where both arms reach, opens and rises. The failed
+        action then tracks no ring: Q6 opens every hand and Q2 grasps the ring afresh, with
+        the arm that also reaches its target peg. Presenting the same ring again fails the
+        same way: a receiving finger that struck the rim pushed the ring 3.4 cm deeper into
+        the giver's pinch, past the ring's face where the receiving hand has to be (seeds
+        301 and 603: no receiving pose on any retry), or the ring kept turning in the pinch
+        (seed 804: three misses in a row). The other arm goes back to start first; a giver
+        that holds nothing only does that. A ring the
         fingers lost that stays jammed against the giver's hand is set down all the same
         (seed 1503: the fingers closed past it, and every retry found no receiving pose),
         and unhooked if it still hangs there once the hand has opened and risen."""
@@ -975,7 +1017,7 @@ class TransferExecutor(DecisionExecutor):
         if not (holds_something(self.scene.arm(giver)) or self._hangs_at(run.ring, giver)):
             return
         give = self.motion[giver]
-        logger.info("handover(%s): the ring is set down at %s", giver, point)
+        logger.info("%s(%s): the ring is set down at %s", run.name, giver, point)
         _, rotation = give.pose()
         flat = down_rotation(yaw_of_finger_axis(rotation[:, 1]))
         centre = np.array([point[0], point[1], ts.RING_TUBE_RADIUS + SET_DOWN_CLEARANCE])

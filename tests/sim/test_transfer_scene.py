@@ -511,6 +511,12 @@ def test_a_hand_over_that_cannot_receive_sets_the_ring_down_where_both_arms_reac
     assert h.hand_over(giver, color) == "failed"
     # the receiving hand never went where it touches the other arm
     assert h.executor.predicted_contacts().get(f"{_other(giver)}:other_arm", 0) == 0
+    _set_down_for_a_fresh_grasp(h, color)
+
+
+def _set_down_for_a_fresh_grasp(h: Harness, color: str) -> None:
+    """The ring lies flat on the board at the hand-over point, tracked by no hand, and the
+    rules take it from there: Q6 opens every hand (then Q2 grasps it afresh)."""
     h.scene.step(240)
     truth = _truth(h.scene, color)
     assert truth["in_gripper"] is None and truth["on_peg"] is None
@@ -518,7 +524,6 @@ def test_a_hand_over_that_cannot_receive_sets_the_ring_down_where_both_arms_reac
     assert truth["position"][2] < 2 * ts.RING_TUBE_RADIUS  # lying flat on the board
     h.observation = h.plant.observe(h.observations[-1]["last_action"])
     assert h.observation["tracking"] is False and h.ring(color)["reach"] == list(ts.ARMS)
-    # the rules take it from there: Q6 opens every hand, then Q2 grasps it afresh
     backend = create_backend("asp")
     try:
         order = [color, *(r["color"] for r in h.observation["rings"] if r["color"] != color)]
@@ -527,6 +532,22 @@ def test_a_hand_over_that_cannot_receive_sets_the_ring_down_where_both_arms_reac
         assert (decision.action, decision.rule) == ("drop", "Q6")
     finally:
         backend.close()
+
+
+def test_a_carry_with_no_threading_pose_sets_the_ring_down_where_both_arms_reach(
+    harness, monkeypatch
+):
+    # Seed 1902, move (traced at 7afeb68): after its hand-over the ring hung far off level
+    # in the receiver's pinch, no threading pose over its peg was collision-free, and three
+    # carries failed the same way before the retry budget held the episode.
+    h = harness(0)
+    color = h.scene.layout.handovers_needed()[0]
+    giver = h.ring(color)["reach"][0]
+    assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
+    assert h.hand_over(giver, color) == "done"
+    monkeypatch.setattr(h.executor, "_thread_shift", lambda *args: None)
+    assert h.carry(_other(giver), color) == "failed"
+    _set_down_for_a_fresh_grasp(h, color)
 
 
 def _turn_in_the_pinch(h: Harness, arm: str, color: str, angle: float) -> None:
@@ -748,6 +769,70 @@ def test_an_ik_solution_that_jumps_is_not_followed(harness, monkeypatch):
     monkeypatch.setattr(motion.kinematics, "ik", solution_moved_by(0.5 * transfer_executor.IK_JUMP))
     motion.command(position, rotation)
     assert abs(motion.q[2] - before[2] - 0.5 * transfer_executor.IK_JUMP) < 5e-3
+
+
+def test_an_ik_solution_that_misses_its_goal_is_not_followed(harness, monkeypatch):
+    # at a joint limit the damped least squares trade position for orientation (seed 1902)
+    h = harness(0)
+    motion = h.executor.motion["right"]
+    position, rotation = motion.pose()
+    before = motion.q.copy()
+    solve = motion.kinematics.ik
+
+    def solution_missing_by(error):
+        def ik(target, orientation, q0):
+            found = solve(target, orientation, q0=q0)
+            moved = found.q + np.array([0, 0, 0.01, 0, 0, 0, 0])
+            return dataclasses.replace(found, q=moved, success=False, error=error)
+
+        return ik
+
+    monkeypatch.setattr(motion.kinematics, "ik", solution_missing_by(2 * transfer_executor.IK_MISS))
+    motion.command(position, rotation)
+    assert np.array_equal(motion.q, before)
+    monkeypatch.setattr(
+        motion.kinematics, "ik", solution_missing_by(0.5 * transfer_executor.IK_MISS)
+    )
+    motion.command(position, rotation)
+    assert abs(motion.q[2] - before[2] - 0.01) < 5e-3
+
+
+def test_a_line_is_reached_only_if_every_point_on_it_has_an_exact_ik_solution(harness):
+    h = harness(0)
+    motion = h.executor.motion["left"]
+    position, rotation = motion.pose()
+    assert motion.line_reaches(position - np.array([0.0, 0.0, 0.05]), rotation)
+    assert not motion.line_reaches(position + np.array([0.0, 0.0, 3.0]), rotation)
+
+
+def test_a_received_ring_is_turned_flat_the_other_way_round_if_the_wrist_must(harness, monkeypatch):
+    # Seed 1902, move (traced at 7afeb68): the receiver's wrist met its joint limit while it
+    # turned the ring flat, and the IK that followed drove the hand into the board.
+    h = harness(0)
+    color = h.scene.layout.handovers_needed()[0]
+    giver = h.ring(color)["reach"][0]
+    receiver = _other(giver)
+    assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
+    taking = h.executor.motion[receiver]
+    asked, turned_to = [], []
+    line = taking.line
+
+    def first_way_refused(goal, rotation):
+        asked.append(rotation)
+        return len(asked) > 1
+
+    def recorded(run, phase, goal, orientation=None, trajectory=None):
+        if run.phase == "turn":
+            turned_to.append(orientation)
+        return line(run, phase, goal, orientation, trajectory)
+
+    monkeypatch.setattr(taking, "line_reaches", first_way_refused)
+    monkeypatch.setattr(taking, "line", recorded)
+    assert h.hand_over(giver, color) == "done"
+    assert len(asked) == 2 and np.allclose(asked[1][:, 1], -asked[0][:, 1])
+    assert np.allclose(asked[1][:, 2], [0.0, 0.0, -1.0])  # both flat, fingers the other way
+    assert len(turned_to) == 1 and turned_to[0] is asked[1]
+    assert _truth(h.scene, color)["in_gripper"] == receiver
 
 
 def test_clearing_the_view_takes_both_arms_back_to_start(harness):
