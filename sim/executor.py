@@ -451,6 +451,18 @@ class GraspFrameMotion:
         ``phase`` None leaves the run's phase and progress as they are."""
         if phase is not None:
             run.phase, run.progress = phase, 0.0
+        path = self.line_path(goal, orientation)
+        for k, (position, turned) in enumerate(path, start=1):
+            self.command(position, turned)
+            if phase is not None:
+                run.progress = k / len(path)
+            yield
+            self.record(trajectory)
+        yield from self.settle(goal, trajectory)
+
+    def line_path(self, goal: np.ndarray, orientation: object = None) -> list[tuple]:
+        """The grasp-frame positions (3,) and wrist orientations that :meth:`line` commands,
+        one per physics step, from the measured pose to ``goal`` (3,) and ``orientation``."""
         start, start_orientation = self.pose()
         orientation = start_orientation if orientation is None else orientation
         duration = max(
@@ -459,14 +471,8 @@ class GraspFrameMotion:
         )
         n = max(2, math.ceil(duration / scene_module.DT))
         turn = self.turn(start_orientation, orientation)
-        for k in range(1, n + 1):
-            s = minimum_jerk(k / n)
-            self.command(start + s * (goal - start), turn(s))
-            if phase is not None:
-                run.progress = k / n
-            yield
-            self.record(trajectory)
-        yield from self.settle(goal, trajectory)
+        fractions = (minimum_jerk(k / n) for k in range(1, n + 1))
+        return [(start + s * (goal - start), turn(s)) for s in fractions]
 
     def settle(
         self,
@@ -545,15 +551,26 @@ class GraspFrameMotion:
     def to_start(self, run: ActionRun | None = None) -> ActionGenerator:
         """A minimum-jerk joint motion to ``start_q``, then settling at ``start_position``;
         the run's progress (if given) follows the joints."""
+        yield from self.to_joints(self.start_q, run)
+        yield from self.settle(self.start_position, None, 240, START_TOLERANCE)
+
+    def to_joints(
+        self,
+        goal: np.ndarray,
+        run: ActionRun | None = None,
+        trajectory: Trajectory | None = None,
+    ) -> ActionGenerator:
+        """A minimum-jerk joint motion from the measured joints to ``goal`` (7,); the run's
+        progress (if given) follows the joints."""
         start = np.asarray(self.arm.arm_positions(), dtype=float)
-        goal = np.asarray(self.start_q, dtype=float)
+        goal = np.asarray(goal, dtype=float)
         n = max(2, math.ceil(np.max(np.abs(goal - start)) / JOINT_SPEED / scene_module.DT))
         for k in range(1, n + 1):
             self.command_joints(start + minimum_jerk(k / n) * (goal - start))
             if run is not None:
                 run.progress = k / n
             yield
-        yield from self.settle(self.start_position, None, 240, START_TOLERANCE)
+            self.record(trajectory)
 
     def record(self, trajectory: Trajectory | None) -> None:
         if trajectory is not None:

@@ -346,6 +346,12 @@ def _finger_clearance(grasp: np.ndarray, axis: np.ndarray, peg_xy: np.ndarray) -
     return distance - ts.PEG_RADIUS - INNER_FINGER_MARGIN
 
 
+def followed(result: IKResult, q: np.ndarray) -> bool:
+    """Whether an arm at joints ``q`` (7,) follows the IK ``result``: neither a jump
+    (``IK_JUMP``) nor a miss (``IK_MISS``)."""
+    return float(np.abs(result.q - q).max()) <= IK_JUMP and result.error <= IK_MISS
+
+
 def parallel(*motions: Generator) -> Generator[None, None, None]:
     """Run several per-step generators side by side, one step each per ``yield``."""
     running = list(motions)
@@ -422,12 +428,11 @@ class ArmMotion(GraspFrameMotion):
             logger.debug(
                 "%s IK inexact at %s (error %.4f)", self.name, np.round(position, 4), result.error
             )
-        jump = float(np.abs(result.q - self.q).max())
-        if jump > IK_JUMP or result.error > IK_MISS:
+        if not followed(result, self.q):
             logger.debug(
                 "%s IK jumps %.2f rad or misses by %.3f m at %s: held",
                 self.name,
-                jump,
+                float(np.abs(result.q - self.q).max()),
                 result.error,
                 np.round(position, 4),
             )
@@ -462,18 +467,15 @@ class ArmMotion(GraspFrameMotion):
                 *touching[0],
             )
 
-    def line_reaches(self, goal: np.ndarray, rotation: np.ndarray, samples: int = 12) -> bool:
-        """Whether :meth:`line` from the measured pose to ``goal`` (3,) and ``rotation``
-        (3, 3) has an exact IK solution at ``samples`` points along it, each solved from the
-        last (the wrist's joint limits, which a goal's sampled IK does not see on the way)."""
-        start, start_rotation = self.pose()
-        turn = self.turn(start_rotation, rotation)
+    def line_reaches(self, goal: np.ndarray, rotation: np.ndarray) -> bool:
+        """Whether the arm would follow every command of :meth:`line` from the measured pose
+        to ``goal`` (3,) and ``rotation`` (3, 3), each solved from the last as the line does:
+        the wrist's joint limits, which a goal's sampled IK does not see on the way."""
         q = self.q
-        for k in range(1, samples + 1):
-            s = k / samples
+        for position, turned in self.line_path(goal, rotation):
             with self.times.measure("ik"):
-                result = self.kinematics.ik(start + s * (goal - start), turn(s), q0=q)
-            if not result.success:
+                result = self.kinematics.ik(position, turned, q0=q)
+            if not followed(result, q):
                 return False
             q = result.q
         return True
@@ -984,18 +986,42 @@ class TransferExecutor(DecisionExecutor):
         # ring and jammed it in the receiver's hand).
         yield from give.to_start()
         run.phase = "turn"
-        # Half a turn about the vertical gives the symmetric fingers the same grip, and one
-        # way round the wrist can meet its joint limit (seed 1902, move).
-        yaw = yaw_of_finger_axis(take_rotation[:, 1])
-        flats = [down_rotation(yaw + half) for half in (0.0, math.pi)]
-        flat = next((f for f in flats if take.line_reaches(laid, f)), flats[0])
-        if flat is not flats[0]:
-            logger.info(
-                "handover(%s -> %s): the ring is turned flat the other way round", giver, receiver
-            )
-        yield from take.line(run, None, laid, flat, receiving)
+        yield from self._turn_flat(run, take, laid, take_rotation, receiving)
         trajectory.outcome = receiving.outcome = "done"
         return "done"
+
+    def _turn_flat(
+        self,
+        run: TransferRun,
+        take: ArmMotion,
+        laid: np.ndarray,
+        grasp_rotation: np.ndarray,
+        trajectory: Trajectory,
+    ) -> ActionGenerator:
+        """Turn the received ring flat with the hand at ``laid`` (3,): a straight line, the
+        way round the wrist can (half a turn about the vertical gives the symmetric fingers
+        the same grip), else a joint motion to a sampled IK solution of the flat pose. Along
+        a line the wrist can meet its joint limit (seed 1902, move: both ways round)."""
+        yaw = yaw_of_finger_axis(grasp_rotation[:, 1])
+        flats = [down_rotation(yaw + half) for half in (0.0, math.pi)]
+        flat = next((f for f in flats if take.line_reaches(laid, f)), None)
+        if flat is not None:
+            if flat is not flats[0]:
+                logger.info(
+                    "%s(%s): the ring is turned flat the other way round", run.name, take.name
+                )
+            yield from take.line(run, None, laid, flat, trajectory)
+            return
+        planned = next((p for p in (take.plan(laid, f) for f in flats) if p.success), None)
+        if planned is None:
+            logger.info(
+                "%s(%s): no way to turn the ring flat; it stays as received", run.name, take.name
+            )
+            return
+        logger.info("%s(%s): the ring is turned flat by a joint motion", run.name, take.name)
+        take.sync()
+        yield from take.to_joints(planned.q, None, trajectory)
+        yield from take.settle(laid, trajectory)
 
     def _set_down(
         self, run: TransferRun, giver: str, point: np.ndarray, trajectory: Trajectory

@@ -835,6 +835,26 @@ def test_a_received_ring_is_turned_flat_the_other_way_round_if_the_wrist_must(ha
     assert _truth(h.scene, color)["in_gripper"] == receiver
 
 
+def test_a_received_ring_no_line_turns_flat_is_turned_by_a_joint_motion(harness, monkeypatch):
+    # seed 1902, move: at the receiver's pose neither way round of a straight turn was open
+    h = harness(0)
+    color = h.scene.layout.handovers_needed()[0]
+    giver = h.ring(color)["reach"][0]
+    receiver = _other(giver)
+    assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
+    taking = h.executor.motion[receiver]
+    monkeypatch.setattr(taking, "line_reaches", lambda goal, rotation: False)
+    assert h.hand_over(giver, color) == "done"
+    _, rotation = taking.pose()
+    assert rotation[:, 2] @ np.array([0.0, 0.0, -1.0]) > 0.99  # the hand points down
+    truth = _truth(h.scene, color)
+    normal = quaternion_to_matrix(truth["orientation"])[:, 2]
+    assert truth["in_gripper"] == receiver and abs(normal[2]) > 0.9  # the ring lies flat
+    assert h.carry(receiver, color) == "done"
+    h.scene.step(240)
+    assert _truth(h.scene, color)["on_target"]
+
+
 def test_clearing_the_view_takes_both_arms_back_to_start(harness):
     h = harness(3)
     for name, xy in (("left", (0.45, 0.2)), ("right", (0.55, -0.2))):
