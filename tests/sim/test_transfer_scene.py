@@ -748,53 +748,35 @@ def test_a_new_wrist_orientation_is_turned_to_from_where_the_wrist_is(harness, m
     assert transfer_executor.rotation_angle(commanded[-1], turned) < 1e-3
 
 
-def test_an_ik_solution_that_jumps_is_not_followed(harness, monkeypatch):
-    # stretched at its workspace's edge, an arm's IK can flip between solutions (seed 1996)
+@pytest.mark.parametrize(
+    "step, miss, followed",
+    [
+        (0.5, 0.0, False),  # stretched at its workspace's edge, IK can flip (seed 1996)
+        (0.5 * transfer_executor.IK_JUMP, 0.0, True),
+        (0.01, 2 * transfer_executor.IK_MISS, False),  # at a joint limit (seed 1902)
+        (0.01, 0.5 * transfer_executor.IK_MISS, True),
+    ],
+)
+def test_an_ik_solution_that_jumps_or_misses_its_goal_is_not_followed(
+    harness, monkeypatch, step, miss, followed
+):
     h = harness(0)
     motion = h.executor.motion["right"]
     position, rotation = motion.pose()
     before = motion.q.copy()
     solve = motion.kinematics.ik
 
-    def solution_moved_by(step):
-        def ik(target, orientation, q0):
-            found = solve(target, orientation, q0=q0)
-            return dataclasses.replace(found, q=found.q + np.array([0, 0, step, 0, 0, 0, 0]))
+    def ik(target, orientation, q0):
+        found = solve(target, orientation, q0=q0)
+        moved = found.q + np.array([0, 0, step, 0, 0, 0, 0])
+        return dataclasses.replace(found, q=moved, error=found.error + miss)
 
-        return ik
-
-    monkeypatch.setattr(motion.kinematics, "ik", solution_moved_by(0.5))
+    monkeypatch.setattr(motion.kinematics, "ik", ik)
     motion.command(position, rotation)
-    assert np.array_equal(motion.q, before)
-    monkeypatch.setattr(motion.kinematics, "ik", solution_moved_by(0.5 * transfer_executor.IK_JUMP))
-    motion.command(position, rotation)
-    assert abs(motion.q[2] - before[2] - 0.5 * transfer_executor.IK_JUMP) < 5e-3
-
-
-def test_an_ik_solution_that_misses_its_goal_is_not_followed(harness, monkeypatch):
-    # at a joint limit the damped least squares trade position for orientation (seed 1902)
-    h = harness(0)
-    motion = h.executor.motion["right"]
-    position, rotation = motion.pose()
-    before = motion.q.copy()
-    solve = motion.kinematics.ik
-
-    def solution_missing_by(error):
-        def ik(target, orientation, q0):
-            found = solve(target, orientation, q0=q0)
-            moved = found.q + np.array([0, 0, 0.01, 0, 0, 0, 0])
-            return dataclasses.replace(found, q=moved, success=False, error=error)
-
-        return ik
-
-    monkeypatch.setattr(motion.kinematics, "ik", solution_missing_by(2 * transfer_executor.IK_MISS))
-    motion.command(position, rotation)
-    assert np.array_equal(motion.q, before)
-    monkeypatch.setattr(
-        motion.kinematics, "ik", solution_missing_by(0.5 * transfer_executor.IK_MISS)
-    )
-    motion.command(position, rotation)
-    assert abs(motion.q[2] - before[2] - 0.01) < 5e-3
+    if followed:
+        assert abs(motion.q[2] - before[2] - step) < 5e-3
+    else:
+        assert np.array_equal(motion.q, before)
 
 
 def test_a_line_is_reached_only_if_every_point_on_it_has_an_exact_ik_solution(harness):
@@ -805,14 +787,20 @@ def test_a_line_is_reached_only_if_every_point_on_it_has_an_exact_ik_solution(ha
     assert not motion.line_reaches(position + np.array([0.0, 0.0, 3.0]), rotation)
 
 
+def _extracted_for_its_hand_over(h: Harness) -> tuple[str, str, str]:
+    """Grasp and extract the first ring that needs a hand-over; returns the ring, the giver
+    and the receiver."""
+    color = h.scene.layout.handovers_needed()[0]
+    giver = h.ring(color)["reach"][0]
+    assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
+    return color, giver, _other(giver)
+
+
 def test_a_received_ring_is_turned_flat_the_other_way_round_if_the_wrist_must(harness, monkeypatch):
     # Seed 1902, move (traced at 7afeb68): the receiver's wrist met its joint limit while it
     # turned the ring flat, and the IK that followed drove the hand into the board.
     h = harness(0)
-    color = h.scene.layout.handovers_needed()[0]
-    giver = h.ring(color)["reach"][0]
-    receiver = _other(giver)
-    assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
+    color, giver, receiver = _extracted_for_its_hand_over(h)
     taking = h.executor.motion[receiver]
     asked, turned_to = [], []
     line = taking.line
@@ -838,10 +826,7 @@ def test_a_received_ring_is_turned_flat_the_other_way_round_if_the_wrist_must(ha
 def test_a_received_ring_no_line_turns_flat_is_turned_by_a_joint_motion(harness, monkeypatch):
     # seed 1902, move: at the receiver's pose neither way round of a straight turn was open
     h = harness(0)
-    color = h.scene.layout.handovers_needed()[0]
-    giver = h.ring(color)["reach"][0]
-    receiver = _other(giver)
-    assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
+    color, giver, receiver = _extracted_for_its_hand_over(h)
     taking = h.executor.motion[receiver]
     monkeypatch.setattr(taking, "line_reaches", lambda goal, rotation: False)
     assert h.hand_over(giver, color) == "done"
