@@ -450,6 +450,12 @@ class ArmMotion(GraspFrameMotion):
         self.sync()
         yield from super().to_start(run)
 
+    def rise_to_start(self) -> ActionGenerator:
+        """Rise by ``CLEAR_VIEW_LIFT``, clear of the rings and pegs below, then go to start."""
+        position, _ = self.pose()
+        yield from self.line(_NO_RUN, None, position + np.array([0.0, 0.0, CLEAR_VIEW_LIFT]))
+        yield from self.to_start()
+
     def _check(self) -> None:
         self._steps += 1
         if self._steps % COLLISION_CHECK_PERIOD:
@@ -641,6 +647,12 @@ class TransferExecutor(DecisionExecutor):
             rim_direction(centre[:2], ts.TOWARD_BASE[run.arm], tall, own_xy, feasible=feasible)
         )
 
+    def _turns_to_grasp(self, run: TransferRun, motion: ArmMotion) -> bool:
+        """Whether ``motion``'s arm can follow a straight line from where it is to the
+        pre-grasp of the run's ring (the approach's DMP goes about that way)."""
+        position, rotation = self._grasp_pose(run, yaw_of(motion.pose()[1]))
+        return motion.line_reaches(position + np.array([0.0, 0.0, PREGRASP_HEIGHT]), rotation)
+
     def _keep_in_hand(self, arm: str, centre: np.ndarray) -> None:
         """Remember where the ring's centre (3,) is in ``arm``'s grasp frame (a rigid pinch)."""
         position, rotation = self.motion[arm].pose()
@@ -661,9 +673,7 @@ class TransferExecutor(DecisionExecutor):
         motion = self.motion[other]
         if motion.at_start() or self.scene.arm(other).gripper_state() != "open":
             return
-        position, _ = motion.pose()
-        yield from motion.line(_NO_RUN, None, position + np.array([0.0, 0.0, CLEAR_VIEW_LIFT]))
-        yield from motion.to_start()
+        yield from motion.rise_to_start()
 
     def _lift_clear(self, run: TransferRun, arm: str, trajectory: Trajectory) -> ActionGenerator:
         """Lift straight up until the held ring's centre is at ``CARRY_RING_HEIGHT``."""
@@ -687,21 +697,20 @@ class TransferExecutor(DecisionExecutor):
     def _clear_view(self, run: TransferRun) -> ActionGenerator:
         run.phase = "clear_view"
 
-        def away(motion: ArmMotion) -> Generator[None, None, None]:
-            if motion.at_start():
-                return
-            position, _ = motion.pose()
-            lifted = position + np.array([0.0, 0.0, CLEAR_VIEW_LIFT])
-            yield from motion.line(run, None, lifted)
-            yield from motion.to_start()
-
-        yield from parallel(*(away(self.motion[name]) for name in ts.ARMS))
+        yield from parallel(
+            *(motion.rise_to_start() for motion in self.motion.values() if not motion.at_start())
+        )
         return "done"
 
     def _move_and_grasp(self, run: TransferRun) -> ActionGenerator:
         needs_target(run)
         arm, motion = run.arm, self.motion[run.arm]
         yield from self._park_other(arm)
+        # A hand turned away from pointing down (a giver after a failed hand-over) may not
+        # turn back along the approach: its wrist meets a joint limit and the arm holds still
+        # (seed 2014, none: three grasps closed on nothing). It goes to start first.
+        if not motion.at_start() and not self._turns_to_grasp(run, motion):
+            yield from motion.rise_to_start()
         trajectory = self._begin("move_and_grasp", run.ring, arm=arm)
         hand = self.scene.arm(arm)
         open_hand(hand)

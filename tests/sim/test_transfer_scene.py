@@ -840,6 +840,46 @@ def test_a_received_ring_no_line_turns_flat_is_turned_by_a_joint_motion(harness,
     assert _truth(h.scene, color)["on_target"]
 
 
+@pytest.mark.parametrize("turns", [False, True])
+def test_a_grasp_the_wrist_cannot_turn_to_along_the_way_starts_from_start(
+    harness, monkeypatch, turns
+):
+    # Seed 2014, none (traced at e2f6e67): the giver's hand, left facing the centre after a
+    # failed hand-over, could not turn down along the approach: its wrist at a joint limit,
+    # the arm held still, and three grasps closed on nothing.
+    h = harness(3)
+    color = h.observation["rings"][0]["color"]
+    arm = h.ring(color)["reach"][0]
+    motion = h.executor.motion[arm]
+    facing = transfer_executor.facing_rotation(np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+    side = 1.0 if arm == "left" else -1.0
+    away = arm_kinematics(arm).sample_ik([0.45, 0.15 * side, 0.2], facing, q_prev=ts.START_Q)
+    assert away.success
+    h.scene.reset_arm(arm, away.q)
+    motion.sync()
+    h.observation = h.plant.observe(None)
+    checked, risen = [], []
+    rise = motion.rise_to_start
+
+    def line_reaches(goal, rotation):
+        checked.append(rotation[:, 2] @ np.array([0.0, 0.0, -1.0]))
+        return turns
+
+    def recorded():
+        risen.append(motion.pose()[1][:, 2] @ np.array([1.0, 0.0, 0.0]))
+        return rise()
+
+    monkeypatch.setattr(motion, "line_reaches", line_reaches)
+    monkeypatch.setattr(motion, "rise_to_start", recorded)
+    assert h.grasp(arm, color) == "done"
+    assert len(checked) == 1 and checked[0] > 0.99  # towards the grasp, pointing down
+    if turns:
+        assert risen == []
+    else:  # it rose to start from its hand facing +x
+        assert len(risen) == 1 and risen[0] > 0.99
+    assert _truth(h.scene, color)["in_gripper"] == arm
+
+
 def test_clearing_the_view_takes_both_arms_back_to_start(harness):
     h = harness(3)
     for name, xy in (("left", (0.45, 0.2)), ("right", (0.55, -0.2))):
