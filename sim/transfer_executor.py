@@ -1044,10 +1044,10 @@ class TransferExecutor(DecisionExecutor):
         the giver's pinch, past the ring's face where the receiving hand has to be (seeds
         301 and 603: no receiving pose on any retry), or the ring kept turning in the pinch
         (seed 804: three misses in a row). The other arm goes back to start first; a giver
-        that holds nothing only does that. A ring the
-        fingers lost that stays jammed against the giver's hand is set down all the same
-        (seed 1503: the fingers closed past it, and every retry found no receiving pose),
-        and unhooked if it still hangs there once the hand has opened and risen."""
+        that holds nothing only does that. A ring the fingers lost that stays jammed against
+        the giver's hand is set down all the same (seed 1503: the fingers closed past it, and
+        every retry found no receiving pose), and unhooked if it still hangs there once the
+        hand has opened and risen."""
         yield from self._park_other(giver)
         if not (holds_something(self.scene.arm(giver)) or self._hangs_at(run.ring, giver)):
             return
