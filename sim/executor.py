@@ -209,6 +209,14 @@ def minimum_jerk(fraction: float) -> float:
     return t * t * t * (10.0 + t * (-15.0 + 6.0 * t))
 
 
+def joint_path(start: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
+    """The configurations (7,) a minimum-jerk joint motion from ``start`` to ``goal`` (7,)
+    commands, one per physics step, no joint faster than ``JOINT_SPEED`` on average."""
+    goal = np.asarray(goal, dtype=float)
+    n = max(2, math.ceil(np.max(np.abs(goal - start)) / JOINT_SPEED / scene_module.DT))
+    return [start + minimum_jerk(k / n) * (goal - start) for k in range(1, n + 1)]
+
+
 def load_gestures() -> dict:
     """The two gestures' DMPs, fitted on the shipped demonstrations (cached by motion)."""
     from motion.demonstrations import GESTURES, fitted_dmp
@@ -562,13 +570,11 @@ class GraspFrameMotion:
     ) -> ActionGenerator:
         """A minimum-jerk joint motion from the measured joints to ``goal`` (7,); the run's
         progress (if given) follows the joints."""
-        start = np.asarray(self.arm.arm_positions(), dtype=float)
-        goal = np.asarray(goal, dtype=float)
-        n = max(2, math.ceil(np.max(np.abs(goal - start)) / JOINT_SPEED / scene_module.DT))
-        for k in range(1, n + 1):
-            self.command_joints(start + minimum_jerk(k / n) * (goal - start))
+        path = joint_path(np.asarray(self.arm.arm_positions(), dtype=float), goal)
+        for k, q in enumerate(path, start=1):
+            self.command_joints(q)
             if run is not None:
-                run.progress = k / n
+                run.progress = k / len(path)
             yield
             self.record(trajectory)
 

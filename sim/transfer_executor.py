@@ -70,6 +70,7 @@ from sim.executor import (
     down_rotation,
     hand_clearance,
     holds_something,
+    joint_path,
     nearest_clear_direction,
     nearest_equivalent_yaw,
     needs_target,
@@ -456,6 +457,25 @@ class ArmMotion(GraspFrameMotion):
         yield from self.line(_NO_RUN, None, position + np.array([0.0, 0.0, CLEAR_VIEW_LIFT]))
         yield from self.to_start()
 
+    def rises_to_start_clear(self) -> bool:
+        """Whether :meth:`rise_to_start`'s configurations, one in ``COLLISION_CHECK_PERIOD``
+        as :meth:`_check` samples them, keep clear of the other arm where it is commanded."""
+        position, rotation = self.pose()
+        q = np.asarray(self.arm.arm_positions(), dtype=float)
+        configurations = []
+        lift = self.line_path(position + np.array([0.0, 0.0, CLEAR_VIEW_LIFT]), rotation)
+        for point, turned in lift[COLLISION_CHECK_PERIOD - 1 :: COLLISION_CHECK_PERIOD]:
+            with self.times.measure("ik"):
+                result = self.kinematics.ik(point, turned, q0=q)
+            if followed(result, q):
+                q = result.q
+            configurations.append(q)
+        configurations += joint_path(q, self.start_q)[
+            COLLISION_CHECK_PERIOD - 1 :: COLLISION_CHECK_PERIOD
+        ]
+        other, q_other = self._other()
+        return not any(arms_collide(self.kinematics, c, other, q_other) for c in configurations)
+
     def _check(self) -> None:
         self._steps += 1
         if self._steps % COLLISION_CHECK_PERIOD:
@@ -670,10 +690,20 @@ class TransferExecutor(DecisionExecutor):
     def _park_other(self, arm: str) -> Generator[None, None, None]:
         """Send the arm that is not ``arm`` back to start if it is away and open."""
         other = next(n for n in ts.ARMS if n != arm)
-        motion = self.motion[other]
-        if motion.at_start() or self.scene.arm(other).gripper_state() != "open":
+        parked, acting = self.motion[other], self.motion[arm]
+        if parked.at_start() or self.scene.arm(other).gripper_state() != "open":
             return
-        yield from motion.rise_to_start()
+        # After a change of arm mid-motion the acting arm may stand in the parked arm's way
+        # (seed 2033: Q2 chose the other arm while one rose to start, and the parked arm's
+        # hand went through the acting one's): the acting arm goes to start first.
+        if (
+            not acting.at_start()
+            and not parked.rises_to_start_clear()
+            and acting.rises_to_start_clear()
+        ):
+            logger.info("%s arm goes to start first: it is in the %s arm's way", arm, other)
+            yield from acting.rise_to_start()
+        yield from parked.rise_to_start()
 
     def _lift_clear(self, run: TransferRun, arm: str, trajectory: Trajectory) -> ActionGenerator:
         """Lift straight up until the held ring's centre is at ``CARRY_RING_HEIGHT``."""

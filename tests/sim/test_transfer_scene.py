@@ -21,6 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from knowledge.backends import create_backend
 from knowledge.types import Decision, Observation
+from motion.bimanual import arms_collide
 from motion.kinematics import IKResult
 from perception.pipeline import Perceiver
 from sim import transfer_executor
@@ -878,6 +879,37 @@ def test_a_grasp_the_wrist_cannot_turn_to_along_the_way_starts_from_start(
     else:  # it rose to start from its hand facing +x
         assert len(risen) == 1 and risen[0] > 0.99
     assert _truth(h.scene, color)["in_gripper"] == arm
+
+
+def test_an_arm_in_the_parked_arm_s_way_goes_to_start_first(harness, monkeypatch):
+    # Seed 2033, none (traced at e9d95ea): Q2 chose the right arm while it rose to start,
+    # and parking the left arm sent its hand through the right one's; the ring was flung
+    # off the board.
+    h = harness(3)
+    kinematics = {name: arm_kinematics(name) for name in ts.ARMS}
+    for name, position in (("left", [0.62, 0.04, 0.15]), ("right", [0.6, -0.12, 0.3])):
+        h.scene.reset_arm(name, kinematics[name].sample_ik(position, q_prev=ts.START_Q).q)
+        h.executor.motion[name].sync()
+    h.observation = h.plant.observe(None)
+    left, right = h.executor.motion["left"], h.executor.motion["right"]
+    assert not arms_collide(kinematics["left"], left.q, kinematics["right"], right.q)
+    assert not left.rises_to_start_clear() and right.rises_to_start_clear()
+    risen = []
+
+    def recorded(name, rise):
+        def rise_to_start():
+            risen.append(name)
+            return rise()
+
+        return rise_to_start
+
+    for name, motion in h.executor.motion.items():
+        monkeypatch.setattr(motion, "rise_to_start", recorded(name, motion.rise_to_start))
+    color = next(r["color"] for r in h.observation["rings"] if "right" in r["reach"])
+    assert h.grasp("right", color) == "done"
+    assert risen == ["right", "left"]
+    assert "left:other_arm" not in h.executor.predicted_contacts()
+    assert _truth(h.scene, color)["in_gripper"] == "right"
 
 
 def test_clearing_the_view_takes_both_arms_back_to_start(harness):
