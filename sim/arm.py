@@ -165,13 +165,14 @@ class PandaArm:
 
     # -- gripper -------------------------------------------------------------------------
 
-    def open_gripper(self) -> None:
-        """Command the fingers open (``2 * finger_open``), or, letting go of something that
-        holds them wider apart than that, ``RELEASE_MARGIN`` beyond where they are: opening
-        never squeezes. (ring_transfer seed 1723, move: a ring wedged 3.8 cm across a closed
-        hand that opens to 3.2 cm was pinched again by "open" and lifted off its peg.) The
-        fingers return to ``finger_open`` once they touch nothing (:meth:`after_step`)."""
-        target = self.finger_open
+    def open_gripper(self, wide: bool = False) -> None:
+        """Command the fingers open (``2 * finger_open``; ``wide``: as far as they go,
+        ``FINGER_LIMIT`` each), or, letting go of something that holds them wider apart
+        than that, ``RELEASE_MARGIN`` beyond where they are: opening never squeezes.
+        (ring_transfer seed 1723, move: a ring wedged 3.8 cm across a closed hand that opens
+        to 3.2 cm was pinched again by "open" and lifted off its peg.) The fingers return to
+        ``finger_open`` once they touch nothing (:meth:`after_step`)."""
+        target = FINGER_LIMIT if wide else self.finger_open
         if self._gripper_command == "closed":
             target = max(target, min(FINGER_LIMIT, self.gripper_width() / 2 + RELEASE_MARGIN))
         self._gripper_command = "open"

@@ -1005,7 +1005,10 @@ class TransferExecutor(DecisionExecutor):
         centre = position + rotation @ self._in_hand.get(giver, np.zeros(3))
         self._keep_in_hand(receiver, centre)
         run.phase = "release"
-        self.scene.arm(giver).open_gripper()
+        # wide: the receiver's pinch can turn the ring onto the giver's open inner finger,
+        # 8 mm from the tube, and the withdraw then drags it out of the receiver's fingers
+        # and hangs it on the giver's (seeds 1910 and 2033: every fault failed)
+        self.scene.arm(giver).open_gripper(wide=True)
         self._in_hand.pop(giver, None)
         self.holder[run.ring] = receiver
         run.holder = receiver
