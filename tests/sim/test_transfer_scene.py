@@ -438,6 +438,30 @@ def test_an_extraction_a_hand_over_then_the_receiver_threads_the_ring_on_its_peg
         backend.close()
 
 
+def test_the_giver_lets_go_with_its_fingers_free_to_open_as_wide_as_they_go(harness, monkeypatch):
+    # Seeds 1910 and 2033 (traced at 87082fe): the ring turned in the giver's pinch while
+    # the receiver came, the giver's open inner finger, 8 mm from the tube, pressed on it,
+    # and the withdraw dragged the ring out of the receiver's hand and hung it on the
+    # giver's. Opened wide, a finger the ring presses on goes on opening; one that touches
+    # nothing comes back to the usual opening at once (this hand-over's fingers do).
+    h = harness(0)
+    color = h.scene.layout.handovers_needed()[0]
+    giver = h.ring(color)["reach"][0]
+    assert h.grasp(giver, color) == "done" and h.extract(giver, color) == "done"
+    hand, opened = h.scene.arm(giver), []
+    open_gripper = hand.open_gripper
+
+    def recorded(wide=False):
+        opened.append(wide)
+        open_gripper(wide)
+
+    monkeypatch.setattr(hand, "open_gripper", recorded)
+    assert h.hand_over(giver, color) == "done"
+    assert opened == [True]
+    assert hand.gripper_width() == pytest.approx(2 * ts.FINGER_OPEN, abs=1e-3)
+    assert _truth(h.scene, color)["in_gripper"] == _other(giver)
+
+
 def _ring_yaw(scene: ts.RingTransferScene, color: str) -> float:
     """Degrees about the vertical of an upright ring's normal (ground truth)."""
     _, quaternion = scene.client.getBasePositionAndOrientation(scene.rings[color])
