@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import signal
 import sys
 from typing import NoReturn
 
@@ -52,7 +53,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _exit_on_terminate(signum: int, frame: object) -> NoReturn:
+    raise SystemExit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
+    # A kill (SIGTERM, as a scheduler or `kill` sends it) unwinds like Ctrl-C: the finally
+    # blocks stop an evaluation's worker processes and a private service, which would
+    # otherwise run on. `surgkb serve`'s uvicorn puts its own handler over this one.
+    signal.signal(signal.SIGTERM, _exit_on_terminate)
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(
