@@ -1109,6 +1109,11 @@ class TransferExecutor(DecisionExecutor):
             hand_height = give.pose()[0][2]
             laid[2] = max(laid[2], hand_height - (lowest_point(ring) - SET_DOWN_CLEARANCE))
         yield from give.line(run, "set_down", laid, flat, trajectory)
+        # Committed until the hand is clear: the ring let go is tracked by no hand, and the
+        # rules' drop (Q6) would stop the hand at the board before it withdraws, with the
+        # ring still on its finger and too low to be seen hanging (seed 2077, drop: after a
+        # carry's set-down three grasps closed on nothing, the ring on the hand).
+        run.atomic = True
         run.phase = "release"
         self.scene.arm(giver).open_gripper()
         self._in_hand.pop(giver, None)
@@ -1118,6 +1123,7 @@ class TransferExecutor(DecisionExecutor):
         if self._hangs_at(run.ring, giver):
             run.phase = "unhook"
             yield from self._unhook(giver, run)
+        run.atomic = False
 
     def _opposite_rim(
         self, color: str, held_at: np.ndarray, planned: np.ndarray
