@@ -29,6 +29,7 @@ from sim import transfer_scene as ts
 from sim.transfer_episode import ReachModel, TransferFaults, TransferPlant
 from sim.transfer_executor import (
     EXTRACT_MARGIN,
+    STAGING_HEIGHT,
     TransferExecutor,
     arm_kinematics,
     quaternion_to_matrix,
@@ -536,6 +537,24 @@ def test_a_hand_over_that_cannot_receive_sets_the_ring_down_where_both_arms_reac
     assert h.hand_over(giver, color) == "failed"
     # the receiving hand never went where it touches the other arm
     assert h.executor.predicted_contacts().get(f"{_other(giver)}:other_arm", 0) == 0
+    _set_down_for_a_fresh_grasp(h, color)
+
+
+def test_a_set_down_shows_the_rules_no_ring_let_go_until_the_hand_is_clear(harness, monkeypatch):
+    # Seed 2077, drop (traced at ae08b31): the rules' drop (Q6) saw the ring let go while the
+    # set-down ran and stopped the hand at the board, the ring still on its finger and too
+    # low to be seen hanging; three grasps closed on nothing.
+    h = harness(0)
+    color, giver, receiver = _extracted_for_its_hand_over(h)
+    _no_receiving_pose(h, receiver, monkeypatch)
+    assert h.hand_over(giver, color) == "failed"
+    running = [
+        o
+        for o in h.observations
+        if o["last_action"]["name"] == "handover" and o["last_action"]["status"] == "running"
+    ]
+    assert running and all(o["tracking"] for o in running)
+    assert h.executor.motion[giver].pose()[0][2] > STAGING_HEIGHT  # withdrawn from the ring
     _set_down_for_a_fresh_grasp(h, color)
 
 
