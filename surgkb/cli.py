@@ -60,7 +60,7 @@ def _exit_on_terminate(signum: int, frame: object) -> NoReturn:
 def main(argv: list[str] | None = None) -> int:
     # A kill (SIGTERM, as a scheduler or `kill` sends it) unwinds like Ctrl-C: the finally
     # blocks stop an evaluation's worker processes and a private service, which would
-    # otherwise run on. `surgkb serve`'s uvicorn puts its own handler over this one.
+    # otherwise run on. `surgkb serve` hands SIGTERM back to uvicorn's graceful shutdown.
     signal.signal(signal.SIGTERM, _exit_on_terminate)
     parser = build_parser()
     args = parser.parse_args(argv)

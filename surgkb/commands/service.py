@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 
 from surgkb.commands._args import UsageError, service_settings
 
@@ -18,6 +19,9 @@ def _serve(args: argparse.Namespace) -> int:
         raise UsageError(f"setting --db (or SURGKB_DB): {settings.db_path} is a directory")
     configure_json_logging("DEBUG" if args.verbose else settings.log_level)
     app = create_app(settings)
+    # uvicorn shuts down gracefully on SIGTERM and then raises it again under the handler it
+    # found: the default one, so a server ends by the signal (surgkb's own would exit 143).
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     uvicorn.run(
         app,
         host=settings.host,
