@@ -45,7 +45,7 @@ import dataclasses
 import logging
 import math
 from collections import Counter
-from collections.abc import Callable, Generator
+from collections.abc import Callable, Generator, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -451,26 +451,24 @@ class ArmMotion(GraspFrameMotion):
         self.sync()
         yield from super().to_start(run)
 
+    def _risen(self) -> np.ndarray:
+        """Where :meth:`rise_to_start` first takes the grasp frame (3,): ``CLEAR_VIEW_LIFT``
+        above where it is, clear of the rings and pegs below."""
+        return self.pose()[0] + np.array([0.0, 0.0, CLEAR_VIEW_LIFT])
+
     def rise_to_start(self) -> ActionGenerator:
         """Rise by ``CLEAR_VIEW_LIFT``, clear of the rings and pegs below, then go to start."""
-        position, _ = self.pose()
-        yield from self.line(_NO_RUN, None, position + np.array([0.0, 0.0, CLEAR_VIEW_LIFT]))
+        yield from self.line(_NO_RUN, None, self._risen())
         yield from self.to_start()
 
     def rises_to_start_clear(self) -> bool:
         """Whether :meth:`rise_to_start`'s configurations, one in ``COLLISION_CHECK_PERIOD``
         as :meth:`_check` samples them, keep clear of the other arm where it is commanded."""
-        position, rotation = self.pose()
-        q = np.asarray(self.arm.arm_positions(), dtype=float)
-        configurations = []
-        lift = self.line_path(position + np.array([0.0, 0.0, CLEAR_VIEW_LIFT]), rotation)
-        for point, turned in lift[COLLISION_CHECK_PERIOD - 1 :: COLLISION_CHECK_PERIOD]:
-            with self.times.measure("ik"):
-                result = self.kinematics.ik(point, turned, q0=q)
-            if followed(result, q):
-                q = result.q
-            configurations.append(q)
-        configurations += joint_path(q, self.start_q)[
+        lift = self.line_path(self._risen())[COLLISION_CHECK_PERIOD - 1 :: COLLISION_CHECK_PERIOD]
+        measured = np.asarray(self.arm.arm_positions(), dtype=float)
+        configurations = [q for _, q in self._solved_along(lift, measured)]
+        risen = configurations[-1] if configurations else measured
+        configurations += joint_path(risen, self.start_q)[
             COLLISION_CHECK_PERIOD - 1 :: COLLISION_CHECK_PERIOD
         ]
         other, q_other = self._other()
@@ -497,14 +495,22 @@ class ArmMotion(GraspFrameMotion):
         """Whether the arm would follow every command of :meth:`line` from the measured pose
         to ``goal`` (3,) and ``rotation`` (3, 3), each solved from the last as the line does:
         the wrist's joint limits, which a goal's sampled IK does not see on the way."""
-        q = self.q
-        for position, turned in self.line_path(goal, rotation):
+        path = self.line_path(goal, rotation)
+        return all(follows for follows, _ in self._solved_along(path, self.q))
+
+    def _solved_along(
+        self, path: list[tuple[np.ndarray, np.ndarray]], q: np.ndarray
+    ) -> Iterator[tuple[bool, np.ndarray]]:
+        """Each grasp-frame pose of ``path`` solved from the configuration before it (from
+        ``q`` (7,) first), as :meth:`command` solves them: whether the arm follows the
+        solution (:func:`followed`), and the configuration it is then at (held where not)."""
+        for position, rotation in path:
             with self.times.measure("ik"):
-                result = self.kinematics.ik(position, turned, q0=q)
-            if not followed(result, q):
-                return False
-            q = result.q
-        return True
+                result = self.kinematics.ik(position, rotation, q0=q)
+            follows = followed(result, q)
+            if follows:
+                q = result.q
+            yield follows, q
 
     def plan(self, position: np.ndarray, rotation: np.ndarray) -> IKResult:
         """Sampled IK of a pose, collision-free against the board, the pegs and the other
