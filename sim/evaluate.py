@@ -11,16 +11,24 @@ cluster of its own for the evaluation and stops it after, ``"auto"`` or
 values (plain JSON-able dicts) to the process that started the evaluation,
 which writes every file.
 
+An evaluation folder holds ``run.json`` (what was asked, and the git commit of the code
+that ran it) from the start and ``episodes.jsonl`` growing by each episode as it ends;
+:func:`merge_runs` joins several such folders (seed ranges run apart, runs stopped early)
+into one summary, refusing episodes that disagree or runs of different code.
+
 All episodes share one reasoning service, the one at ``service_url`` (``surgkb eval``
 starts a private one when given none).
 """
 
 from __future__ import annotations
 
+import csv
+import hashlib
 import json
 import logging
 import multiprocessing
 import statistics
+import subprocess
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -77,6 +85,13 @@ def _without_backend(value):
     return value
 
 
+def episode_digest(result: dict) -> str:
+    """A short hash of the episode itself: equal for the same episode on any backend (see
+    :func:`same_across_backends`), different when anything the seed determines differs."""
+    text = json.dumps(_without_backend(deterministic_part(result)), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def same_across_backends(results: Iterable[dict]) -> dict[str, dict[str, int]]:
     """Per fault: the seeds run on several backends, and how many gave identical episodes.
 
@@ -85,17 +100,16 @@ def same_across_backends(results: Iterable[dict]) -> dict[str, dict[str, int]]:
     same decisions at the same simulated times and the same final poses. Only the wall
     clock, the service's answers' timings and the backend's name may differ.
     """
-    by_seed: dict[tuple[str, int], list[dict]] = {}
+    by_seed: dict[tuple[str, int], list[str]] = {}
     for result in results:
-        part = _without_backend(deterministic_part(result))
-        by_seed.setdefault((result["inject"], result["seed"]), []).append(part)
+        by_seed.setdefault((result["inject"], result["seed"]), []).append(episode_digest(result))
     counts: dict[str, dict[str, int]] = {}
-    for (inject, _), parts in sorted(by_seed.items()):
-        if len(parts) < 2:
+    for (inject, _), digests in sorted(by_seed.items()):
+        if len(digests) < 2:
             continue
         row = counts.setdefault(inject, {"seeds": 0, "identical": 0})
         row["seeds"] += 1
-        row["identical"] += all(part == parts[0] for part in parts[1:])
+        row["identical"] += len(set(digests)) == 1
     return counts
 
 
@@ -308,6 +322,71 @@ def plot_summary(rows: list[dict], results: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
+def code_version(tree: Path = Path(__file__).parent) -> dict:
+    """The git commit of the code running, and whether its tracked files differ from it;
+    both None outside a git checkout (an installed package)."""
+
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", "-C", str(tree), *args], capture_output=True, text=True, check=True, timeout=30
+        ).stdout.strip()
+
+    try:
+        return {
+            "commit": git("rev-parse", "HEAD"),
+            "dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
+        }
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+
+
+EPISODE_COLUMNS = (
+    "backend",
+    "inject",
+    "seed",
+    "success",
+    "outcome",
+    "failure",
+    "rings_on_peg",
+    "fault_injected",
+    "recoveries",
+    "retargets",
+    "handovers",
+    "handovers_done",
+    "decisions",
+    "sim_time",
+    "wall_time",
+)
+
+
+def write_episode_table(results: list[dict], path: Path) -> None:
+    """One CSV row per episode with its :func:`episode_digest`: small enough to keep with
+    the code, and enough to tell which episodes another commit or backend changed."""
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow([*EPISODE_COLUMNS, "digest"])
+        for result in results:
+            cells = [result.get(key) for key in EPISODE_COLUMNS]
+            cells = [round(v, 3) if isinstance(v, float) else v for v in cells]
+            writer.writerow([*cells, episode_digest(result)])
+
+
+def write_summary(out: Path, header: dict, results: list[dict]) -> dict:
+    """Write ``summary.json`` (``header``, the rows, the cross-backend check), ``summary.md``,
+    ``summary.png``, ``episodes.csv`` and ``episodes.jsonl`` (in the summary's order) into
+    ``out``; return the summary."""
+    rows = summarize(results)
+    summary = {**header, "rows": rows, "same_across_backends": same_across_backends(results)}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "summary.md").write_text(markdown_table(rows))
+    with (out / "episodes.jsonl").open("w") as f:
+        for result in results:
+            f.write(json.dumps(result) + "\n")
+    write_episode_table(results, out / "episodes.csv")
+    plot_summary(rows, results, out / "summary.png")
+    return summary
+
+
 def evaluate(
     backends: Sequence[str],
     injects: Sequence[str],
@@ -321,14 +400,25 @@ def evaluate(
     base: EpisodeConfig | None = None,
     progress: bool = True,
 ) -> dict:
-    """Run an evaluation and write ``summary.json``, ``summary.md``, ``summary.png``
-    and ``episodes.jsonl`` into ``out``; return the summary. ``episodes.jsonl`` grows by
-    each episode as it ends, then holds them all in the summary's order."""
+    """Run an evaluation and write ``run.json`` first, then ``summary.json``,
+    ``summary.md``, ``summary.png``, ``episodes.csv`` and ``episodes.jsonl`` into ``out``;
+    return the summary. ``episodes.jsonl`` grows by each episode as it ends, then holds
+    them all in the summary's order."""
     base = base or EpisodeConfig()
     out.mkdir(parents=True, exist_ok=True)
     tasks = make_tasks(backends, injects, episodes, seed, base, service_url, service_token)
-    episodes_path = out / "episodes.jsonl"
-    with episodes_path.open("w") as stream:
+    header = {
+        "backends": list(backends),
+        "injects": list(injects),
+        "episodes": episodes,
+        "seed": seed,
+        "workers": workers,
+        "ray": ray_address,
+        "config": asdict(base),
+        "code": code_version(),
+    }
+    (out / "run.json").write_text(json.dumps(header, indent=2))
+    with (out / "episodes.jsonl").open("w") as stream:
 
         def keep(result: dict) -> None:
             # each episode as it ends: an evaluation stopped early keeps the ones it ran
@@ -338,22 +428,89 @@ def evaluate(
         results = run_tasks(
             tasks, workers=workers, ray_address=ray_address, progress=progress, on_result=keep
         )
-    rows = summarize(results)
-    summary = {
-        "backends": list(backends),
-        "injects": list(injects),
-        "episodes": episodes,
-        "seed": seed,
-        "workers": workers,
-        "ray": ray_address,
-        "config": asdict(base),
-        "rows": rows,
-        "same_across_backends": same_across_backends(results),
-    }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    (out / "summary.md").write_text(markdown_table(rows))
-    with episodes_path.open("w") as f:  # all of them now, in the order of the summary
+    return write_summary(out, header, results)
+
+
+# What an episode's config may differ in between the runs of one merged summary.
+PER_EPISODE_SETTINGS = frozenset({"backend", "seed", "inject"})
+
+
+def load_run(folder: Path) -> tuple[dict, list[dict]]:
+    """An evaluation folder's ``run.json`` (``{}`` if it predates it) and its episodes."""
+    path = folder / "episodes.jsonl"
+    if not path.is_file():
+        raise ValueError(f"{folder}: no episodes.jsonl, not an evaluation folder")
+    results = []
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            results.append(json.loads(line))
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}, line {number}: not JSON ({exc.msg})") from None
+        if not isinstance(results[-1], dict) or "config" not in results[-1]:
+            raise ValueError(f"{path}, line {number}: not an episode result")
+    header_path = folder / "run.json"
+    header = json.loads(header_path.read_text()) if header_path.is_file() else {}
+    return header, results
+
+
+def merge_runs(folders: Sequence[Path], mixed_code: bool = False) -> tuple[dict, list[dict]]:
+    """Join evaluation folders into one set of episodes: the summary's header (each run's
+    folder, commit and episode count; the shared config) and the results, sorted.
+
+    Raises ValueError when the runs' episodes were set up differently (anything but backend,
+    seed and fault), when one ``(backend, fault, seed)`` ran twice with different episodes,
+    or when the runs' code differs (two commits, or changes not committed) unless
+    ``mixed_code``. An episode run twice alike counts once.
+    """
+    runs, kept, origin = [], {}, {}
+    settings, settings_from = None, None
+    for folder in folders:
+        header, results = load_run(folder)
+        code = header.get("code", {"commit": None, "dirty": None})
+        runs.append({"folder": str(folder), "code": code, "episodes": len(results)})
         for result in results:
-            f.write(json.dumps(result) + "\n")
-    plot_summary(rows, results, out / "summary.png")
-    return summary
+            own = {k: v for k, v in result["config"].items() if k not in PER_EPISODE_SETTINGS}
+            if settings is None:
+                settings, settings_from = own, folder
+            elif own != settings:
+                changed = sorted(
+                    k for k in own.keys() | settings.keys() if own.get(k) != settings.get(k)
+                )
+                raise ValueError(
+                    f"{folder} and {settings_from} ran episodes set up differently: "
+                    + ", ".join(f"{k} {own.get(k)!r} against {settings.get(k)!r}" for k in changed)
+                )
+            key = (result["backend"], result["inject"], result["seed"])
+            if key in kept and episode_digest(kept[key]) != episode_digest(result):
+                raise ValueError(
+                    f"{key[0]} {key[1]} seed {key[2]} ran in {origin[key]} and in {folder} "
+                    "with different episodes"
+                )
+            kept.setdefault(key, result)
+            origin.setdefault(key, folder)
+    if not kept:
+        raise ValueError("no episodes in " + ", ".join(str(f) for f in folders))
+    versions = {(r["code"]["commit"], r["code"]["dirty"]) for r in runs}
+    if not mixed_code and (len(versions) > 1 or any(dirty for _, dirty in versions)):
+        raise ValueError(
+            "the runs ran different code: "
+            + "; ".join(f"{r['folder']} at {describe_code(r['code'])}" for r in runs)
+        )
+    header = {
+        "runs": runs,
+        "backends": sorted({key[0] for key in kept}),
+        "injects": sorted({key[1] for key in kept}),
+        "seeds": sorted({key[2] for key in kept}),
+        "config": settings,
+        "code": runs[0]["code"] if len(versions) == 1 else None,
+    }
+    return header, [kept[key] for key in sorted(kept)]
+
+
+def describe_code(code: dict) -> str:
+    """``code_version``'s answer in words: a short commit, or that it is unknown."""
+    if code["commit"] is None:
+        return "an unknown commit"
+    return code["commit"][:7] + (" with uncommitted changes" if code["dirty"] else "")

@@ -3,7 +3,8 @@
 ``run`` executes one seeded episode (perception -> HTTP service -> DMP motion) of a task
 (``--task peg_and_ring``, the default, or ``ring_transfer``: two arms) and writes
 ``result.json`` and ``report.html``; ``eval`` runs many in parallel and writes a summary
-table and plot; ``demo`` runs a peg-and-ring episode with a ring dropped mid-carry, then a
+table and plot; ``summarize`` joins evaluation folders (seed ranges run apart, runs
+stopped early) into one summary; ``demo`` runs a peg-and-ring episode with a ring dropped mid-carry, then a
 ring_transfer episode with a ring dropped during a hand-over, on each ``--backend``.
 Without ``--service URL`` each command starts its own ``surgkb serve`` on a free loopback
 port and stops it at the end.
@@ -294,6 +295,29 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _summarize(args: argparse.Namespace) -> int:
+    from sim.evaluate import describe_code, markdown_table, merge_runs, write_summary
+
+    if Path(args.out).resolve() in {Path(folder).resolve() for folder in args.runs}:
+        raise UsageError(f"--out {args.out} is one of the runs: it would overwrite their episodes")
+    try:
+        header, results = merge_runs([Path(folder) for folder in args.runs], args.mixed_code)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = write_summary(out, header, results)
+    for run in header["runs"]:
+        print(f"{run['folder']}: {run['episodes']} episodes at {describe_code(run['code'])}")
+    print(markdown_table(summary["rows"]))
+    for inject, row in summary["same_across_backends"].items():
+        print(
+            f"same episode on every backend, {inject}: {row['identical']} of {row['seeds']} seeds"
+        )
+    print(f"wrote {out / 'summary.json'}, {out / 'summary.md'}, {out / 'episodes.csv'}")
+    return 0
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     run = subparsers.add_parser(
         "run", help="one seeded episode in simulation; exit 0 only if every ring ends on its peg"
@@ -334,6 +358,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _add_task(ev)
     _add_timing(ev)
     ev.set_defaults(handler=_eval)
+
+    summary = subparsers.add_parser(
+        "summarize",
+        help="one summary of several evaluation folders (seed ranges run apart, runs stopped "
+        "early); refuses episodes that disagree and runs of different code",
+    )
+    summary.add_argument("runs", nargs="+", metavar="FOLDER", help="folders `surgkb eval` wrote")
+    summary.add_argument("--out", type=output_folder, default="out/summary")
+    summary.add_argument(
+        "--mixed-code",
+        action="store_true",
+        help="join runs of different commits or with uncommitted changes (each is recorded)",
+    )
+    summary.set_defaults(handler=_summarize)
 
     demo = subparsers.add_parser(
         "demo",

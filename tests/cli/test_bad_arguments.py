@@ -47,6 +47,8 @@ CASES = [
     (["dataset", "--out", "data", "--episodes", "0"], {}, "--episodes"),
     (["dataset", "--out", "data", "--inject", "none,fire"], {}, "--inject"),
     (["dataset", "--out", "/etc/hostname"], {}, "--out"),
+    (["summarize"], {}, "FOLDER"),
+    (["summarize", "no_such_run"], {}, "no_such_run"),
     (["bench", "telepathy"], {}, "telepathy"),
     (["bench", "--out", "/etc/hostname"], {}, "--out"),
 ]
