@@ -256,8 +256,11 @@ def summarize(results: Iterable[dict]) -> list[dict]:
                 "reasoner_p50_ms": _percentile(reasoner, 50),
             }
         )
-        if all("handovers" in r for r in items):  # ring_transfer
+        if all("handovers" in r for r in items):  # ring_transfer: attempted, and completed
             rows[-1]["handovers_per_episode"] = statistics.fmean(r["handovers"] for r in items)
+            rows[-1]["handovers_done_per_episode"] = statistics.fmean(
+                r["handovers_done"] for r in items
+            )
     return rows
 
 
@@ -269,8 +272,10 @@ def markdown_table(rows: list[dict]) -> str:
         "episodes": "episodes",
         "success": "success",
         "success_rate": "rate",
+        "faults_injected": "faults fired",
         "recoveries": "recoveries",
         "handovers_per_episode": "hand-overs / episode",
+        "handovers_done_per_episode": "completed / episode",
         "retargets": "re-targets",
         "sim_s_per_ring": "sim s / ring",
         "wall_s_per_episode": "wall s / episode",

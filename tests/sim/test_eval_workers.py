@@ -143,6 +143,8 @@ def test_runs_of_seed_ranges_join_into_one_summary(tmp_path):
     # the second run repeats seed 1 (alike) and goes on with seeds 2 and 3, one failed
     second = _folder(tmp_path / "b", [_result("asp", "drop", s, s != 3) for s in (1, 2, 3)])
     header, results = merge_runs([first, second])
+    for r in results:  # ring_transfer's: hand-overs attempted and completed
+        r |= {"handovers": 3, "handovers_done": 2}
     assert [(r["backend"], r["seed"]) for r in results] == [
         ("asp", 0),
         ("asp", 1),
@@ -160,6 +162,11 @@ def test_runs_of_seed_ranges_join_into_one_summary(tmp_path):
         ("owl", 2, 2),
     ]
     assert summary["same_across_backends"] == {"drop": {"seeds": 2, "identical": 2}}
+    assert summary["rows"][0]["handovers_done_per_episode"] == 2.0
+    assert (
+        "| faults fired | recoveries | hand-overs / episode | completed / episode |"
+        in (tmp_path / "out" / "summary.md").read_text()
+    )
     table = (tmp_path / "out" / "episodes.csv").read_text().splitlines()
     assert len(table) == 7 and table[0].endswith(",digest")
     digests = {line.split(",")[0]: line.split(",")[-1] for line in table[1:] if ",drop,0," in line}
