@@ -469,7 +469,8 @@ def merge_runs(folders: Sequence[Path], mixed_code: bool = False) -> tuple[dict,
     or when the runs' code differs (two commits, or changes not committed) unless
     ``mixed_code``. An episode run twice alike counts once.
     """
-    runs, kept, origin = [], {}, {}
+    runs = []
+    kept: dict[tuple, tuple[dict, str, Path]] = {}  # (backend, fault, seed): result, digest, folder
     settings, settings_from = None, None
     for folder in folders:
         header, results = load_run(folder)
@@ -488,13 +489,13 @@ def merge_runs(folders: Sequence[Path], mixed_code: bool = False) -> tuple[dict,
                     + ", ".join(f"{k} {own.get(k)!r} against {settings.get(k)!r}" for k in changed)
                 )
             key = (result["backend"], result["inject"], result["seed"])
-            if key in kept and episode_digest(kept[key]) != episode_digest(result):
+            digest = episode_digest(result)
+            if key in kept and kept[key][1] != digest:
                 raise ValueError(
-                    f"{key[0]} {key[1]} seed {key[2]} ran in {origin[key]} and in {folder} "
+                    f"{key[0]} {key[1]} seed {key[2]} ran in {kept[key][2]} and in {folder} "
                     "with different episodes"
                 )
-            kept.setdefault(key, result)
-            origin.setdefault(key, folder)
+            kept.setdefault(key, (result, digest, folder))
     if not kept:
         raise ValueError("no episodes in " + ", ".join(str(f) for f in folders))
     versions = {(r["code"]["commit"], r["code"]["dirty"]) for r in runs}
@@ -511,7 +512,7 @@ def merge_runs(folders: Sequence[Path], mixed_code: bool = False) -> tuple[dict,
         "config": settings,
         "code": runs[0]["code"] if len(versions) == 1 else None,
     }
-    return header, [kept[key] for key in sorted(kept)]
+    return header, [kept[key][0] for key in sorted(kept)]
 
 
 def describe_code(code: dict) -> str:
