@@ -125,6 +125,12 @@ class PerceptionConfig:
     tracking_min_pixels: int = 10
     occlusion_margin: float = 0.01
     """A ring not seen is hidden where the depth image holds a surface this much nearer."""
+    carried_hidden_reach: float | None = None
+    """When set, the carried ring, seen nowhere, is hidden in the hand (kept where it was
+    last seen, and tracked) while the hand is within this of that centre and something
+    nearer covers it. In ring_transfer the receiving hand comes from the camera's side and
+    covers the ring it closes on (seed 2153: 0 of its pixels seen for 3 s). A ring that
+    falls shows on the board, so it is not kept. None: a carried ring not seen is not kept."""
     settled_tolerance: float = 0.005
     """A ring settled on its peg and seen farther than this from there is a mis-fit."""
     settled_height: float = 0.02
@@ -160,10 +166,9 @@ class PerceptionConfig:
             raise ValueError(f"start_peg_colors {unknown} are not in colors {self.colors.names}")
         if not 0 < self.min_plane_fraction <= 1:
             raise ValueError(f"min_plane_fraction must be in (0, 1], got {self.min_plane_fraction}")
-        if self.tracking_lying_height is not None and not self.tracking_lying_height > 0:
-            raise ValueError(
-                f"tracking_lying_height must be > 0 or None, got {self.tracking_lying_height}"
-            )
+        for name in ("tracking_lying_height", "carried_hidden_reach"):
+            if getattr(self, name) is not None and not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0 or None, got {getattr(self, name)}")
 
     @property
     def ring_colors(self) -> tuple[str, ...]:
@@ -423,14 +428,21 @@ class Perceiver:
         watch.lap("clusters")
 
         rings, others = self._rings(clusters, plane, ee_position, diagnostics)
-        rings = self._with_hidden(rings, (depth, K, T), carried, diagnostics)
+        rings = self._with_hidden(rings, (depth, K, T), carried, ee_position, diagnostics)
         result.rings, result.overridden = self._with_settled(rings, carried, plane, diagnostics)
         result.clusters += others + tuple(r.cluster for r in rings if not r.hidden)
         watch.lap("rings")
 
         if carried is not None:
             result.tracking = self._track(scan, carried, ee_position, K, T, plane)
-            if result.tracking.centroid is None:
+            in_hand = any(r.color == carried and r.hidden for r in rings)
+            if result.tracking.centroid is None and in_hand:
+                result.tracking = dataclasses.replace(result.tracking, tracked=True, hidden=True)
+                diagnostics.append(
+                    f"tracking: the carried {carried} ring is hidden in the hand "
+                    "(something is in front of it)"
+                )
+            elif result.tracking.centroid is None:
                 diagnostics.append(
                     f"tracking: the carried {carried} ring is not seen near the hand"
                 )
@@ -676,6 +688,7 @@ class Perceiver:
         seen: tuple[RingDetection, ...],
         view: tuple[np.ndarray, np.ndarray, np.ndarray],
         carried: str | None,
+        ee_position: np.ndarray | None,
         diagnostics: list[str],
     ) -> tuple[RingDetection, ...]:
         """The rings seen, and those hidden where they were last seen; remember the seen ones.
@@ -683,7 +696,8 @@ class Perceiver:
         A ring not seen is kept at its last pose only when most of its last cluster's points
         are now behind something nearer to the camera (the arm passing in front): that is
         evidence it is still there. Where the board shows through instead, it is gone. The
-        carried ring moves with the hand, so its last pose is never kept.
+        carried ring moves with the hand, so its last pose is kept only while the hand is
+        still there (``carried_hidden_reach``).
         """
         by_color = {ring.color: ring for ring in seen}
         self._last_seen.update(by_color)
@@ -695,7 +709,7 @@ class Perceiver:
             last = self._last_seen.get(color)
             hidden = (
                 last is not None
-                and color != carried
+                and (color != carried or self._held_at(last, ee_position))
                 and occluded(last.cluster.points, *view, margin=self.config.occlusion_margin).mean()
                 >= 0.5
             )
@@ -708,6 +722,13 @@ class Perceiver:
             else:
                 diagnostics.append(f"ring: no {color} ring seen")
         return tuple(rings)
+
+    def _held_at(self, last: RingDetection, ee_position: np.ndarray | None) -> bool:
+        """Whether the hand at ``ee_position`` may still hold the carried ring seen ``last``."""
+        reach = self.config.carried_hidden_reach
+        if reach is None or ee_position is None:
+            return False
+        return float(np.linalg.norm(ee_position - last.pose.center)) <= reach
 
     def _with_settled(
         self,

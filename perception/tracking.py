@@ -37,6 +37,9 @@ class TrackingResult:
         Pixels in the blob (at the pipeline's pixel stride).
     radius_px : float
         The threshold used.
+    hidden : bool
+        Tracked without a blob: the ring is hidden in the hand, behind something nearer
+        (the pipeline's ``carried_hidden_reach``).
     """
 
     color: str
@@ -46,6 +49,7 @@ class TrackingResult:
     distance_px: float
     blob_pixels: int
     radius_px: float
+    hidden: bool = False
 
 
 def track_blob(

@@ -36,6 +36,8 @@ def perception_config() -> Any:
         # a lying ring's top is 2 tube radii (16 mm) above the board; seed 300's ring fell
         # during a hand-over and lay 12 cm below the hand, inside the gate
         tracking_lying_height=0.025,
+        # a hand holding the ring holds its tube, a ring radius from its centre
+        carried_hidden_reach=ts.RING_OUTER_RADIUS + 0.02,
         start_peg_colors=(ts.START_COLOR,),
     )
 

@@ -14,7 +14,7 @@ import pytest
 from knowledge.types import Observation
 from perception.drawing import annotate, write_png
 from perception.objects import rim_grasp_point
-from perception.pipeline import Perceiver
+from perception.pipeline import Perceiver, PerceptionConfig
 from sim import scene as S
 from sim.scene import PegRingScene
 from surgkb.cli import main
@@ -165,6 +165,44 @@ def test_a_ring_hidden_behind_the_arm_stays_where_it_was_seen(perceived):
     # carried, it would have moved with the hand: not kept
     lost = perceiver.perceive(dataclasses.replace(frame, depth=depth, rgb=rgb), robot, "red")
     assert "red" not in _by_color(lost.observation["rings"])
+
+
+def test_a_carried_ring_covered_where_the_hand_holds_it_stays_in_the_hand(perceived):
+    """ring_transfer's receiving hand covers the ring it closes on (seed 2153)."""
+    _, frame, first = perceived[0]
+    red = next(r for r in first.rings if r.color == "red")
+    at_rim = {"ee_at_start": False, "gripper": "closed", "ee_position": red.grasp_point}
+    away = {**at_rim, "ee_position": red.grasp_point + np.array([0.0, 0.0, 0.2])}
+    mask = np.zeros(frame.depth.shape, dtype=np.uint8)
+    mask[red.cluster.pixels[:, 0], red.cluster.pixels[:, 1]] = 1
+    mask = cv2.dilate(mask, np.ones((15, 15), np.uint8)).astype(bool)
+    depth, rgb = frame.depth.copy(), frame.rgb.copy()
+    depth[mask], rgb[mask] = 0.3, 200  # a grey hand 30 cm in front of the camera
+    covered = dataclasses.replace(frame, depth=depth, rgb=rgb)
+    config = PerceptionConfig(carried_hidden_reach=0.05)
+
+    def carried_after_first_frame(robot):
+        perceiver = Perceiver(config)
+        perceiver.perceive(frame, at_rim, "red")
+        return perceiver.perceive(covered, robot, "red")
+
+    held = carried_after_first_frame(at_rim)
+    assert (
+        _by_color(held.observation["rings"])["red"] == _by_color(first.observation["rings"])["red"]
+    )
+    assert held.observation["tracking"] is True
+    assert held.tracking.hidden and held.tracking.centroid is None
+    assert any("red ring is hidden in the hand" in d for d in held.diagnostics)
+    # the hand went on without it: the ring may have fallen, so it is not kept
+    gone = carried_after_first_frame(away)
+    assert "red" not in _by_color(gone.observation["rings"])
+    assert gone.observation["tracking"] is False
+    # without the setting (peg-and-ring), a carried ring not seen is not kept
+    default = Perceiver()
+    default.perceive(frame, at_rim, "red")
+    assert "red" not in _by_color(default.perceive(covered, at_rim, "red").observation["rings"])
+    with pytest.raises(ValueError, match="carried_hidden_reach"):
+        PerceptionConfig(carried_hidden_reach=0.0)
 
 
 def test_a_ring_cut_in_two_by_the_fingers_is_one_ring(perceived):
