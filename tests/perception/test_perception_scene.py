@@ -146,24 +146,30 @@ def test_two_clusters_of_one_color_keep_one_ring_and_say_so(perceived):
     assert "ring: no green ring seen" in perception.diagnostics
 
 
+def _covered(frame, ring):
+    """``frame`` with a grey arm 30 cm in front of the camera over ``ring`` and around it."""
+    mask = np.zeros(frame.depth.shape, dtype=np.uint8)
+    mask[ring.cluster.pixels[:, 0], ring.cluster.pixels[:, 1]] = 1
+    mask = cv2.dilate(mask, np.ones((15, 15), np.uint8)).astype(bool)
+    depth, rgb = frame.depth.copy(), frame.rgb.copy()
+    depth[mask], rgb[mask] = 0.3, 200
+    return dataclasses.replace(frame, depth=depth, rgb=rgb)
+
+
 def test_a_ring_hidden_behind_the_arm_stays_where_it_was_seen(perceived):
     _, frame, first = perceived[0]
     robot = {**IDLE, "ee_position": S.START_EE_POSITION}
     perceiver = Perceiver()
     perceiver.perceive(frame, robot)
     red = next(r for r in first.rings if r.color == "red")
-    mask = np.zeros(frame.depth.shape, dtype=np.uint8)
-    mask[red.cluster.pixels[:, 0], red.cluster.pixels[:, 1]] = 1
-    mask = cv2.dilate(mask, np.ones((15, 15), np.uint8)).astype(bool)
-    depth, rgb = frame.depth.copy(), frame.rgb.copy()
-    depth[mask], rgb[mask] = 0.3, 200  # a grey arm 30 cm in front of the camera
-    covered = perceiver.perceive(dataclasses.replace(frame, depth=depth, rgb=rgb), robot)
+    arm_in_front = _covered(frame, red)
+    covered = perceiver.perceive(arm_in_front, robot)
     rings = _by_color(covered.observation["rings"])
     assert rings["red"] == _by_color(first.observation["rings"])["red"]
     assert [r.color for r in covered.rings if r.hidden] == ["red"]
     assert any("red ring is hidden" in d for d in covered.diagnostics)
     # carried, it would have moved with the hand: not kept
-    lost = perceiver.perceive(dataclasses.replace(frame, depth=depth, rgb=rgb), robot, "red")
+    lost = perceiver.perceive(arm_in_front, robot, "red")
     assert "red" not in _by_color(lost.observation["rings"])
 
 
@@ -173,12 +179,7 @@ def test_a_carried_ring_covered_where_the_hand_holds_it_stays_in_the_hand(percei
     red = next(r for r in first.rings if r.color == "red")
     at_rim = {"ee_at_start": False, "gripper": "closed", "ee_position": red.grasp_point}
     away = {**at_rim, "ee_position": red.grasp_point + np.array([0.0, 0.0, 0.2])}
-    mask = np.zeros(frame.depth.shape, dtype=np.uint8)
-    mask[red.cluster.pixels[:, 0], red.cluster.pixels[:, 1]] = 1
-    mask = cv2.dilate(mask, np.ones((15, 15), np.uint8)).astype(bool)
-    depth, rgb = frame.depth.copy(), frame.rgb.copy()
-    depth[mask], rgb[mask] = 0.3, 200  # a grey hand 30 cm in front of the camera
-    covered = dataclasses.replace(frame, depth=depth, rgb=rgb)
+    covered = _covered(frame, red)
     config = PerceptionConfig(carried_hidden_reach=0.05)
 
     def carried_after_first_frame(robot):
